@@ -1,0 +1,123 @@
+"""The ``beamtracer`` command line.
+
+Subcommands::
+
+    beamtracer scenes generate [NAME ...] [--dir scenes]
+    beamtracer scenes info FILE
+    beamtracer export-mitsuba SCENE OUT.xml
+    beamtracer reproduce [NAME ...] [--quick] [--force]
+
+Bad input (a malformed scene, an impossible setting, a missing or too old
+libLLVM) is reported as one line on stderr with exit status 2, never as a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from .errors import BeamtracerError, SettingsError
+
+SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="beamtracer", description=(
+        "Beam tracing with precise antialiasing for polyhedral scenes "
+        "(Ghazanfarpour & Hasenfratz 1998), its ray-tracing baseline, and Mitsuba 3 references."))
+    p.add_argument("--backend", choices=("llvm", "cuda"), default=None,
+                   help="Dr.Jit backend (default: $BEAMTRACER_BACKEND or llvm)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sc = sub.add_parser("scenes", help="generate the paper's scenes or describe a scene file")
+    scs = sc.add_subparsers(dest="scenes_command", required=True, metavar="ACTION")
+    g = scs.add_parser("generate", help="(re)write the generated scenes, byte-identically")
+    g.add_argument("names", nargs="*", help="scene names (default: all)")
+    g.add_argument("--dir", default=str(SCENES_DIR), help="output folder (default: %(default)s)")
+    i = scs.add_parser("info", help="print counts of a scene file (polyhedra, faces, lights, materials, bounds)")
+    i.add_argument("file")
+    i.add_argument("--json", action="store_true", help="print JSON")
+
+    e = sub.add_parser("export-mitsuba", help="write the scene as Mitsuba 3 XML (+ PLY meshes)")
+    e.add_argument("scene")
+    e.add_argument("out")
+    e.add_argument("--spp", type=int, default=64, help="sampler sample count written to the XML")
+    r = sub.add_parser("reproduce", help="run the experiments into results/ (all by default)")
+    r.add_argument("names", nargs="*", help="experiments to run (default: all)")
+    r.add_argument("--quick", action="store_true", help="reduced resolution and repeats (a few minutes)")
+    r.add_argument("--force", action="store_true", help="recompute results already on disk")
+    return p
+
+
+def _cmd_reproduce(args) -> int:
+    from . import backend
+    backend.check()
+    from experiments import runner
+    took = runner.run(args.names, quick=args.quick, force=args.force)
+    print("done: " + ", ".join(f"{k} {v:.1f} s" for k, v in took.items()))
+    return 0
+
+
+def _cmd_scenes(args) -> int:
+    from . import catalog
+    if args.scenes_command == "generate":
+        unknown = [n for n in args.names if n not in catalog.GENERATORS]
+        if unknown:
+            raise SettingsError(f"unknown scene {unknown[0]!r} (known: {', '.join(catalog.GENERATORS)})")
+        print(f"writing scenes into {args.dir}")
+        catalog.generate_all(args.dir, args.names or None, progress=True)
+        return 0
+    from . import scene as scene_mod
+    s = scene_mod.load(args.file)
+    info = s.counts()
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    lo, hi = info["bounds"]
+    print(f"scene      {info['name']} ({args.file})")
+    print(f"polyhedra  {info['polyhedra']}")
+    print(f"faces      {info['faces']}")
+    print(f"vertices   {info['vertices']}")
+    print(f"lights     {info['lights']['point']} point, {info['lights']['sphere']} sphere")
+    print("materials  " + ", ".join(f"{k} ({v})" for k, v in info["materials"].items()))
+    print("bounds     [" + ", ".join(f"{x:.3f}" for x in lo) + "] .. [" + ", ".join(f"{x:.3f}" for x in hi) + "]")
+    c = info["camera"]
+    print(f"camera     {c['width']}x{c['height']}, fov {c['fov']:g}°")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from . import backend, scene as scene_mod
+    backend.check()
+    from reference import export
+    if args.spp < 1:
+        raise SettingsError(f"--spp must be >= 1, got {args.spp}")
+    s = scene_mod.load(args.scene)
+    path = export.write_xml(s, args.out, spp=args.spp)
+    print(f"wrote {path} and {path.parent / (path.stem + '_meshes')}/")
+    return 0
+
+
+COMMANDS = {"scenes": _cmd_scenes, "export-mitsuba": _cmd_export, "reproduce": _cmd_reproduce}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.backend:
+        os.environ["BEAMTRACER_BACKEND"] = args.backend
+    try:
+        return COMMANDS[args.command](args)
+    except BeamtracerError as e:
+        print(f"beamtracer: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("beamtracer: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Experiments that reproduce the paper's figures and sweep its settings (DESIGN §8)."""

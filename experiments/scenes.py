@@ -1,0 +1,49 @@
+"""Scenes: the paper's four scenes, regenerated and checked, with their counts.
+
+Writes ``results/scenes/scenes.csv`` and ``scenes.json`` (polyhedra, faces,
+lights, bounds, content hash, load time) and ``meta.json``. Fails when a
+committed scene file differs from what the generator writes (a stale file).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from beamtracer import catalog, provenance, scene
+from beamtracer.scene import atomic_write_text
+
+from .paths import SCENES, result_dir
+
+
+def main(quick: bool = False, force: bool = False) -> list[dict]:
+    out = result_dir("scenes", quick)
+    names = ["tiny_boxes", "tiny_effects"] if quick else list(catalog.PAPER_SCENES) + ["room_soft"]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            fresh = catalog.generate_all(tmp, [name])[0]
+            committed = SCENES / f"{name}.json"
+            if not committed.exists() or committed.read_bytes() != Path(fresh).read_bytes():
+                raise SystemExit(f"scenes/{name}.json differs from the generator: run `beamtracer scenes generate`")
+            t0 = time.perf_counter()
+            s = scene.load(committed)
+            load_s = time.perf_counter() - t0
+            c = s.counts()
+            rows.append({"scene": name, "polyhedra": c["polyhedra"], "faces": c["faces"],
+                         "point_lights": c["lights"]["point"], "sphere_lights": c["lights"]["sphere"],
+                         "materials": len(c["materials"]), "hash": s.content_hash(),
+                         "load_s": round(load_s, 3)})
+            print(f"  {name:10s} {c['polyhedra']:5d} polyhedra {c['faces']:6d} faces  load {load_s:.2f} s")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(out / "scenes.csv", buf.getvalue())
+    atomic_write_text(out / "scenes.json", json.dumps(rows, indent=2) + "\n")
+    atomic_write_text(out / "meta.json", json.dumps(provenance.meta({"quick": quick, "scenes": names}), indent=2) + "\n")
+    return rows

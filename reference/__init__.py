@@ -1,0 +1,1 @@
+"""Mitsuba 3 references: scene export and reference renders (DESIGN §7)."""

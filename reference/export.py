@@ -1,0 +1,244 @@
+"""Export a scene to Mitsuba 3 (DESIGN §3): a ``mi.load_dict`` dict, or an XML file.
+
+- Polyhedra become triangle meshes, one mesh per material, with flat normals
+  (every face has vertices of its own) and the scene's per-face (u, v). Two
+  per-triangle attributes map a Mitsuba hit back to the scene:
+  ``face_object`` (the polyhedron's index in ``scene.objects``) and
+  ``face_face`` (the face's index in that polyhedron). They are exact as
+  float32 up to 2²⁴ objects.
+- Materials: ``diffuse`` → ``diffuse`` (a checkerboard → Mitsuba's
+  ``checkerboard`` texture scaled to the same period; an image → ``bitmap``),
+  ``mirror`` → ``conductor`` with ``material="none"`` and the reflectance,
+  ``dielectric`` → ``dielectric`` (exterior index 1).
+- Point lights → ``point`` with the same intensity; sphere lights → a
+  ``sphere`` shape with an ``area`` emitter of radiance ``I / (π ρ²)``.
+- The camera → ``perspective`` with ``fov_axis="y"`` and a box-filtered film.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from beamtracer.scene import Scene
+
+def mitsuba():
+    """Import Mitsuba with the variant matching the chosen Dr.Jit backend."""
+    import mitsuba as mi
+
+    from beamtracer.backend import MITSUBA_VARIANT as variant
+    if mi.variant() != variant:
+        mi.set_variant(variant)
+    return mi
+
+
+def triangulate(scene: Scene, material: int | None = None) -> dict[str, np.ndarray]:
+    """Flat-shaded triangle soup of the scene's polyhedra (of one material, or all).
+
+    Returns:
+        ``positions`` (V, 3), ``uv`` (V, 2), ``faces`` (T, 3), and per triangle
+        ``object`` and ``face`` indices, all numpy.
+    """
+    pos, uvs, tris, obj_ids, face_ids = [], [], [], [], []
+    base = 0
+    for oi, o in enumerate(scene.objects):
+        if material is not None and o.material != material:
+            continue
+        poly = o.polyhedron
+        for fi, f in enumerate(poly.faces):
+            p = poly.vertices[list(f)]
+            if o.uv is not None:
+                frame = o.uv[fi]
+                q = p - frame[0:3]
+                uv = np.stack([q @ frame[3:6], q @ frame[6:9]], axis=1)
+            else:
+                uv = np.zeros((len(f), 2))
+            pos.append(p)
+            uvs.append(uv)
+            for k in range(1, len(f) - 1):  # fan: faces are convex
+                tris.append((base, base + k, base + k + 1))
+                obj_ids.append(oi)
+                face_ids.append(fi)
+            base += len(f)
+    if not tris:
+        return {}
+    return {"positions": np.vstack(pos), "uv": np.vstack(uvs), "faces": np.array(tris, dtype=np.uint32),
+            "object": np.array(obj_ids, dtype=np.float32), "face": np.array(face_ids, dtype=np.float32)}
+
+
+def _material_soups(scene: Scene):
+    """(shape id, material, triangle soup) for every material that has polyhedra."""
+    for k, m in enumerate(scene.materials):
+        soup = triangulate(scene, k)
+        if soup:
+            yield f"mesh_{k:03d}_{m.name}", m, soup
+
+
+def _rgb(v) -> dict:
+    return {"type": "rgb", "value": [float(x) for x in v]}
+
+
+def _bsdf(m, image_paths: dict | None = None) -> dict:
+    if m.type == "diffuse":
+        if m.texture is None:
+            return {"type": "diffuse", "reflectance": _rgb(m.albedo)}
+        t = m.texture
+        mi = mitsuba()
+        to_uv = mi.ScalarTransform4f().scale([1.0 / (2.0 * t.scale), 1.0 / (2.0 * t.scale), 1.0])
+        if t.type == "checkerboard":
+            c0 = np.multiply(m.albedo, t.color0)
+            c1 = np.multiply(m.albedo, t.color1)
+            return {"type": "diffuse", "reflectance": {"type": "checkerboard", "color0": _rgb(c0),
+                                                         "color1": _rgb(c1), "to_uv": to_uv}}
+        to_uv = mi.ScalarTransform4f().scale([1.0 / t.scale, 1.0 / t.scale, 1.0])
+        tex = {"type": "bitmap", "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat", "to_uv": to_uv}
+        if image_paths is not None and m.name in image_paths:
+            tex["filename"] = image_paths[m.name]
+        else:
+            tex["data"] = np.ascontiguousarray(t.image * np.asarray(m.albedo, np.float32), dtype=np.float32)
+        return {"type": "diffuse", "reflectance": tex}
+    if m.type == "mirror":
+        return {"type": "conductor", "material": "none", "specular_reflectance": _rgb(m.reflectance)}
+    return {"type": "dielectric", "int_ior": float(m.ior), "ext_ior": 1.0}
+
+
+def _mesh(mi, name: str, soup: dict, bsdf: dict):
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    mesh = mi.Mesh(name, len(soup["positions"]), len(soup["faces"]), props=props,
+                   has_vertex_normals=False, has_vertex_texcoords=True)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(soup["positions"].astype(np.float32).ravel())
+    params["vertex_texcoords"] = mi.Float(soup["uv"].astype(np.float32).ravel())
+    params["faces"] = mi.UInt32(soup["faces"].ravel())
+    params.update()
+    mesh.add_attribute("face_object", 1, mi.Float(soup["object"]))
+    mesh.add_attribute("face_face", 1, mi.Float(soup["face"]))
+    return mesh
+
+
+def sensor_dict(scene: Scene, spp: int = 1, sampler: str = "independent", jitter: bool = True,
+                seed: int = 0) -> dict:
+    mi = mitsuba()
+    c = scene.camera
+    samp = {"type": sampler, "sample_count": int(spp), "seed": int(seed)}
+    if sampler == "stratified":
+        samp["jitter"] = bool(jitter)
+    return {
+        "type": "perspective", "fov_axis": "y", "fov": float(c.fov),
+        "near_clip": 1e-3, "far_clip": 1e5,
+        "to_world": mi.ScalarTransform4f().look_at(origin=list(c.eye), target=list(c.target), up=list(c.up)),
+        "film": {"type": "hdrfilm", "width": c.width, "height": c.height,
+                 "rfilter": {"type": "box"}, "pixel_format": "rgb", "sample_border": False},
+        "sampler": samp,
+    }
+
+
+def to_mitsuba_dict(scene: Scene, spp: int = 1, sampler: str = "independent", jitter: bool = True,
+                    seed: int = 0, integrator: dict | None = None) -> dict:
+    """The scene as a dict for ``mi.load_dict`` (meshes as ``mi.Mesh`` objects)."""
+    mi = mitsuba()
+    d: dict = {"type": "scene",
+               "integrator": integrator or {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+               "sensor": sensor_dict(scene, spp, sampler, jitter, seed)}
+    for key, m, soup in _material_soups(scene):
+        d[key] = _mesh(mi, key, soup, _bsdf(m))
+    for k, l in enumerate(scene.lights):
+        if l.type == "point":
+            d[f"light_{k:02d}"] = {"type": "point", "position": list(l.position), "intensity": _rgb(l.intensity)}
+        else:
+            L = np.asarray(l.intensity) / (math.pi * l.radius ** 2)
+            d[f"light_{k:02d}"] = {"type": "sphere", "center": list(l.position), "radius": float(l.radius),
+                                   "emitter": {"type": "area", "radiance": _rgb(L)}}
+    return d
+
+
+def _xml_value(name: str, v) -> str:
+    if isinstance(v, bool):
+        return f'<boolean name="{name}" value="{str(v).lower()}"/>'
+    if isinstance(v, int):
+        return f'<integer name="{name}" value="{v}"/>'
+    if isinstance(v, float):
+        return f'<float name="{name}" value="{v!r}"/>'
+    if isinstance(v, str):
+        return f'<string name="{name}" value={quoteattr(v)}/>'
+    if isinstance(v, (list, tuple)) and len(v) == 3:
+        return f'<point name="{name}" value="{v[0]!r}, {v[1]!r}, {v[2]!r}"/>'
+    raise TypeError(f"cannot write {name}={v!r} to XML")
+
+
+def _xml_node(tag: str, d: dict, name: str | None = None, indent: str = "    ", id: str | None = None) -> str:
+    mi = mitsuba()
+    attrs = f' type="{d["type"]}"' + (f' name="{name}"' if name else "") + (f' id="{id}"' if id else "")
+    lines = [f"{indent}<{tag}{attrs}>"]
+    for k, v in d.items():
+        if k == "type":
+            continue
+        if isinstance(v, dict) and v.get("type") == "rgb":
+            lines.append(f'{indent}    <rgb name="{k}" value="{", ".join(repr(float(x)) for x in v["value"])}"/>')
+        elif isinstance(v, dict):
+            child = {"sampler": "sampler", "film": "film", "rfilter": "rfilter", "emitter": "emitter",
+                     "bsdf": "bsdf"}.get(k, "texture")
+            lines.append(_xml_node(child, v, None if child != "texture" else k, indent + "    "))
+        elif isinstance(v, mi.ScalarTransform4f):
+            m = np.array(v.matrix, dtype=np.float64).reshape(4, 4)
+            vals = " ".join(repr(float(x)) for x in m.ravel())
+            lines.append(f'{indent}    <transform name="{k}"><matrix value="{vals}"/></transform>')
+        else:
+            lines.append(f"{indent}    {_xml_value(k, v)}")
+    lines.append(f"{indent}</{tag}>")
+    return "\n".join(lines)
+
+
+def write_xml(scene: Scene, path: str | os.PathLike, spp: int = 64) -> Path:
+    """Write ``path`` (Mitsuba XML) and its meshes as PLY files in ``<stem>_meshes/``.
+
+    Image textures are written beside it as EXR. Everything goes to a temporary
+    folder first and is renamed into place.
+    """
+    mi = mitsuba()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mesh_dir = path.parent / f"{path.stem}_meshes"
+    tmp_dir = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.stem}_meshes."))
+    try:
+        body = [_xml_node("integrator", {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0}),
+                _xml_node("sensor", sensor_dict(scene, spp))]
+        image_paths = {}
+        for m in scene.materials:
+            if m.texture is not None and m.texture.type == "image":
+                fn = f"{m.name}.exr"
+                mi.Bitmap(np.ascontiguousarray(m.texture.image * np.asarray(m.albedo, np.float32))).write(str(tmp_dir / fn))
+                image_paths[m.name] = f"{mesh_dir.name}/{fn}"
+        for key, m, soup in _material_soups(scene):
+            mesh = _mesh(mi, key, soup, {"type": "diffuse"})
+            mesh.write_ply(str(tmp_dir / f"{key}.ply"))
+            shape = {"type": "ply", "filename": f"{mesh_dir.name}/{key}.ply", "face_normals": True,
+                     "bsdf": _bsdf(m, image_paths)}
+            body.append(_xml_node("shape", shape, id=key))
+        for k, l in enumerate(scene.lights):
+            if l.type == "point":
+                body.append(_xml_node("emitter", {"type": "point", "position": list(map(float, l.position)),
+                                                  "intensity": _rgb(l.intensity)}, id=f"light_{k:02d}"))
+            else:
+                L = np.asarray(l.intensity) / (math.pi * l.radius ** 2)
+                body.append(_xml_node("shape", {"type": "sphere", "center": list(map(float, l.position)),
+                                                "radius": float(l.radius),
+                                                "emitter": {"type": "area", "radiance": _rgb(L)}},
+                                      id=f"light_{k:02d}"))
+        xml = '<?xml version="1.0" encoding="utf-8"?>\n<scene version="3.0.0">\n' + "\n".join(body) + "\n</scene>\n"
+        if mesh_dir.exists():
+            shutil.rmtree(mesh_dir)
+        os.replace(tmp_dir, mesh_dir)
+    except BaseException:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+        raise
+    from beamtracer.scene import atomic_write_text
+    atomic_write_text(path, xml)
+    return path

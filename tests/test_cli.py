@@ -1,0 +1,61 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def run(*args, env=None):
+    e = dict(os.environ, **(env or {}))
+    return subprocess.run([sys.executable, "-m", "beamtracer", *args], capture_output=True, text=True, env=e)
+
+
+def test_scenes_info_counts(scenes_dir):
+    r = run("scenes", "info", str(scenes_dir / "cubes.json"))
+    assert r.returncode == 0, r.stderr
+    assert "polyhedra  2060" in r.stdout
+    r = run("scenes", "info", "--json", str(scenes_dir / "town.json"))
+    assert json.loads(r.stdout)["polyhedra"] == 1519
+
+
+def _one_line_error(r):
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("beamtracer: error: "), r.stderr
+    return lines[0]
+
+
+def test_bad_scene_file_is_one_line(tmp_path):
+    p = tmp_path / "bad.json"
+    p.write_text("{ nope")
+    line = _one_line_error(run("scenes", "info", str(p)))
+    assert str(p) in line and "malformed JSON" in line
+
+
+def test_old_llvm_is_refused_with_one_line(tmp_path, scenes_dir):
+    candidates = ["/usr/lib/x86_64-linux-gnu/libLLVM-15.so.1", "/usr/lib/x86_64-linux-gnu/libLLVM-14.so.1"]
+    old = next((c for c in candidates if os.path.exists(c)), "/nonexistent/libLLVM.so")
+    r = run("export-mitsuba", str(scenes_dir / "tiny_plane.json"), str(tmp_path / "t.xml"),
+            env={"DRJIT_LIBLLVM_PATH": old})
+    line = _one_line_error(r)
+    assert "libLLVM >= 17" in line and "DRJIT_LIBLLVM_PATH" in line and "libllvm19" in line
+    assert not (tmp_path / "t.xml").exists()
+
+
+def test_export_mitsuba_writes_xml(tmp_path, scenes_dir):
+    r = run("export-mitsuba", str(scenes_dir / "tiny_effects.json"), str(tmp_path / "t.xml"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "t.xml").exists() and (tmp_path / "t_meshes").is_dir()
+
+
+def test_unknown_scene_name_for_generate(tmp_path):
+    _one_line_error(run("scenes", "generate", "nosuch", "--dir", str(tmp_path)))
+
+
+def test_reproduce_quick_smoke(tmp_path):
+    r = run("reproduce", "--quick", env={"BEAMTRACER_RESULTS": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    assert "done:" in r.stdout
+    assert (tmp_path / "quick" / "scenes" / "meta.json").exists()
