@@ -1,0 +1,120 @@
+"""Film: images and statistics written atomically (DESIGN §2, §5.7).
+
+A render ``OUT.exr`` comes with ``OUT.png`` (sRGB-encoded, for viewing) and
+``OUT.json`` (statistics, settings, versions). Extra layers (AOVs such as the
+subdivision depth or first-hit object id) go into the same EXR as named
+channels. Every file is written to a temporary name beside its target and
+renamed, so an interrupted run leaves nothing half written.
+
+.. note::
+   Images are ``(H, W, 3)`` float32 numpy arrays in linear RGB, row 0 at the
+   top of the picture (raster ``y`` down).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BeamtracerError
+from .scene import atomic_write_bytes, atomic_write_text
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def to_png_bytes(rgb: np.ndarray) -> bytes:
+    """sRGB-encode and quantise to 8 bits, PNG-compressed."""
+    import io
+
+    from skimage import io as skio
+    img = (linear_to_srgb(rgb) * 255.0 + 0.5).astype(np.uint8)
+    buf = io.BytesIO()
+    skio.imsave(buf, img, format="png", check_contrast=False)
+    return buf.getvalue()
+
+
+def write_png(path: str | os.PathLike, rgb: np.ndarray) -> None:
+    atomic_write_bytes(path, to_png_bytes(rgb))
+
+
+def write_exr(path: str | os.PathLike, rgb: np.ndarray, layers: dict[str, np.ndarray] | None = None) -> None:
+    """Write linear RGB (and optional single-channel layers) as an OpenEXR file."""
+    import OpenEXR
+    rgb = np.ascontiguousarray(rgb, dtype=np.float32)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) image, got {rgb.shape}")
+    channels = {"RGB": rgb}
+    for name, a in (layers or {}).items():
+        a = np.ascontiguousarray(a, dtype=np.float32)
+        if a.shape != rgb.shape[:2]:
+            raise ValueError(f"layer {name}: shape {a.shape} differs from the image {rgb.shape[:2]}")
+        channels[name] = a
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.stem + ".", suffix=".exr")
+    os.close(fd)
+    try:
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        OpenEXR.File(header, channels).write(tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_exr(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Read an EXR written by :func:`write_exr` (or any RGB EXR): ``(rgb, layers)``.
+
+    Raises:
+        BeamtracerError: missing or unreadable file, or no RGB channels.
+    """
+    import OpenEXR
+    path = Path(path)
+    if not path.exists():
+        raise BeamtracerError(f"{path}: no such file")
+    try:
+        f = OpenEXR.File(str(path))
+        ch = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+    except Exception as e:  # OpenEXR raises plain exceptions for corrupt files
+        raise BeamtracerError(f"{path}: cannot read EXR: {e}") from None
+    if "RGB" in ch:
+        rgb = ch.pop("RGB")
+    elif all(k in ch for k in ("R", "G", "B")):
+        rgb = np.stack([ch.pop("R"), ch.pop("G"), ch.pop("B")], axis=-1)
+    elif "RGBA" in ch:
+        rgb = ch.pop("RGBA")[..., :3]
+    else:
+        raise BeamtracerError(f"{path}: no RGB channels (has {', '.join(ch) or 'none'})")
+    return rgb.astype(np.float32), ch
+
+
+def write_render(out_exr: str | os.PathLike, rgb: np.ndarray, stats: dict,
+                 layers: dict[str, np.ndarray] | None = None) -> dict[str, Path]:
+    """Write ``OUT.exr``, ``OUT.png`` and ``OUT.json`` for one render."""
+    out = Path(out_exr)
+    if out.suffix.lower() != ".exr":
+        raise BeamtracerError(f"{out}: the output must end in .exr")
+    if not np.all(np.isfinite(rgb)):
+        raise BeamtracerError(f"{out}: the render has NaN or infinite pixels; nothing written")
+    write_exr(out, rgb, layers)
+    write_png(out.with_suffix(".png"), rgb)
+    atomic_write_text(out.with_suffix(".json"), json.dumps(stats, indent=2, default=_json_default) + "\n")
+    return {"exr": out, "png": out.with_suffix(".png"), "json": out.with_suffix(".json")}
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"cannot serialise {type(o).__name__}")
