@@ -15,6 +15,7 @@ traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
@@ -23,6 +24,11 @@ from pathlib import Path
 from .errors import BeamtracerError, SettingsError
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+
+#: Modules that add a subcommand: each has ``NAME``, ``add_parser(subparsers)``
+#: and ``run(args) -> int``, and imports nothing heavy at module level.
+EXTENSIONS: tuple[str, ...] = (
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("names", nargs="*", help="experiments to run (default: all)")
     r.add_argument("--quick", action="store_true", help="reduced resolution and repeats (a few minutes)")
     r.add_argument("--force", action="store_true", help="recompute results already on disk")
+    for module in EXTENSIONS:
+        importlib.import_module(module).add_parser(sub)
     return p
 
 
@@ -110,7 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.backend:
         os.environ["BEAMTRACER_BACKEND"] = args.backend
     try:
-        return COMMANDS[args.command](args)
+        if args.command in COMMANDS:
+            return COMMANDS[args.command](args)
+        for module in EXTENSIONS:
+            ext = importlib.import_module(module)
+            if ext.NAME == args.command:
+                return ext.run(args)
+        raise AssertionError(f"no handler for {args.command}")
     except BeamtracerError as e:
         print(f"beamtracer: error: {e}", file=sys.stderr)
         return 2
