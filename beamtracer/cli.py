@@ -28,6 +28,7 @@ SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 #: Modules that add a subcommand: each has ``NAME``, ``add_parser(subparsers)``
 #: and ``run(args) -> int``, and imports nothing heavy at module level.
 EXTENSIONS: tuple[str, ...] = (
+    "experiments.compare_command",
 )
 
 
