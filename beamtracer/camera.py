@@ -91,3 +91,27 @@ def raster_grid(width: int, height: int, offset: float = 0.5) -> Array2f:
     j = idx // width
     i = idx - j * width
     return Array2f(Float(i) + offset, Float(j) + offset)
+
+
+def raster_tiles(width: int, height: int, tile: int = 4, offset: float = 0.5) -> tuple[Array2f, UInt32]:
+    """Pixel positions ordered in ``tile × tile`` packets (coherent rays trace faster).
+
+    Returns:
+        ``(raster, pixel)``: positions ``(i + offset, j + offset)`` and the
+        row-major pixel index ``i + W j`` of each lane.
+    """
+    tiles_x = (width + tile - 1) // tile
+    tiles_y = (height + tile - 1) // tile
+    idx = dr.arange(UInt32, tiles_x * tiles_y * tile * tile)
+    t = idx // (tile * tile)
+    k = idx - t * (tile * tile)
+    ty = t // tiles_x
+    tx = t - ty * tiles_x
+    ky = k // tile
+    i = tx * tile + (k - ky * tile)
+    j = ty * tile + ky
+    keep = (i < width) & (j < height)
+    sel = dr.compress(keep)
+    i = dr.gather(UInt32, i, sel)
+    j = dr.gather(UInt32, j, sel)
+    return Array2f(Float(i) + offset, Float(j) + offset), i + width * j
