@@ -5,6 +5,7 @@ Subcommands::
     beamtracer scenes generate [NAME ...] [--dir scenes]
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
+    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force]
 
 Bad input (a malformed scene, an impossible setting, a missing or too old
@@ -53,6 +54,21 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("scene")
     e.add_argument("out")
     e.add_argument("--spp", type=int, default=64, help="sampler sample count written to the XML")
+    rd = sub.add_parser("render", help="render a scene with the ray tracer (rt) or the beam tracer (bt)")
+    rd.add_argument("scene")
+    rd.add_argument("--method", default="rt", help="rt (ray tracing) or bt (beam tracing)")
+    rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70)")
+    rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per pixel: 1, 2, 4, 8")
+    rd.add_argument("--adaptive", action="store_true", help="rt: adaptive over-sampling up to N×N")
+    rd.add_argument("--threshold", type=float, default=0.05, help="rt --adaptive: corner colour difference that splits")
+    rd.add_argument("--light-samples", type=int, default=1, help="rt: K×K stratified shadow rays per sphere light")
+    rd.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
+    rd.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
+    rd.add_argument("--seed", type=int, default=0)
+    rd.add_argument("--max-depth", type=int, default=None, help="ray-tree depth (default: the scene's)")
+    rd.add_argument("--no-progress", action="store_true")
+    rd.add_argument("-o", "--output", required=True, help="OUT.exr (also writes OUT.png and OUT.json)")
+
     r = sub.add_parser("reproduce", help="run the experiments into results/ (all by default)")
     r.add_argument("names", nargs="*", help="experiments to run (default: all)")
     r.add_argument("--quick", action="store_true", help="reduced resolution and repeats (a few minutes)")
@@ -60,6 +76,48 @@ def _parser() -> argparse.ArgumentParser:
     for module in EXTENSIONS:
         importlib.import_module(module).add_parser(sub)
     return p
+
+
+def _resolution(scene, width, height):
+    w = scene.camera.width if width is None else width
+    h = scene.camera.height if height is None else height
+    if width is not None and height is None:
+        h = max(1, round(width * scene.camera.height / scene.camera.width))
+    if height is not None and width is None:
+        w = max(1, round(height * scene.camera.width / scene.camera.height))
+    if w < 1 or h < 1:
+        raise SettingsError(f"--width/--height must be positive, got {w}x{h}")
+    return w, h
+
+
+def _cmd_render(args) -> int:
+    from . import backend, film, provenance, scene as scene_mod
+    if args.method not in ("rt", "bt"):
+        raise SettingsError(f"--method must be rt or bt, got {args.method!r}")
+    if not args.output.lower().endswith(".exr"):
+        raise SettingsError(f"-o/--output must end in .exr, got {args.output!r}")
+    backend.check()
+    from . import grid as grid_mod
+    grid_res = grid_mod.parse_resolution(args.grid)
+    s = scene_mod.load(args.scene)
+    s = s.with_resolution(*_resolution(s, args.width, args.height))
+    if args.method == "rt":
+        from . import raytracer
+        settings = raytracer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
+                                        threshold=args.threshold, light_samples=args.light_samples,
+                                        seed=args.seed, max_depth=args.max_depth).validate()
+        r = raytracer.render(s, settings, progress=not args.no_progress)
+    else:
+        from . import beamtracer as bt
+        settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, seed=args.seed,
+                                 max_depth=args.max_depth).validate()
+        r = bt.render(s, settings, progress=not args.no_progress)
+    stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
+    paths = film.write_render(args.output, r.image, stats, r.layers)
+    print(f"{args.method} {s.camera.width}x{s.camera.height}: build {r.stats['build_s']:.2f} s, "
+          f"render {r.stats['render_s']:.2f} s, {r.stats['rays']['traced']} rays traced -> "
+          f"{paths['exr']}, {paths['png'].name}, {paths['json'].name}")
+    return 0
 
 
 def _cmd_reproduce(args) -> int:
@@ -111,7 +169,8 @@ def _cmd_export(args) -> int:
     return 0
 
 
-COMMANDS = {"scenes": _cmd_scenes, "export-mitsuba": _cmd_export, "reproduce": _cmd_reproduce}
+COMMANDS = {"scenes": _cmd_scenes, "export-mitsuba": _cmd_export, "render": _cmd_render,
+            "reproduce": _cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

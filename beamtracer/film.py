@@ -31,13 +31,9 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
 
 def to_png_bytes(rgb: np.ndarray) -> bytes:
     """sRGB-encode and quantise to 8 bits, PNG-compressed."""
-    import io
-
-    from skimage import io as skio
+    import imageio.v3 as iio
     img = (linear_to_srgb(rgb) * 255.0 + 0.5).astype(np.uint8)
-    buf = io.BytesIO()
-    skio.imsave(buf, img, format="png", check_contrast=False)
-    return buf.getvalue()
+    return iio.imwrite("<bytes>", img, extension=".png")
 
 
 def write_png(path: str | os.PathLike, rgb: np.ndarray) -> None:

@@ -1,0 +1,298 @@
+"""The ray tracer: the paper's baseline (§4, DESIGN §6).
+
+Same grid, primitives and shading as the beam tracer; only where it samples
+differs:
+
+- **regular supersampling** ``--subdiv N``: one ray through the centre of each
+  of the ``N×N`` sub-pixels, box filter (the paper's "pixel subdivisions",
+  Fig. 14; ``N = 1`` is one ray through the pixel centre);
+- **adaptive** ``--adaptive``: rays through the pixel corners; a region whose
+  four corner colours differ by more than a threshold splits in four, down to
+  ``N×N`` sub-pixels; a region's colour is the mean of its corners (the
+  paper's Image 1 baseline, which misses small objects that fall between
+  samples);
+- **sphere lights** by ``K×K`` stratified shadow rays per shading point
+  (``--light-samples K``; the stochastic ray tracing of Image 4).
+
+Camera samples are generated and traced in chunks (8×8-pixel packets, the
+sub-pixel samples of a pixel together), so that 1024² at 8×8 fits in a few GB.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import drjit as dr
+import numpy as np
+
+from . import grid as grid_mod
+from .backend import Array2f, Array3f, Float, UInt32
+from .camera import Frame, generate_rays
+from .errors import SettingsError
+from .scene import Scene
+from .shading import Rays, ShadingContext, radiance, shadow_ray_visibility
+from .trace import NONE
+
+TILE = 8
+
+
+@dataclass(frozen=True)
+class RTSettings:
+    """Settings of a ray-traced render (saved beside every result)."""
+
+    grid: int | tuple = 70
+    subdiv: int = 1
+    adaptive: bool = False
+    threshold: float = 0.05
+    light_samples: int = 1
+    seed: int = 0
+    max_depth: int | None = None
+    chunk_rays: int = 1 << 21
+
+    def validate(self) -> "RTSettings":
+        grid_mod.parse_resolution(self.grid)
+        if self.subdiv not in (1, 2, 4, 8, 16):
+            raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {self.subdiv}")
+        if self.light_samples < 1:
+            raise SettingsError(f"--light-samples must be >= 1, got {self.light_samples}")
+        if not (self.threshold >= 0 and math.isfinite(self.threshold)):
+            raise SettingsError(f"--threshold must be a finite number >= 0, got {self.threshold}")
+        if self.max_depth is not None and self.max_depth < 1:
+            raise SettingsError(f"--max-depth must be >= 1, got {self.max_depth}")
+        return self
+
+
+@dataclass
+class Render:
+    """A finished render: image, AOV layers and statistics."""
+
+    image: np.ndarray               # (H, W, 3) linear RGB
+    layers: dict[str, np.ndarray]   # (H, W) AOVs
+    stats: dict
+
+
+def _pixel_of(q: UInt32, width: int, height: int):
+    """Pixel (i, j) of slot q in 8×8-tile order; ``valid`` is false past the image edge."""
+    tiles_x = (width + TILE - 1) // TILE
+    t = q // (TILE * TILE)
+    k = q - t * (TILE * TILE)
+    ty = t // tiles_x
+    tx = t - ty * tiles_x
+    ky = k // TILE
+    i = tx * TILE + (k - ky * TILE)
+    j = ty * TILE + ky
+    return i, j, (i < width) & (j < height)
+
+
+def trace_points(ctx: ShadingContext, frame: Frame, raster: Array2f, spread: float, visibility,
+                 records: dict | None = None, key: UInt32 | None = None) -> Array3f:
+    """Radiance through raster points (each its own camera sample).
+
+    ``key`` identifies each point globally (seeds its light samples); by
+    default the lane index.
+    """
+    o, d = generate_rays(frame, raster)
+    n = dr.width(o)
+    key = dr.arange(UInt32, n) if key is None else key
+    rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n),
+                dr.full(UInt32, NONE, n), dr.zeros(Float, n), dr.full(Float, spread, n), key)
+    return radiance(ctx, rays, n, visibility, records)
+
+
+def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = True,
+           grid: grid_mod.Grid | None = None) -> Render:
+    """Render a scene with the ray tracer.
+
+    Args:
+        scene: the scene (its camera sets the resolution).
+        settings: sampling settings.
+        progress: show a progress bar (tqdm) over chunks.
+        grid: a prebuilt grid of the right resolution (else built here).
+    """
+    settings.validate()
+    W, H = scene.camera.width, scene.camera.height
+    t0 = time.perf_counter()
+    g = grid if grid is not None else grid_mod.build(scene, settings.grid)
+    ctx = ShadingContext.build(scene, g, settings.max_depth)
+    frame = Frame.of(scene.camera)
+    visibility = shadow_ray_visibility(settings.light_samples, settings.seed)
+    dr.sync_thread()
+    build_s = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    pixel_angle = 2.0 * frame.tan_half / H
+    if settings.adaptive:
+        image, obj_aov, counts = _adaptive(ctx, frame, settings, pixel_angle, visibility, progress)
+    else:
+        image, obj_aov, counts = _regular(ctx, frame, settings, pixel_angle, visibility, progress)
+    dr.sync_thread()
+    render_s = time.perf_counter() - t1
+
+    stats = {
+        "method": "rt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
+        "scene_hash": scene.content_hash(), "build_s": build_s, "render_s": render_s,
+        "grid": g.stats, "rays": counts,
+        "rays_per_pixel": counts["camera"] / (W * H),
+    }
+    return Render(image, {"object": obj_aov}, stats)
+
+
+def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
+    W, H = frame.width, frame.height
+    N = settings.subdiv
+    spp = N * N
+    tiles = ((W + TILE - 1) // TILE) * ((H + TILE - 1) // TILE)
+    slots = tiles * TILE * TILE
+    per_chunk = max(TILE * TILE, (settings.chunk_rays // spp) // (TILE * TILE) * (TILE * TILE))
+    image = dr.zeros(Array3f, W * H)
+    obj_aov = dr.full(UInt32, NONE, W * H)
+    counts = {"camera": 0, "traced": 0}
+    centre = (N // 2) * N + N // 2  # the sub-sample whose object id is the pixel's AOV
+    chunks = range(0, slots, per_chunk)
+    bar = _bar(len(chunks), progress, f"rt {N}x{N}")
+    for start in chunks:
+        count = min(per_chunk, slots - start)
+        lane = dr.arange(UInt32, count * spp)
+        q = lane // spp + dr.opaque(UInt32, start)
+        sub = lane % spp
+        i, j, valid = _pixel_of(q, W, H)
+        sel = dr.compress(valid)
+        i, j, sub = (dr.gather(UInt32, v, sel) for v in (i, j, sub))
+        a = sub // N
+        b = sub - a * N
+        raster = Array2f(Float(i) + (Float(b) + 0.5) / N, Float(j) + (Float(a) + 0.5) / N)
+        rec = {}
+        pix = i + W * j
+        L = trace_points(ctx, frame, raster, pixel_angle / N, visibility, rec, key=pix * spp + sub)
+        dr.scatter_reduce(dr.ReduceOp.Add, image, L * (1.0 / spp), pix)
+        dr.scatter(obj_aov, rec["object"], pix, sub == centre)
+        dr.eval(image, obj_aov)
+        counts["camera"] += dr.width(raster)
+        counts["traced"] += radiance.last_stats["traced"]
+        bar.update(1)
+    bar.close()
+    return _to_numpy(image, W, H), _ids_to_numpy(obj_aov, W, H), counts
+
+
+def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
+    """Adaptive over-sampling: split where the four corner colours differ (Whitted 1980)."""
+    W, H = frame.width, frame.height
+    N = settings.subdiv
+    levels = int(math.log2(N))
+    counts = {"camera": 0, "traced": 0, "regions_per_level": []}
+    # Level 0: every pixel corner traced once.
+    n_c = (W + 1) * (H + 1)
+    idx = dr.arange(UInt32, n_c)
+    cy = idx // (W + 1)
+    cx = idx - cy * (W + 1)
+    corner = _trace_chunked(ctx, frame, Array2f(Float(cx), Float(cy)), pixel_angle, visibility,
+                            settings.chunk_rays, counts, progress, "rt adaptive corners")
+    # Regions: pixel (i, j) with its four corners.
+    pidx = dr.arange(UInt32, W * H)
+    j = pidx // W
+    i = pidx - j * W
+    c00 = dr.gather(Array3f, corner, i + (W + 1) * j)
+    c10 = dr.gather(Array3f, corner, i + 1 + (W + 1) * j)
+    c01 = dr.gather(Array3f, corner, i + (W + 1) * (j + 1))
+    c11 = dr.gather(Array3f, corner, i + 1 + (W + 1) * (j + 1))
+    x0, y0 = Float(i), Float(j)
+    size = 1.0
+    pix = pidx
+    image = dr.zeros(Array3f, W * H)
+    for level in range(levels + 1):
+        n = dr.width(pix)
+        counts["regions_per_level"].append(n)
+        mean = (c00 + c10 + c01 + c11) * 0.25
+        diff = dr.zeros(Float, n)
+        for c in (c00, c10, c01, c11):
+            diff = dr.maximum(diff, dr.max(dr.abs(c - mean)))
+        split = diff > settings.threshold if level < levels else dr.zeros(type(diff > 0), n)
+        dr.scatter_reduce(dr.ReduceOp.Add, image, mean * (size * size), pix, ~split)
+        dr.eval(image)
+        sel = dr.compress(split)
+        if dr.width(sel) == 0:
+            break
+        g = lambda v: dr.gather(type(v), v, sel)  # noqa: E731
+        x0, y0, pix, c00, c10, c01, c11 = (g(v) for v in (x0, y0, pix, c00, c10, c01, c11))
+        h = size / 2
+        m = dr.width(pix)
+        # The five new points of each split region: edge midpoints and centre.
+        lane = dr.arange(UInt32, 5 * m)
+        r = lane // 5
+        k = lane - r * 5
+        ox = dr.select(k == 0, h, dr.select(k == 1, 0.0, dr.select(k == 2, h, dr.select(k == 3, 2 * h, h))))
+        oy = dr.select(k == 0, 0.0, dr.select(k == 1, h, dr.select(k == 2, h, dr.select(k == 3, h, 2 * h))))
+        pts = Array2f(dr.gather(Float, x0, r) + ox, dr.gather(Float, y0, r) + oy)
+        new = _trace_chunked(ctx, frame, pts, pixel_angle * h, visibility, settings.chunk_rays, counts,
+                             False, "", key_base=counts["camera"])
+        top, left, mid, right, bottom = (dr.gather(Array3f, new, dr.arange(UInt32, m) * 5 + q) for q in range(5))
+        # Children in order (0,0), (1,0), (0,1), (1,1).
+        x0 = _cat([x0, x0 + h, x0, x0 + h])
+        y0 = _cat([y0, y0, y0 + h, y0 + h])
+        pix = _cat([pix] * 4)
+        c00, c10, c01, c11 = (_cat([c00, top, left, mid]), _cat([top, c10, mid, right]),
+                              _cat([left, mid, c01, bottom]), _cat([mid, right, bottom, c11]))
+        size = h
+    obj_aov = dr.full(UInt32, NONE, W * H)
+    return _to_numpy(image, W, H), _ids_to_numpy(obj_aov, W, H), counts
+
+
+def _cat(vals):
+    t = type(vals[0])
+    if dr.size_v(t) == 3:
+        return t(*[_cat([v[k] for v in vals]) for k in range(3)])
+    sizes = [dr.width(v) for v in vals]
+    out = dr.empty(t, sum(sizes))
+    off = 0
+    for v, s in zip(vals, sizes):
+        dr.scatter(out, v, dr.arange(UInt32, s) + dr.opaque(UInt32, off))
+        off += s
+    return out
+
+
+def _trace_chunked(ctx, frame, raster: Array2f, spread, visibility, chunk, counts, progress, label,
+                   key_base: int = 0) -> Array3f:
+    n = dr.width(raster)
+    out = dr.zeros(Array3f, n)
+    dr.eval(raster)
+    starts = range(0, n, chunk)
+    bar = _bar(len(starts), progress and len(starts) > 1, label)
+    for start in starts:
+        c = min(chunk, n - start)
+        idx = dr.arange(UInt32, c) + dr.opaque(UInt32, start)
+        L = trace_points(ctx, frame, dr.gather(Array2f, raster, idx), spread, visibility,
+                         key=idx + dr.opaque(UInt32, key_base))
+        dr.scatter(out, L, idx)
+        dr.eval(out)
+        counts["camera"] += c
+        counts["traced"] += radiance.last_stats["traced"]
+        bar.update(1)
+    bar.close()
+    return out
+
+
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def _bar(total: int, enabled: bool, label: str):
+    if not enabled or total <= 1:
+        return _NoBar()
+    from tqdm import tqdm
+    return tqdm(total=total, desc=label, unit="chunk", leave=False)
+
+
+def _to_numpy(img: Array3f, W: int, H: int) -> np.ndarray:
+    return np.stack([np.array(img[k]) for k in range(3)], axis=-1).reshape(H, W, 3).astype(np.float32)
+
+
+def _ids_to_numpy(ids: UInt32, W: int, H: int) -> np.ndarray:
+    a = np.array(ids).astype(np.int64)
+    a[a == NONE] = -1
+    return a.reshape(H, W).astype(np.float32)

@@ -1,0 +1,379 @@
+"""The shading model that every renderer of the project implements (DESIGN §2).
+
+- Diffuse: ``albedo/π · Σ_lights E · V + ambient · albedo`` with ``E = I cosθ / r²``
+  toward the light's centre and ``V`` its visibility (0/1 for a point light,
+  the visible fraction for a sphere light).
+- Mirror: ``reflectance · L(reflected)``.
+- Dielectric: ``F · L(reflected) + (1 − F) · L(refracted)``, exact (unpolarised)
+  Fresnel, total internal reflection, exterior index 1.
+- A path has at most ``max_depth`` segments (the camera ray is the first): a
+  mirror or dielectric hit on the last segment contributes nothing; a miss
+  returns the background. Lights are invisible to every ray.
+
+:func:`radiance` runs this as a wavefront per depth (a Python loop over depths
+only): all rays of a depth are traced at once, diffuse hits are shaded, and the
+mirror and dielectric branches become the next depth's rays (``dr.compress``).
+Renderers differ only in where they put the camera rays and how they decide
+visibility (:class:`Visibility`): the ray tracer traces shadow rays, the beam
+tracer knows the shadow state of uniform regions.
+
+.. note::
+   Texture filtering uses a ray cone: each ray carries the width of its
+   footprint at its origin and its spread (radians); at a hit the footprint
+   area is ``width² / |cos θ|`` (the paper's texture compression, §2.2.2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import drjit as dr
+import numpy as np
+
+from . import texture as texture_mod
+from . import trace
+from .backend import Array2f, Array3f, Bool, Float, UInt32
+from .grid import Grid
+from .scene import Scene
+from .trace import NONE
+
+DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
+KIND = {"diffuse": DIFFUSE, "mirror": MIRROR, "dielectric": DIELECTRIC}
+
+
+def fresnel(cos_i: Float, eta: Float) -> tuple[Float, Float]:
+    """Unpolarised Fresnel reflectance for a ray arriving with ``cos_i > 0``
+    from the side of index 1 onto index ``eta`` (relative).
+
+    Returns:
+        ``(F, cos_t)``; ``F = 1`` and ``cos_t = 0`` under total internal reflection.
+    """
+    sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
+    tir = sin2_t >= 1.0
+    cos_t = dr.safe_sqrt(1.0 - sin2_t)
+    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    F = 0.5 * (rs * rs + rp * rp)
+    return dr.select(tir, 1.0, F), dr.select(tir, 0.0, cos_t)
+
+
+def reflect(d: Array3f, n: Array3f) -> Array3f:
+    return d - 2.0 * dr.dot(d, n) * n
+
+
+def refract(d: Array3f, n: Array3f, eta: Float, cos_i: Float, cos_t: Float) -> Array3f:
+    """Refracted direction of unit ``d`` through a surface of normal ``n``
+    (facing the incoming side, ``cos_i = −d·n``), relative index ``eta``."""
+    return d / eta + (cos_i / eta - cos_t) * n
+
+
+@dataclass(eq=False)
+class ShadingContext:
+    """Everything shading needs, on the device: grid, materials, lights, textures."""
+
+    scene: Scene
+    grid: Grid
+    obj_material: UInt32
+    mat_kind: UInt32
+    mat_albedo: Float        # flat RGB
+    mat_reflectance: Float   # flat RGB
+    mat_ior: Float
+    mat_texture: UInt32      # texture id or NONE
+    face_uv: Float           # flat 9 floats per (object, face): o, U, V
+    textures: texture_mod.Textures | None
+    lights: list
+    ambient: tuple
+    background: tuple
+    max_depth: int
+    tmin: float
+
+    @staticmethod
+    def build(scene: Scene, grid: Grid, max_depth: int | None = None) -> "ShadingContext":
+        tex, tex_ids = texture_mod.build(scene)
+        frames = []
+        for o in scene.objects:
+            if o.uv is not None:
+                frames.append(o.uv)
+            else:
+                frames.append(np.zeros((len(o.polyhedron.faces), 9)))
+        size = float(np.max(scene.bounds[1] - scene.bounds[0]))
+        ctx = ShadingContext(
+            scene=scene, grid=grid,
+            obj_material=UInt32(np.array([o.material for o in scene.objects], np.uint32)),
+            mat_kind=UInt32(np.array([KIND[m.type] for m in scene.materials], np.uint32)),
+            mat_albedo=Float(np.array([m.albedo for m in scene.materials], np.float32).ravel()),
+            mat_reflectance=Float(np.array([m.reflectance for m in scene.materials], np.float32).ravel()),
+            mat_ior=Float(np.array([m.ior for m in scene.materials], np.float32)),
+            mat_texture=UInt32(np.array([NONE if t < 0 else t for t in tex_ids], np.uint32)),
+            face_uv=Float(np.vstack(frames).astype(np.float32).ravel()),
+            textures=tex, lights=list(scene.lights), ambient=tuple(scene.ambient),
+            background=tuple(scene.background),
+            max_depth=int(max_depth if max_depth is not None else scene.max_depth),
+            tmin=1e-6 * size)
+        return ctx
+
+    # ------------------------------------------------------------ queries
+    def material(self, obj: UInt32, active) -> UInt32:
+        return dr.gather(UInt32, self.obj_material, obj, active)
+
+    def kind(self, mat: UInt32, active) -> UInt32:
+        return dr.gather(UInt32, self.mat_kind, mat, active)
+
+    def albedo(self, obj: UInt32, face: UInt32, mat: UInt32, p: Array3f, area_world: Float, cos_t: Float,
+               active: Bool) -> Array3f:
+        """Diffuse albedo at ``p`` (textured: filtered over a footprint of ``area_world`` / |cos θ|)."""
+        a = dr.gather(Array3f, self.mat_albedo, mat, active)
+        if self.textures is None:
+            return a
+        t = dr.gather(UInt32, self.mat_texture, mat, active)
+        textured = active & (t != NONE)
+        j = dr.gather(UInt32, self.grid.first_plane, obj, textured) + face
+        o = dr.gather(Array3f, self.face_uv, 3 * j, textured)
+        U = dr.gather(Array3f, self.face_uv, 3 * j + 1, textured)
+        V = dr.gather(Array3f, self.face_uv, 3 * j + 2, textured)
+        q = p - o
+        uv = Array2f(dr.dot(q, U), dr.dot(q, V))
+        area_uv = area_world / dr.maximum(dr.abs(cos_t), 1e-4) * dr.norm(dr.cross(U, V))
+        c = texture_mod.lookup(self.textures, t, uv, area_uv, textured)
+        return dr.select(textured, a * c, a)
+
+
+#: Visibility of light ``k`` from shading points: ``fn(ctx, k, p, n, obj, key, active) -> Float``
+#: (``key``: a global id of the sample, for reproducible random numbers).
+VisibilityFn = Callable[..., Float]
+
+
+def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn:
+    """Visibility by shadow rays: one to a point light; ``K×K`` stratified over a sphere light.
+
+    Sphere-light samples are uniform in solid angle over the cone the sphere
+    subtends, one per stratum of a ``K×K`` grid over (cos θ, φ), jittered by a
+    hash of the sample index, light and seed (reproducible).
+    """
+    K = int(light_samples)
+
+    def visibility(ctx: ShadingContext, k: int, p: Array3f, n: Array3f, obj: UInt32, sample: UInt32,
+                   active: Bool) -> Float:
+        light = ctx.lights[k]
+        c = Array3f(*light.position)
+        to_c = c - p
+        dist = dr.norm(to_c)
+        w = to_c / dist
+        if light.type == "point" or K == 0:
+            b = trace.occluded(ctx.grid, p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
+            return dr.select(b == NONE, 1.0, 0.0)
+        return _sphere_visibility(ctx, k, p, obj, sample, active, K, seed)
+
+    return visibility
+
+
+#: Most shadow rays launched at once for sphere lights (lanes × K²).
+SHADOW_BLOCK = 1 << 22
+
+
+def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sample: UInt32, active: Bool,
+                       K: int, seed: int) -> Float:
+    """Visible fraction of sphere light ``k`` by ``K×K`` stratified shadow rays per point.
+
+    The points are expanded to ``K²`` lanes each (in blocks of at most
+    :data:`SHADOW_BLOCK` lanes), traced at once and summed back.
+    """
+    light = ctx.lights[k]
+    n = dr.width(p)
+    dr.eval(p, obj, sample, active)
+    vis = dr.zeros(Float, n)
+    per_block = max(1, SHADOW_BLOCK // (K * K))
+    for start in range(0, n, per_block):
+        count = min(per_block, n - start)
+        lane = dr.arange(UInt32, count * K * K)
+        point = lane // (K * K) + dr.opaque(UInt32, start)
+        stratum = lane % (K * K)
+        act = dr.gather(Bool, active, point)
+        pp = dr.gather(Array3f, p, point, act)
+        ob = dr.gather(UInt32, obj, point, act)
+        smp = dr.gather(UInt32, sample, point, act)
+        c = Array3f(*light.position)
+        to_c = c - pp
+        dist = dr.norm(to_c)
+        w = to_c / dist
+        cos_max = dr.safe_sqrt(1.0 - (light.radius / dr.maximum(dist, light.radius * 1.0001)) ** 2)
+        fs, ft = _frame(w)
+        a = Float(stratum // K)
+        b = Float(stratum % K)
+        u1 = (a + _hash01(smp, k, 2 * stratum, seed)) / K
+        u2 = (b + _hash01(smp, k, 2 * stratum + 1, seed)) / K
+        cos_t = 1.0 - u1 * (1.0 - cos_max)
+        sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
+        phi = 2.0 * math.pi * u2
+        dirn = w * cos_t + (fs * dr.cos(phi) + ft * dr.sin(phi)) * sin_t
+        bq = dr.dot(dirn, to_c)                  # nearest intersection with the sphere
+        t_s = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
+        blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
+        dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), point, act)
+        dr.eval(vis)
+    return vis / (K * K)
+
+
+def _frame(w: Array3f) -> tuple[Array3f, Array3f]:
+    """Two unit vectors orthogonal to unit ``w`` (Duff et al. 2017)."""
+    sign = dr.select(w.z >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + w.z)
+    b = w.x * w.y * a
+    return (Array3f(1.0 + sign * w.x * w.x * a, sign * b, -sign * w.x),
+            Array3f(b, sign + w.y * w.y * a, -w.y))
+
+
+def _hash01(sample: UInt32, k: int, j: UInt32, seed: int) -> Float:
+    """A reproducible uniform number in [0, 1) from (sample, light, index, seed) (PCG hash)."""
+    salt = dr.opaque(UInt32, (k * 7919 + seed * 15485863) & 0xFFFFFFFF)
+    x = UInt32(sample) * 747796405 + UInt32(j) * 104729 + salt
+    x = x * 747796405 + 2891336453
+    word = ((x >> ((x >> 28) + 4)) ^ x) * 277803737
+    word = (word >> 22) ^ word
+    return Float(word >> 8) * (1.0 / 16777216.0)
+
+
+def direct(ctx: ShadingContext, p: Array3f, n: Array3f, obj: UInt32, albedo: Array3f, sample: UInt32,
+           visibility: VisibilityFn, active: Bool) -> Array3f:
+    """Diffuse radiance ``albedo/π Σ E V + ambient · albedo`` at points ``p`` with outward normals ``n``."""
+    E = Array3f(0.0)
+    for k, light in enumerate(ctx.lights):
+        c = Array3f(*light.position)
+        to_c = c - p
+        r2 = dr.squared_norm(to_c)
+        cos_t = dr.dot(n, to_c) * dr.rsqrt(r2)
+        front = active & (cos_t > 0)  # back-facing: attached shadow, no shadow ray
+        V = visibility(ctx, k, p, n, obj, sample, front)
+        E += dr.select(front, Array3f(*light.intensity) * (cos_t / r2) * V, 0.0)
+    return albedo * (E * (1.0 / math.pi) + Array3f(*ctx.ambient))
+
+
+@dataclass
+class Rays:
+    """A wavefront of rays (one lane each)."""
+
+    o: Array3f
+    d: Array3f
+    weight: Array3f     # Throughput from the camera sample
+    sample: UInt32      # Camera sample the ray contributes to
+    inside: UInt32      # Dielectric object the ray travels in (NONE: in air)
+    exclude: UInt32     # Object the ray leaves (never hit)
+    cone_w: Float       # Footprint width at the origin
+    spread: Float       # Footprint growth per unit distance
+    key: UInt32         # Global id of the camera sample: seeds its random numbers
+
+    FIELDS = ("o", "d", "weight", "sample", "inside", "exclude", "cone_w", "spread", "key")
+
+    def gather(self, idx: UInt32) -> "Rays":
+        return Rays(*[dr.gather(type(v), v, idx) for v in (getattr(self, f) for f in Rays.FIELDS)])
+
+
+def _concat(parts: list[Rays]) -> Rays:
+    parts = [r for r in parts if r is not None and dr.width(r.sample) > 0]
+    if len(parts) == 1:
+        return parts[0]
+
+    def cat(vals):
+        t = type(vals[0])
+        if dr.size_v(t) == 3:
+            return t(*[_cat1([v[k] for v in vals]) for k in range(3)])
+        return _cat1(vals)
+    return Rays(*[cat([getattr(r, f) for r in parts]) for f in Rays.FIELDS])
+
+
+def _cat1(vals):
+    t = type(vals[0])
+    sizes = [dr.width(v) for v in vals]
+    out = dr.empty(t, sum(sizes))
+    off = 0
+    for v, s in zip(vals, sizes):
+        dr.scatter(out, v, dr.arange(UInt32, s) + dr.opaque(UInt32, off))
+        off += s
+    return out
+
+
+def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: VisibilityFn,
+             records: dict | None = None) -> Array3f:
+    """Radiance of every camera sample: the ray tree traced as wavefronts per depth.
+
+    Args:
+        ctx: shading context.
+        rays: camera rays (depth 1); ``rays.sample`` indexes the output.
+        n_samples: size of the output.
+        visibility: how light visibility is decided (shadow rays, or known).
+        records: if given, filled with the first-hit ``object``/``face``/``t``
+            of the camera rays (AOVs).
+
+    Returns:
+        ``Array3f[n_samples]``: radiance per camera sample.
+    """
+    L = dr.zeros(Array3f, n_samples)
+    bg = Array3f(*ctx.background)
+    stats = {"traced": 0, "shadow": 0}
+    for depth in range(1, ctx.max_depth + 1):
+        n = dr.width(rays.sample)
+        if n == 0:
+            break
+        # ---------------------------------------------------------- trace
+        in_glass = rays.inside != NONE
+        t_air, obj_air, face_air = trace.hit(ctx.grid, rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
+                                             active=~in_glass)
+        t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
+        t = dr.select(in_glass, t_glass, t_air)
+        obj = dr.select(in_glass, rays.inside, obj_air)
+        face = dr.select(in_glass, face_glass, face_air)
+        dr.eval(t, obj, face)
+        found = obj != NONE
+        if records is not None and depth == 1:
+            records.update(object=obj, face=face, t=t)
+        stats["traced"] += n
+        # ------------------------------------------------------------ miss
+        dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * bg, rays.sample, ~found)
+        # ---------------------------------------------------------- shade
+        p = rays.o + rays.d * t
+        n_out, _ = trace.plane_of(ctx.grid, obj, face, found)
+        mat = ctx.material(obj, found)
+        kind = ctx.kind(mat, found)
+        cos_i = -dr.dot(rays.d, n_out)  # > 0 arriving from outside
+        width = rays.cone_w + rays.spread * t
+        diffuse = found & (kind == DIFFUSE)
+        alb = ctx.albedo(obj, face, mat, p, width * width, cos_i, diffuse)
+        Ld = direct(ctx, p, n_out, obj, alb, rays.key, visibility, diffuse)
+        dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * Ld, rays.sample, diffuse)
+        dr.eval(L)
+        if depth == ctx.max_depth:
+            break
+        # -------------------------------------------- specular branches
+        mirror = found & (kind == MIRROR)
+        glass = found & (kind == DIELECTRIC)
+        refl = dr.gather(Array3f, ctx.mat_reflectance, mat, mirror)
+        ior = dr.gather(Float, ctx.mat_ior, mat, glass)
+        # From inside the glass the normal faces away from the ray: flip it and invert eta.
+        n_in = dr.select(in_glass, -n_out, n_out)
+        eta = dr.select(in_glass, dr.rcp(ior), ior)
+        cosi = dr.abs(cos_i)
+        F, cos_t = fresnel(cosi, eta)
+        w_refl = dr.select(mirror, refl, Array3f(F))
+        d_refl = reflect(rays.d, n_in)
+        d_refr = dr.normalize(refract(rays.d, n_in, eta, cosi, cos_t))
+        # Reflection: leaves the object (from outside) or stays inside it.
+        do_refl = mirror | glass
+        refl_rays = Rays(p, d_refl, rays.weight * w_refl, rays.sample,
+                         dr.select(in_glass, obj, NONE), dr.select(in_glass, NONE, obj), width, rays.spread,
+                         rays.key * 2 + 1)
+        do_refr = glass & (F < 1.0)
+        refr_rays = Rays(p, d_refr, rays.weight * (1.0 - F), rays.sample,
+                         dr.select(in_glass, NONE, obj), dr.select(in_glass, obj, NONE), width, rays.spread,
+                         rays.key * 2 + 2)
+        nxt = []
+        for mask, r in ((do_refl, refl_rays), (do_refr, refr_rays)):
+            idx = dr.compress(mask)
+            if dr.width(idx):
+                nxt.append(r.gather(idx))
+        if not nxt:
+            break
+        rays = _concat(nxt)
+    radiance.last_stats = stats
+    return L

@@ -1,0 +1,265 @@
+"""The shared shading model (DESIGN §2) as a Mitsuba 3 integrator (DESIGN §7).
+
+Importing this module selects the Mitsuba variant of the chosen Dr.Jit backend
+(:func:`reference.export.mitsuba`) and registers the integrator as the plugin
+``beamtracer_shading``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import numpy as np
+
+from beamtracer.scene import Scene
+
+from .export import mitsuba
+
+mi = mitsuba()
+
+#: Material kinds as stored in the integrator's per-material table.
+DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
+KINDS = {"diffuse": DIFFUSE, "mirror": MIRROR, "dielectric": DIELECTRIC}
+
+
+class ShadingModelIntegrator(mi.SamplingIntegrator):
+    r"""
+    Beam-tracer shading model (:monosp:`beamtracer_shading`)
+    ---------------------------------------------------------
+
+    The shading model that the beam tracer, the ray tracer and this reference
+    share (DESIGN §2), computed on Mitsuba's own ray intersection (Embree on
+    the LLVM variants), emitter sampling and texture lookups (DESIGN §7):
+
+    - **diffuse**: ``albedo/π · Σ_lights E·V + ambient·albedo``, the albedo
+      from Mitsuba's BSDF (``eval_diffuse_reflectance``, so textures are
+      Mitsuba's). A point light of intensity ``I`` gives ``E = I cosθ / r²``
+      with ``V`` from one shadow ray; a sphere light is sampled by its own
+      area emitter (uniform in the cone it subtends), one sample per call,
+      ``E = L cosθ / pdf`` times the sample's visibility: an unbiased
+      estimate of the visible irradiance.
+    - **mirror**: ``reflectance × L(reflected)``.
+    - **dielectric**: reflection with probability ``F`` (exact Fresnel,
+      ``mi.fresnel``), refraction otherwise, weight 1: an unbiased estimate
+      of ``F·L(reflected) + (1−F)·L(refracted)``. Total internal reflection
+      has ``F = 1``. Unlike Mitsuba's ``dielectric`` BSDF, refraction carries
+      no ``1/η²`` radiance scaling (the paper's model has none).
+    - **lights are invisible**: a camera or secondary ray that hits a light's
+      sphere continues past it, and shadow rays ignore every light sphere
+      (their own and the others').
+    - a ray that misses returns the **background**; a path holds at most
+      ``max_depth`` rays, the camera ray included: a specular surface hit by
+      the last of them contributes black.
+
+    The loop over path vertices is a Dr.Jit symbolic loop; the inner loops
+    that step through light spheres are symbolic loops nested in it.
+
+    AOVs (as ``Float``; exact integers below 2²⁴):
+
+    - ``object_id``: the polyhedron index (``scene.objects``) of the first hit,
+      −1 where the camera ray misses;
+    - ``blocker_<k>`` for each point light ``k`` (its index in
+      ``scene.lights``): the polyhedron that first blocks the shadow ray from
+      the first diffuse hit to the light, −1 where the ray is unblocked or
+      the path has no diffuse hit. Shadow rays are traced whatever the
+      orientation of the face, so a face turned away from the light reports
+      its own polyhedron.
+
+    The scene parameters (ambient, background, materials, lights, maximum
+    depth) come from the project's :class:`~beamtracer.scene.Scene`, not from
+    the Mitsuba scene: pass it to :meth:`configure`, or give the plugin the
+    path of a scene file.
+
+    .. pluginparameters::
+
+     * - scene_file
+       - |string|
+       - A beamtracer scene file (JSON) to take the shading parameters from.
+         Without it, call :meth:`configure` before rendering.
+
+    .. tabs::
+
+        .. code-tab:: python
+
+            integrator = ShadingModelIntegrator.for_scene(scene)
+            mscene = mi.load_dict(export.to_mitsuba_dict(scene, integrator=integrator))
+
+    .. note::
+       The Mitsuba scene must be the export of the same scene
+       (:func:`reference.export.to_mitsuba_dict`): hits are mapped back to
+       polyhedra through the per-triangle attribute ``face_object``, and
+       sphere light ``k`` is the shape with id ``light_<k:02d>``.
+    """
+
+    def __init__(self, props: mi.Properties):
+        super().__init__(props)
+        # Only arrays and small Python values live on ``self``: the loop below
+        # reads ``self``, so Dr.Jit traverses it as loop state, and a Scene
+        # (thousands of dataclasses) would cost a second per launch.
+        self.scene_name: str | None = None
+        self.max_depth = 5
+        if props.has_property("scene_file"):
+            from beamtracer import scene as scene_mod
+            self.configure(scene_mod.load(props["scene_file"]))
+
+    @staticmethod
+    def for_scene(scene: Scene) -> "ShadingModelIntegrator":
+        """A new integrator configured for ``scene``."""
+        integrator = ShadingModelIntegrator(mi.Properties())
+        integrator.configure(scene)
+        return integrator
+
+    def configure(self, scene: Scene) -> None:
+        """Take the shading parameters from ``scene`` (DESIGN §2).
+
+        Args:
+            scene: the project's scene; its Mitsuba export is what gets rendered.
+        """
+        self.scene_name = scene.name
+        self.max_depth = int(scene.max_depth)
+        self.ambient = mi.ScalarColor3f(*map(float, scene.ambient))
+        self.background = mi.ScalarColor3f(*map(float, scene.background))
+        # Per-object and per-material tables, gathered by polyhedron index.
+        self.object_material = mi.UInt32(np.array([o.material for o in scene.objects], dtype=np.uint32))
+        self.material_kind = mi.UInt32(np.array([KINDS[m.type] for m in scene.materials], dtype=np.uint32))
+        refl = np.array([m.reflectance for m in scene.materials], dtype=np.float32)
+        self.material_reflectance = mi.Color3f(*(mi.Float(refl[:, c]) for c in range(3)))
+        self.material_ior = mi.Float(np.array([m.ior for m in scene.materials], dtype=np.float32))
+        self.point_lights = [(k, mi.ScalarPoint3f(*map(float, l.position)),
+                              mi.ScalarColor3f(*map(float, l.intensity)))
+                             for k, l in enumerate(scene.lights) if l.type == "point"]
+        self.sphere_lights = [k for k, l in enumerate(scene.lights) if l.type == "sphere"]
+
+    def aov_names(self) -> list[str]:
+        return ["object_id"] + [f"blocker_{k}" for k, _, _ in self.point_lights]
+
+    def to_string(self) -> str:
+        return f"ShadingModelIntegrator[scene = {self.scene_name}, max_depth = {self.max_depth}]"
+
+    # --------------------------------------------------------------- helpers
+    def sphere_emitters(self, scene: mi.Scene) -> list:
+        """The Mitsuba area emitters of the scene's sphere lights, in light order."""
+        by_id = {s.id(): s for s in scene.shapes()}
+        emitters = []
+        for k in self.sphere_lights:
+            shape = by_id.get(f"light_{k:02d}")
+            if shape is None or shape.emitter() is None:
+                raise ValueError(f"the Mitsuba scene has no sphere emitter 'light_{k:02d}': "
+                                 "render the export of the configured scene")
+            emitters.append(shape.emitter())
+        return emitters
+
+    @dr.syntax
+    def hit(self, scene: mi.Scene, ray: mi.Ray3f, active: mi.Bool) -> mi.SurfaceInteraction3f:
+        """Nearest hit that is not a light sphere (lights are invisible, DESIGN §2)."""
+        si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=active)
+        on_light = active & si.is_valid() & si.shape.is_emitter()
+        while on_light:
+            ray = si.spawn_ray(ray.d)
+            si_next = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=on_light)
+            si[on_light] = si_next
+            on_light &= si_next.is_valid() & si_next.shape.is_emitter()
+        return si
+
+    @dr.syntax
+    def first_blocker(self, scene: mi.Scene, si: mi.SurfaceInteraction3f, target: mi.Point3f,
+                      active: mi.Bool) -> mi.Int32:
+        """Polyhedron index of the first object between ``si`` and ``target``, −1 if none.
+
+        Light spheres never block: the shadow ray steps through them.
+        """
+        ray = si.spawn_ray_to(target)
+        blocker = mi.Int32(-1)                      # First blocker found
+        searching = mi.Bool(active)                 # Lanes still stepping through lights
+        while searching:
+            si_b = scene.ray_intersect(ray, ray_flags=mi.RayFlags.Minimal, coherent=False, active=searching)
+            hit = searching & si_b.is_valid()
+            on_light = hit & si_b.shape.is_emitter()
+            blocked = hit & ~on_light
+            blocker[blocked] = mi.Int32(si_b.shape.eval_attribute_1("face_object", si_b, blocked))
+            ray[on_light] = si_b.spawn_ray_to(target)
+            searching = on_light
+        return blocker
+
+    # ---------------------------------------------------------------- sample
+    @dr.syntax
+    def sample(self, scene: mi.Scene, sampler: mi.Sampler, ray: mi.RayDifferential3f,
+               medium: mi.Medium = None, active: mi.Bool = True):
+        """Radiance along ``ray`` under the shading model (DESIGN §2).
+
+        Returns:
+            ``(L, valid, aovs)`` as ``SamplingIntegrator.sample``: the
+            radiance, an all-true validity mask and the AOVs of
+            :meth:`aov_names`.
+        """
+        if dr.hint(self.scene_name is None, mode="scalar"):
+            raise RuntimeError("ShadingModelIntegrator: call configure(scene) before rendering")
+        emitters = self.sphere_emitters(scene)
+        n_point = len(self.point_lights)
+
+        # --------------------- Configure loop state ----------------------
+        ray = mi.Ray3f(ray)                          # Current ray
+        depth = mi.UInt32(0)                         # Rays traced so far on this path
+        L = mi.Spectrum(0)                           # Radiance accumulator
+        β = mi.Spectrum(1)                           # Path throughput weight
+        active = mi.Bool(active)                     # Lanes still tracing
+        object_id = mi.Int32(-1)                     # AOV: polyhedron of the first hit
+        blockers = [mi.Int32(-1) for _ in range(n_point)]  # AOVs: first blocker per point light
+
+        while dr.hint(active, label="Beamtracer shading model"):
+            # ---------------- Nearest hit, through the lights ----------------
+            si = self.hit(scene, ray, active)
+            found = active & si.is_valid()
+            obj = mi.Int32(si.shape.eval_attribute_1("face_object", si, found))
+            object_id[found & (depth == 0)] = obj
+
+            # ------------------------ Miss: background -----------------------
+            L[active & ~found] += β * self.background
+
+            # -------------------------- Material lookup ----------------------
+            mat = dr.gather(mi.UInt32, self.object_material, mi.UInt32(obj), found)
+            kind = dr.gather(mi.UInt32, self.material_kind, mat, found)
+            diffuse = found & (kind == DIFFUSE)
+            mirror = found & (kind == MIRROR)
+            dielectric = found & (kind == DIELECTRIC)
+
+            # ------------- Diffuse: direct light, then ambient ---------------
+            bsdf = si.bsdf(ray)
+            albedo = bsdf.eval_diffuse_reflectance(si, diffuse)
+            E = mi.Spectrum(0)                       # Irradiance times visibility
+            for j, (_, p_light, I) in enumerate(self.point_lights):
+                to_light = mi.Vector3f(p_light) - si.p
+                r2 = dr.squared_norm(to_light)
+                cos_θ = dr.maximum(dr.dot(si.n, to_light) * dr.rsqrt(r2), 0.0)
+                blocker = self.first_blocker(scene, si, mi.Point3f(p_light), diffuse)
+                blockers[j][diffuse] = blocker
+                E += dr.select(blocker < 0, mi.Spectrum(I) * (cos_θ / r2), 0.0)
+            for emitter in emitters:
+                ds, L_over_pdf = emitter.sample_direction(si, sampler.next_2d(), diffuse)
+                lit = diffuse & (ds.pdf > 0)
+                cos_θ = dr.maximum(dr.dot(si.n, ds.d), 0.0)
+                blocker = self.first_blocker(scene, si, ds.p, lit)
+                E += dr.select(lit & (blocker < 0), L_over_pdf * cos_θ, 0.0)
+            L[diffuse] += β * albedo * (E * (1.0 / math.pi) + self.ambient)
+
+            # --------------------- Mirror: reflected ray ---------------------
+            wo = mi.reflect(si.wi)                   # Next direction (local frame)
+            β[mirror] *= dr.gather(mi.Color3f, self.material_reflectance, mat, mirror)
+
+            # ------------ Dielectric: reflect with probability F ------------
+            ior = dr.gather(mi.Float, self.material_ior, mat, dielectric)
+            F, cos_θt, _, η_ti = mi.fresnel(mi.Frame3f.cos_theta(si.wi), ior)
+            refract = dielectric & (sampler.next_1d(dielectric) >= F)
+            wo[refract] = mi.refract(si.wi, cos_θt, η_ti)
+
+            # ------------------------- Next ray ---------------------------
+            depth[active] += 1
+            active = (mirror | dielectric) & (depth < self.max_depth)
+            ray[active] = si.spawn_ray(si.to_world(wo))
+
+        aovs = [mi.Float(object_id)] + [mi.Float(b) for b in blockers]
+        return L, mi.Bool(True), aovs
+
+
+mi.register_integrator("beamtracer_shading", lambda props: ShadingModelIntegrator(props))

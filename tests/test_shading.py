@@ -1,0 +1,102 @@
+"""Analytic scenes for the shared shading model (DESIGN §2), rendered by the ray tracer."""
+
+import math
+
+import numpy as np
+import pytest
+
+from beamtracer import polyhedra as ph
+from beamtracer import raytracer
+from beamtracer.camera import Frame
+from beamtracer.scene import Camera, Light, Material, Object, Scene
+
+RT1 = raytracer.RTSettings(grid=8, subdiv=1)
+
+
+def _scene(objects, lights, camera, ambient=(0, 0, 0), background=(0, 0, 0), max_depth=5):
+    mats, objs = [], []
+    for poly, m in objects:
+        if m not in mats:
+            mats.append(m)
+        objs.append(Object(poly, mats.index(m)))
+    return Scene("analytic", camera, tuple(mats), tuple(lights), tuple(objs), ambient, background, max_depth)
+
+
+def test_diffuse_plane_under_point_light_is_analytic(load_scene):
+    """albedo/π · I cosθ / r² at every pixel centre, to 1e-5 relative."""
+    s = load_scene("tiny_plane")
+    r = raytracer.render(s, RT1, progress=False)
+    fr = Frame.of(s.camera)
+    j, i = np.mgrid[0:s.camera.height, 0:s.camera.width]
+    o, d = fr.rays_np(i.ravel() + 0.5, j.ravel() + 0.5)
+    t = -o[:, 1] / d[:, 1]
+    p = o + d * t[:, None]
+    light = s.lights[0]
+    to_l = np.array(light.position) - p
+    r2 = (to_l ** 2).sum(1)
+    expected = 0.5 / math.pi * light.intensity[0] * (to_l[:, 1] / np.sqrt(r2)) / r2
+    got = r.image[..., 0].ravel()
+    assert np.max(np.abs(got - expected) / expected) < 1e-5
+    assert np.array_equal(r.image[..., 0], r.image[..., 2])
+
+
+def test_mirror_shows_the_wall_it_faces():
+    """A 45° mirror shows a diffuse wall: reflectance × the wall's radiance at the reflected point."""
+    wall = Material("wall", "diffuse", albedo=(0.6, 0.5, 0.4))
+    mirror = Material("mirror", "mirror", reflectance=(0.9, 0.8, 0.7))
+    h = 0.05 / math.sqrt(2)
+    m = ph.oriented_box([h, 1, h], [1, 1, 0.05], ph.rotation([0, 1, 0], math.pi / 4))
+    # The mirror's camera-facing face passes through (0, 1, 0) with normal (-1, 0, -1)/√2.
+    objects = [(ph.box([-3.2, -5, -10], [-3, 5, 10]), wall), (m, mirror)]
+    light = Light("point", (-1.0, 1.0, -2.0), (4.0, 4.0, 4.0))
+    cam = Camera((0.0, 1.0, -5.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), 20.0, 33, 33)
+    s = _scene(objects, [light], cam)
+    r = raytracer.render(s, RT1, progress=False)
+    wall_p = np.array([-3.0, 1.0, 0.0])
+    to_l = np.array(light.position) - wall_p
+    r2 = to_l @ to_l
+    L_wall = np.array(wall.albedo) / math.pi * 4.0 * (to_l[0] / math.sqrt(r2)) / r2
+    expected = np.array(mirror.reflectance) * L_wall
+    np.testing.assert_allclose(r.image[16, 16], expected, rtol=1e-5)
+
+
+def test_glass_slab_at_normal_incidence_transmits_one_minus_F_squared():
+    """Through a slab at normal incidence: (1 − F)² of the wall behind, F = ((n−1)/(n+1))²."""
+    n = 1.5
+    F = ((n - 1) / (n + 1)) ** 2
+    wall = Material("wall", "diffuse", albedo=(0.7, 0.7, 0.7))
+    glass = Material("glass", "dielectric", ior=n)
+    objects = [(ph.box([-1, 0, 0], [1, 2, 0.2]), glass), (ph.box([-5, -5, 3], [5, 5, 3.2]), wall)]
+    light = Light("point", (0.5, 1.0, 2.0), (3.0, 3.0, 3.0))
+    cam = Camera((0.0, 1.0, -5.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), 10.0, 33, 33)
+    s = _scene(objects, [light], cam, max_depth=3)
+    r = raytracer.render(s, RT1, progress=False)
+    wall_p = np.array([0.0, 1.0, 3.0])
+    to_l = np.array(light.position) - wall_p
+    r2 = to_l @ to_l
+    L_wall = 0.7 / math.pi * 3.0 * (-to_l[2] / math.sqrt(r2)) / r2
+    np.testing.assert_allclose(r.image[16, 16], (1 - F) ** 2 * L_wall, rtol=1e-5)
+    # With depth 5 the two internal reflections add F²(1−F)² more.
+    s5 = _scene(objects, [light], cam, max_depth=5)
+    r5 = raytracer.render(s5, RT1, progress=False)
+    np.testing.assert_allclose(r5.image[16, 16], (1 - F) ** 2 * (1 + F * F) * L_wall, rtol=1e-5)
+
+
+def test_total_internal_reflection():
+    from beamtracer.shading import fresnel
+    from beamtracer.backend import Float
+    F, cos_t = fresnel(Float(0.3), Float(1 / 1.5))  # from glass to air beyond the critical angle
+    assert float(F[0]) == 1.0 and float(cos_t[0]) == 0.0
+    F, cos_t = fresnel(Float(1.0), Float(1.5))
+    assert float(F[0]) == pytest.approx(0.04, rel=1e-6)
+
+
+def test_ambient_and_attached_shadow(load_scene):
+    """A face turned from the light gets ambient · albedo only (attached shadow, no shadow ray)."""
+    m = Material("grey", "diffuse", albedo=(0.5, 0.5, 0.5))
+    objects = [(ph.box([-5, -1, -5], [5, 0, 5]), m)]
+    light = Light("point", (0.0, -3.0, 0.0), (10.0, 10.0, 10.0))  # below the slab
+    cam = Camera((0.0, 3.0, -3.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 40.0, 16, 16)
+    s = _scene(objects, [light], cam, ambient=(0.2, 0.2, 0.2))
+    r = raytracer.render(s, RT1, progress=False)
+    np.testing.assert_allclose(r.image, 0.1, rtol=1e-6)
