@@ -193,8 +193,9 @@ def _room(name: str, soft: bool, seed: int, width: int, height: int) -> Scene:
             cx, cz = tx + sx * 0.72, tz + sz * 0.42
             b.add(ph.box([cx - 0.04, 0.0, cz - 0.04], [cx + 0.04, th - 0.05, cz + 0.04]), m_wood)
 
-    # Mirror on the left wall, glass block on the table.
-    b.add(ph.box([-W / 2, 0.6, -0.2], [-W / 2 + 0.03, 2.2, 2.0]), m_mirror)
+    # Mirror on the back wall (it shows the floor, the table and the camera side),
+    # glass block on the table.
+    b.add(ph.box([0.9, 0.25, D / 2 - 0.03], [2.7, 2.3, D / 2]), m_mirror)
     b.add(ph.box([tx + 0.15, th, tz - 0.35], [tx + 0.55, th + 0.3, tz - 0.05]), m_glass)
 
     # Objects smaller than a pixel (about 5.5 mm at 1024² here): 2 to 4 mm cubes

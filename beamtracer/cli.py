@@ -30,6 +30,7 @@ SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 #: and ``run(args) -> int``, and imports nothing heavy at module level.
 EXTENSIONS: tuple[str, ...] = (
     "experiments.compare_command",
+    "reference.command",
 )
 
 

@@ -99,7 +99,7 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         # (thousands of dataclasses) would cost a second per launch.
         self.scene_name: str | None = None
         self.max_depth = 5
-        if props.has_property("scene_file"):
+        if "scene_file" in props:
             from beamtracer import scene as scene_mod
             self.configure(scene_mod.load(props["scene_file"]))
 

@@ -26,7 +26,7 @@ measures the spread of the 64 fixed samples, not a random error).
 
 Results are cached under ``results/references/<scene>_<hash>_<mode>_<spp>_<W>x<H>_<seed>/``
 (``image.exr`` with the AOV layers, ``image.png``, ``image.json``,
-``se.exr``) and reused unless ``force``. ``<hash>`` is the content hash of
+``image_se.exr``) and reused unless ``force``. ``<hash>`` is the content hash of
 the scene at the rendered resolution.
 
 .. note::
@@ -174,6 +174,7 @@ class Reference:
         stats: settings, times, standard-error summary, versions (the JSON).
         path: the cache folder it was read from or written to (``None`` if uncached).
         samples: per-sample records when asked for and freshly rendered.
+        cached: read from the cache rather than rendered.
     """
 
     image: np.ndarray
@@ -182,6 +183,7 @@ class Reference:
     stats: dict
     path: Path | None = None
     samples: Samples | None = field(default=None, repr=False)
+    cached: bool = False
 
 
 def se_summary(image: np.ndarray, se: np.ndarray) -> dict:
@@ -279,7 +281,7 @@ def read(path: str | Path) -> Reference | None:
     except (OSError, ValueError, BeamtracerError):
         return None
     aovs = {k: np.rint(v).astype(np.int32) for k, v in layers.items()}
-    return Reference(image, se, aovs, stats, d)
+    return Reference(image, se, aovs, stats, d, cached=True)
 
 
 # ------------------------------------------------------------------ render

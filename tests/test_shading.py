@@ -100,3 +100,23 @@ def test_ambient_and_attached_shadow(load_scene):
     s = _scene(objects, [light], cam, ambient=(0.2, 0.2, 0.2))
     r = raytracer.render(s, RT1, progress=False)
     np.testing.assert_allclose(r.image, 0.1, rtol=1e-6)
+
+
+def test_texture_lookup_levels(load_scene):
+    """Level 0 (tiny footprints) is the exact checkerboard; huge footprints give the mean colour."""
+    from beamtracer import texture
+    from beamtracer.backend import Array2f, Bool, Float, UInt32
+    s = load_scene("room")
+    tex, ids = texture.build(s)
+    t = s.materials[ids.index(0)].texture
+    rng = np.random.default_rng(2)
+    uv = rng.uniform(-3, 3, (2000, 2))
+    par = (np.floor(uv[:, 0] / t.scale) + np.floor(uv[:, 1] / t.scale)) % 2
+    want = np.where(par[:, None] == 0, t.color0, t.color1)
+    for area in (0.0, 1e-12, 1e-7):
+        c = texture.lookup(tex, UInt32(0), Array2f(Float(uv[:, 0]), Float(uv[:, 1])), Float(area), Bool(True))
+        got = np.stack([np.array(c[k]) for k in range(3)], axis=-1)
+        # Exact except within a texel of a check edge.
+        assert np.mean(np.all(np.abs(got - want) < 1e-6, axis=1)) > 0.99
+    c = texture.lookup(tex, UInt32(0), Array2f(0.3, 0.7), Float(1e6), Bool(True))
+    np.testing.assert_allclose(np.array(c).ravel(), (np.array(t.color0) + t.color1) / 2, rtol=1e-5)

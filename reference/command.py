@@ -1,0 +1,69 @@
+"""``beamtracer reference``: Mitsuba reference renders from the command line (DESIGN §7).
+
+::
+
+    beamtracer reference SCENE --mode {ss8x8,stochastic,ground-truth} [--spp N]
+                         [--width W --height H] [--seed S] [--force] [-o OUT.exr]
+
+``SCENE`` is a scene file or the name of a committed scene (``scenes/NAME.json``).
+The render is cached under ``results/references/`` and reused unless
+``--force``; ``-o`` also writes ``OUT.exr`` (image and AOV layers),
+``OUT.png``, ``OUT.json`` and ``OUT_se.exr`` (standard error).
+
+Nothing heavy is imported at module level: the CLI imports this module for
+every command.
+"""
+
+from __future__ import annotations
+
+NAME = "reference"
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(NAME, help="Mitsuba 3 reference render (ss8x8, stochastic, ground-truth)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("scene", help="scene file, or the name of a scene in scenes/")
+    # Modes are checked in run(), so a bad one is a one-line error like every other.
+    p.add_argument("--mode", required=True, metavar="MODE", help="ss8x8, stochastic or ground-truth")
+    p.add_argument("--spp", type=int, default=None,
+                   help="samples per pixel (default: 64, 64, and the ground-truth default)")
+    p.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
+    p.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed (default: %(default)s)")
+    p.add_argument("--force", action="store_true", help="render even if the cache holds the result")
+    p.add_argument("-o", "--output", default=None, metavar="OUT.exr",
+                   help="also write OUT.exr, OUT.png, OUT.json and OUT_se.exr")
+
+
+def resolve_scene(arg: str):
+    """Load a scene file, or ``scenes/<arg>.json`` when ``arg`` is a bare name."""
+    from pathlib import Path
+
+    from beamtracer import scene as scene_mod
+    from beamtracer.cli import SCENES_DIR
+    path = Path(arg)
+    if not path.exists() and path.suffix == "" and (SCENES_DIR / f"{arg}.json").exists():
+        path = SCENES_DIR / f"{arg}.json"
+    return scene_mod.load(path)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from beamtracer.errors import SettingsError
+
+    from . import render
+    if args.output is not None and Path(args.output).suffix.lower() != ".exr":
+        raise SettingsError(f"-o {args.output}: the output must end in .exr")
+    scene = resolve_scene(args.scene)
+    render.make_settings(scene, args.mode, args.spp, args.width, args.height, args.seed)  # fail before rendering
+    ref = render.render(scene, args.mode, args.spp, args.width, args.height, args.seed, force=args.force)
+    st, se = ref.stats["settings"], ref.stats["standard_error"]
+    print(f"{scene.name} {st['mode']} {st['width']}x{st['height']} {st['spp']} spp: "
+          f"{ref.stats['time']['render_s']:.1f} s render, mean SE {100 * se['mean_rel']:.3f}% of the image mean"
+          + (" (cached)" if ref.cached else ""))
+    print(f"cache  {ref.path}")
+    if args.output is not None:
+        paths = render.write(ref, args.output)
+        print("wrote  " + ", ".join(str(p) for p in paths.values()))
+    return 0

@@ -1,0 +1,310 @@
+"""Mitsuba reference renders (reference/, DESIGN §7) checked against analytic
+answers, brute force and Mitsuba's own ``direct`` integrator."""
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from beamtracer import scene as scene_mod
+from beamtracer.errors import SettingsError
+from beamtracer.camera import Frame
+from oracle import first_hit
+from reference import render
+
+
+def _reference(scene, mode, tmp_path=None, **kw):
+    return render.render(scene, mode, cache=tmp_path is not None, cache_root=tmp_path, progress=False, **kw)
+
+
+def _no_ambient(scene):
+    return dataclasses.replace(scene, ambient=(0.0, 0.0, 0.0), background=(0.0, 0.0, 0.0))
+
+
+def _plane_radiance(fr, x, y, light):
+    """Analytic radiance of tiny_plane (albedo 0.5, I = π): 0.5 cosθ / r², float64.
+
+    Returns the radiance and whether the ray hits the top face (y = 0, |x|, |z| < 5).
+    """
+    o, d = fr.rays_np(np.ravel(x), np.ravel(y))
+    t = -o[:, 1] / d[:, 1]
+    p = o + t[:, None] * d
+    on_top = (t > 0) & (np.abs(p[:, 0]) < 5) & (np.abs(p[:, 2]) < 5)
+    v = np.asarray(light) - p
+    r2 = (v * v).sum(1)
+    L = 0.5 * (v[:, 1] / np.sqrt(r2)) / r2
+    return L.reshape(np.shape(x)), on_top.reshape(np.shape(x))
+
+
+# ------------------------------------------------------------------ analytic
+def test_plane_under_point_light_ss8x8_is_analytic(load_scene):
+    """ss8x8 = the mean over the 8×8 sub-pixel centres of 0.5 cosθ/r², to 1e-4 relative."""
+    s = load_scene("tiny_plane").with_resolution(32, 32)
+    ref = _reference(s, "ss8x8")
+    fr = Frame.of(s.camera)
+    a = (np.arange(8) + 0.5) / 8
+    j, i, b, c = np.meshgrid(np.arange(32), np.arange(32), a, a, indexing="ij")
+    L, on_top = _plane_radiance(fr, i + c, j + b, s.lights[0].position)
+    full = on_top.all(axis=(2, 3))
+    assert full.mean() > 0.9
+    expected = L.mean(axis=(2, 3))
+    rel = np.abs(ref.image[..., 0].astype(np.float64) - expected) / expected
+    assert rel[full].max() < 1e-4, rel[full].max()
+    assert np.array_equal(ref.image[..., 0], ref.image[..., 1])
+
+
+def test_plane_single_centred_sample_is_analytic(load_scene):
+    """ss8x8 at 1 spp puts its one sample at the pixel centre."""
+    s = load_scene("tiny_plane").with_resolution(24, 16)
+    ref = _reference(s, "ss8x8", spp=1)
+    fr = Frame.of(s.camera)
+    j, i = np.mgrid[0:16, 0:24]
+    L, on_top = _plane_radiance(fr, i + 0.5, j + 0.5, s.lights[0].position)
+    rel = np.abs(ref.image[..., 0] - L) / L
+    assert on_top.all() and rel.max() < 1e-4, rel.max()
+
+
+def test_sphere_light_gives_point_light_irradiance(load_scene):
+    """Unoccluded and above the horizon, a sphere light of intensity I lights like a
+    point light of intensity I at its centre (DESIGN §2): within 3 standard errors.
+
+    Same seed, so the camera samples coincide; the per-sample difference is the
+    light-sampling error alone.
+    """
+    s = load_scene("tiny_plane").with_resolution(32, 32)
+    point = s.lights[0]
+    sphere = scene_mod.Light("sphere", point.position, point.intensity, radius=0.5)
+    s_sphere = dataclasses.replace(s, lights=(sphere,))
+    a = _reference(s_sphere, "stochastic", keep_samples=True, seed=3)
+    b = _reference(s, "stochastic", keep_samples=True, seed=3)
+    np.testing.assert_array_equal(a.samples.position, b.samples.position)
+    diff = (a.samples.radiance - b.samples.radiance)[..., 0].astype(np.float64).ravel()
+    z = diff.mean() / (diff.std(ddof=1) / math.sqrt(diff.size))
+    assert abs(z) < 3, z
+    # Per pixel: the image difference over its own standard error.
+    z_px = (a.image - b.image)[..., 0] / np.maximum(a.se[..., 0], 1e-12)
+    assert (np.abs(z_px) < 3).mean() > 0.98
+
+
+# -------------------------------------------------- Mitsuba's direct integrator
+def _direct_passes(scene, passes, spp, seed=1000):
+    """Mitsuba's stock ``direct`` in independent passes: mean and standard error."""
+    from reference import export
+    mi = export.mitsuba()
+    ms = mi.load_dict(export.to_mitsuba_dict(scene, spp=spp, sampler="independent",
+                                             integrator={"type": "direct", "emitter_samples": 1,
+                                                         "bsdf_samples": 0}))
+    imgs = np.stack([np.array(mi.render(ms, seed=seed + p, spp=spp), dtype=np.float64) for p in range(passes)])
+    return imgs.mean(0), imgs.std(0, ddof=1) / math.sqrt(passes)
+
+
+@pytest.mark.parametrize("name", ["tiny_boxes", "cubes"])
+def test_ground_truth_matches_stock_direct(name, load_scene):
+    """A per-pixel z-test as in Mitsuba's rendering regression tests
+    (``src/render/tests/test_renders.py``): Šidák-corrected significance 0.01,
+    at least 99.75 % of the pixel channels accepted."""
+    from scipy.special import erfc
+    s = _no_ambient(load_scene(name)).with_resolution(32, 32)
+    passes, pass_spp = 64, 4
+    ours = _reference(s, "ground-truth", spp=passes * pass_spp, pass_spp=pass_spp)
+    ref, ref_se = _direct_passes(s, passes, pass_spp)
+    se = np.sqrt(ours.se.astype(np.float64) ** 2 + ref_se ** 2)
+    exact = se == 0                       # constant pixels (background, full shadow): must agree exactly
+    np.testing.assert_allclose(ours.image[exact], ref[exact], atol=1e-6)
+    z = np.abs(ours.image - ref)[~exact] / se[~exact]
+    p = erfc(z / math.sqrt(2))
+    alpha = 1 - (1 - 0.01) ** (1 / (32 * 32))
+    assert (p > alpha).mean() >= 0.9975, (p > alpha).mean()
+    assert abs((ours.image - ref).mean()) < 3 * math.sqrt((se ** 2).sum()) / se.size
+
+
+# --------------------------------------------------------- specular branches
+def _box(lo, hi):
+    return {"vertices": [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])],
+            "faces": [[0, 1, 3, 2], [0, 4, 5, 1], [0, 2, 6, 4], [4, 6, 7, 5], [2, 3, 7, 6], [1, 5, 7, 3]]}
+
+
+def _scene(camera, materials, objects, background=(0, 0, 0), ambient=(0, 0, 0), max_depth=64):
+    return scene_mod.from_dict({
+        "format": "beamtracer-scene", "version": 1, "name": "specular",
+        "camera": {"up": [0, 1, 0], "width": 32, "height": 32, **camera},
+        "background": list(background), "ambient": list(ambient), "max_depth": max_depth,
+        "materials": materials, "lights": [], "objects": objects})
+
+
+def _glass_and_mirror(max_depth=64):
+    return _scene({"eye": [0.3, 1.2, -4], "target": [0, 0, 0], "fov": 40},
+                  {"glass": {"type": "dielectric", "ior": 1.5},
+                   "mirror": {"type": "mirror", "reflectance": [0.5, 0.25, 1.0]}},
+                  [{"material": "glass", **_box((-1.2, -0.6, -0.6), (0.2, 0.6, 0.6))},
+                   {"material": "mirror", **_box((0.6, -0.5, -0.5), (1.4, 0.5, 0.5))}],
+                  background=(0.2, 0.4, 0.6), max_depth=max_depth)
+
+
+def test_glass_conserves_and_mirror_reflects_the_background():
+    """Every path through convex glass ends in the background, and both Fresnel
+    branches have weight 1: every sample is the background (a few are cut by
+    max_depth). A convex mirror shows reflectance × background."""
+    s = _glass_and_mirror()
+    ref = _reference(s, "stochastic", spp=64, keep_samples=True)
+    obj = ref.samples.aovs["object_id"]
+    bg = np.array(s.background, dtype=np.float32)
+    L = ref.samples.radiance
+    on_glass = obj == 0
+    assert on_glass.sum() > 5000
+    is_bg = np.all(np.abs(L - bg) <= 1e-6, axis=-1)
+    cut = np.all(L == 0, axis=-1)
+    assert np.all((is_bg | cut)[on_glass])
+    assert cut[on_glass].mean() < 0.005
+    mirror = (obj == 1).all(-1)
+    assert mirror.sum() > 20
+    np.testing.assert_allclose(ref.image[mirror], np.broadcast_to(bg * [0.5, 0.25, 1.0], ref.image[mirror].shape),
+                               rtol=1e-6)
+
+
+def test_glass_slab_transmits_by_fresnel_probability():
+    """Normal incidence on a glass slab (η = 1.5, F = 0.04) in front of a wall of
+    radiance 1: the inter-reflection series gives T = (1 − F) / (1 + F)."""
+    F = ((1.5 - 1) / (1.5 + 1)) ** 2
+    s = _scene({"eye": [0, 0, -10], "target": [0, 0, 0], "fov": 2.0},
+               {"glass": {"type": "dielectric", "ior": 1.5}, "wall": {"type": "diffuse", "albedo": [1, 1, 1]}},
+               [{"material": "glass", **_box((-1, -1, -0.1), (1, 1, 0.1))},
+                {"material": "wall", **_box((-3, -3, 2), (3, 3, 2.5))}],
+               ambient=(1, 1, 1))
+    ref = _reference(s, "stochastic", spp=256)
+    assert (ref.aovs["object_id"] == 0).all()
+    T = (1 - F) / (1 + F)
+    img = ref.image[..., 0].astype(np.float64)
+    se_mean = math.sqrt((ref.se[..., 0].astype(np.float64) ** 2).sum()) / img.size
+    assert abs(img.mean() - T) < 3 * se_mean, (img.mean(), T, se_mean)
+    assert abs(img.mean() - 1.0) > 30 * se_mean   # F really is sampled
+
+
+def test_max_depth_cuts_specular_paths():
+    """With max_depth 1 only the camera ray is traced: glass and mirror are black."""
+    ref = _reference(_glass_and_mirror(max_depth=1), "ss8x8", spp=1)
+    specular = ref.aovs["object_id"] >= 0
+    assert specular.sum() > 70
+    assert np.all(ref.image[specular] == 0) and np.allclose(ref.image[~specular], [0.2, 0.4, 0.6])
+
+
+# ----------------------------------------------------------------------- AOVs
+@pytest.mark.parametrize("name", ["tiny_effects", "cubes"])
+def test_object_ids_and_blockers_equal_brute_force(name, load_scene):
+    """First-hit object per sample = the brute-force first hit; the first blocker
+    of each point light = the brute-force first object on the shadow segment."""
+    s = load_scene(name).with_resolution(32, 32)
+    ref = _reference(s, "ss8x8", spp=4, keep_samples=True)
+    pos = ref.samples.position.reshape(-1, 2).astype(np.float64)
+    o, d = Frame.of(s.camera).rays_np(pos[:, 0], pos[:, 1])
+    t, obj, face = first_hit(s, o, d)
+    got = ref.samples.aovs["object_id"].ravel()
+    assert (got == obj).mean() > 0.999, (got == obj).mean()
+
+    # Shadow rays from diffuse first hits that face the light.
+    hit = obj >= 0
+    diffuse = hit.copy()
+    diffuse[hit] = np.array([s.materials[s.objects[k].material].type == "diffuse" for k in obj[hit]])
+    idx = np.flatnonzero(diffuse & (got == obj))
+    p = o[idx] + t[idx, None] * d[idx]
+    n = np.array([s.objects[k].polyhedron.planes[f, :3] for k, f in zip(obj[idx], face[idx])])
+    checked = 0
+    for k, light in enumerate(s.lights):
+        if light.type != "point":
+            continue
+        v = np.asarray(light.position) - p
+        dist = np.linalg.norm(v, axis=1)
+        facing = (v * n).sum(1) > 1e-3 * dist
+        tb, ob, _ = first_hit(s, p[facing] + 1e-5 * n[facing], v[facing] / dist[facing, None])
+        expected = np.where(tb < dist[facing], ob, -1)
+        blocker = ref.samples.aovs[f"blocker_{k}"].ravel()[idx][facing]
+        assert (blocker == expected).mean() > 0.995, (blocker == expected).mean()
+        checked += facing.sum()
+    assert checked > 1000
+    # The per-pixel layer is the sample nearest the pixel centre.
+    assert set(np.unique(ref.aovs["object_id"])) <= set(np.unique(got))
+
+
+# ---------------------------------------------------- Mitsuba's own render path
+def test_registered_plugin_renders_like_the_driver(load_scene, scenes_dir):
+    """``mi.render`` with the registered ``beamtracer_shading`` plugin gives the
+    image of :func:`reference.render.render` (same sampler, same samples)."""
+    from reference import export
+    mi = export.mitsuba()
+    s = load_scene("tiny_effects").with_resolution(24, 24)
+    ours = _reference(s, "ss8x8", spp=16)
+    d = export.to_mitsuba_dict(s, spp=16, sampler="stratified", jitter=False,
+                               integrator={"type": "beamtracer_shading",
+                                           "scene_file": str(scenes_dir / "tiny_effects.json")})
+    img = np.array(mi.render(mi.load_dict(d)))
+    np.testing.assert_allclose(img[..., :3], ours.image, atol=1e-5)
+
+
+# ---------------------------------------------------------------------- cache
+def test_cache_is_reused_and_forced(load_scene, tmp_path):
+    s = load_scene("tiny_boxes")
+    a = _reference(s, "stochastic", tmp_path, spp=4, width=16, height=12)
+    assert not a.cached and (a.path / "image.json").exists() and (a.path / "image_se.exr").exists()
+    assert a.path.name == f"tiny_boxes_{s.with_resolution(16, 12).content_hash()}_stochastic_4_16x12_0"
+    b = _reference(s, "stochastic", tmp_path, spp=4, width=16, height=12)
+    assert b.cached
+    np.testing.assert_array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.se, b.se)
+    assert b.aovs.keys() == a.aovs.keys() and all(np.array_equal(a.aovs[k], b.aovs[k]) for k in a.aovs)
+    c = _reference(s, "stochastic", tmp_path, spp=4, width=16, height=12, force=True)
+    assert not c.cached
+    stats = json.loads((a.path / "image.json").read_text())
+    assert stats["mitsuba"] and stats["drjit"] and stats["standard_error"]["mean_rel"] > 0
+
+
+def test_settings_are_validated(load_scene):
+    s = load_scene("tiny_plane")
+    with pytest.raises(SettingsError, match="perfect square"):
+        render.make_settings(s, "ss8x8", spp=10)
+    with pytest.raises(SettingsError, match="unknown reference mode"):
+        render.make_settings(s, "whitted")
+    with pytest.raises(SettingsError, match="positive"):
+        render.make_settings(s, "ss8x8", width=-4)
+    with pytest.raises(SettingsError, match="multiple of 64"):
+        render.make_settings(s, "ground-truth", spp=96)
+    assert render.make_settings(s, "ground-truth").spp == render.GROUND_TRUTH_SPP
+    assert render.make_settings(s, "stochastic", width=32).height == 32
+
+
+# ------------------------------------------------------------------------ CLI
+def _cli(*args, env=None):
+    e = dict(os.environ, **(env or {}))
+    return subprocess.run([sys.executable, "-m", "beamtracer", "reference", *args],
+                          capture_output=True, text=True, env=e)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["tiny_plane", "--mode", "supersampled"], "unknown reference mode"),
+    (["tiny_plane", "--mode", "ss8x8", "--spp", "12"], "perfect square"),
+    (["no_such_scene.json", "--mode", "ss8x8"], "no such file"),
+    (["tiny_plane", "--mode", "ss8x8", "--width", "0"], "positive"),
+])
+def test_cli_bad_input_is_one_line(args, words, tmp_path):
+    r = _cli(*args, env={"BEAMTRACER_RESULTS": str(tmp_path)})
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("beamtracer: error: ") and words in lines[0], r.stderr
+
+
+def test_cli_writes_outputs(tmp_path, scenes_dir):
+    out = tmp_path / "out" / "plane.exr"
+    r = _cli(str(scenes_dir / "tiny_plane.json"), "--mode", "ss8x8", "--spp", "4", "--width", "16",
+             "--height", "16", "-o", str(out), env={"BEAMTRACER_RESULTS": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    for p in (out, out.with_suffix(".png"), out.with_suffix(".json"), out.with_name("plane_se.exr")):
+        assert p.exists(), p
+    assert (tmp_path / "references").is_dir()
+    from beamtracer import film
+    rgb, layers = film.read_exr(out)
+    assert rgb.shape == (16, 16, 3) and set(layers) == {"object_id", "blocker_0"}
