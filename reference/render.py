@@ -49,9 +49,13 @@ from beamtracer.errors import SettingsError
 from beamtracer.scene import Scene
 
 MODES = ("ss8x8", "stochastic", "ground-truth")
-#: Default total spp of ``ground-truth``: the smallest power of two for which
-#: the mean per-pixel standard error is below 0.5 % of the image mean on all
-#: four paper scenes at 512² (measured; ``results/references_summary.json``).
+#: Default total spp of ``ground-truth`` (16 passes). The target is a mean
+#: per-pixel standard error below 0.5 % of the image mean on the paper's four
+#: scenes at 512². Measured at 512 spp (8 passes): 0.19 % (cubes), 0.13 %
+#: (pillars), 0.04 % (room), 0.02 % (town), so 128 spp would just meet it
+#: (0.37 % predicted on cubes); 1024 leaves a 4× margin and gives every
+#: pixel's SE estimate 15 degrees of freedom. The figures of the 1024-spp
+#: renders are in ``results/references_summary.json``.
 GROUND_TRUTH_SPP = 1024
 #: Samples per ``ground-truth`` pass (a jittered 8×8 stratification).
 GROUND_TRUTH_PASS_SPP = 64

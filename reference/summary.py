@@ -1,0 +1,72 @@
+"""Ground truths of the paper's four scenes at 512², summarised (DESIGN §7).
+
+``python -m reference.summary [--force]`` renders (or reuses from
+``results/references/``) the ``ground-truth`` reference of ``cubes``,
+``town``, ``room`` and ``pillars`` at 512² with the default spp and writes
+their times and standard errors to ``results/references_summary.json`` (small;
+committed). The EXRs stay in the cache, which is not committed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+PAPER_SCENES = ("cubes", "town", "room", "pillars")
+RESOLUTION = 512
+
+
+def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
+    """Render or reuse the ground truths and write the summary; return it."""
+    from beamtracer import provenance
+    from beamtracer.scene import atomic_write_text, load
+    from experiments.paths import RESULTS, scene_file
+
+    from . import render
+    rows = {}
+    for name in scenes:
+        load_avg = os.getloadavg()[0]
+        ref = render.render(load(scene_file(name)), "ground-truth", width=RESOLUTION, height=RESOLUTION,
+                            force=force)
+        st = ref.stats
+        rows[name] = {
+            "spp": st["settings"]["spp"], "passes": st["settings"]["passes"],
+            "pass_spp": st["settings"]["pass_spp"],
+            "resolution": [st["settings"]["width"], st["settings"]["height"]],
+            "render_s": round(st["time"]["render_s"], 2), "total_s": round(st["time"]["total_s"], 2),
+            "median_pass_s": round(st["time"]["median_pass_s"], 3),
+            "mean_rel_se": st["standard_error"]["mean_rel"], "mean_se": st["standard_error"]["mean"],
+            "max_se": st["standard_error"]["max"], "image_mean": st["standard_error"]["image_mean"],
+            "scene_hash": st["scene"]["content_hash"], "cache": ref.path.name,
+            "rendered_at_commit": st["meta"]["commit"],
+            "load_avg_1min_before": None if ref.cached else round(load_avg, 2),
+        }
+        print(f"{name:8s} {rows[name]['spp']} spp  {rows[name]['render_s']:7.1f} s  "
+              f"mean SE {100 * rows[name]['mean_rel_se']:.3f}% of the image mean")
+    first = next(iter(rows.values()))
+    meta = provenance.meta()
+    summary = {
+        "what": "Mitsuba 3 ground-truth references (reference/render.py, mode ground-truth) at 512x512",
+        "command": "python -m reference.summary  (each scene: beamtracer reference NAME --mode ground-truth "
+                   "--width 512 --height 512)",
+        "se_estimator": "spread of the pass means over independent jittered-stratified passes; "
+                        "mean_rel_se = mean per-pixel SE / image mean (channels averaged)",
+        "target": "mean_rel_se < 0.005",
+        "scenes": rows,
+        "machine": {"cpu": meta["cpu"], "cores": meta["cores"], "backend": meta["backend"],
+                    "libllvm": meta.get("libllvm")},
+        "versions": {k: meta["versions"][k] for k in ("mitsuba", "drjit", "numpy")},
+        "note": "times are wall-clock seconds on a shared 2-core machine (run under nice -n 10; "
+                "load_avg_1min_before is the 1-minute load average when each render started, "
+                "null when read from the cache); compare them only with care",
+        "spp_default": first["spp"],
+    }
+    atomic_write_text(RESULTS / "references_summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--force", action="store_true", help="re-render even if cached")
+    main(force=ap.parse_args().force)
