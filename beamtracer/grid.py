@@ -45,6 +45,9 @@ class Grid:
         planes: every face plane of every polyhedron, ``(nx, ny, nz, d)`` packed
             in one ``Float`` buffer (gathered as ``Array4f``).
         first_plane: ``UInt32[n_objects + 1]``: object k owns planes ``first_plane[k]:first_plane[k+1]``.
+        vertices, first_vertex: every vertex (flat xyz) and each object's first one.
+        edge_dirs, first_edge_dir: every distinct edge direction (flat xyz) and each object's first one
+            (the beam tests' separating planes, paper Fig. 4.d).
         build_s: build time in seconds; ``nbytes``: device memory of the voxel lists.
     """
 
@@ -57,6 +60,10 @@ class Grid:
     indices: UInt32
     planes: Float
     first_plane: UInt32
+    vertices: Float
+    first_vertex: UInt32
+    edge_dirs: Float
+    first_edge_dir: UInt32
     n_objects: int
     build_s: float = 0.0
     stats: dict = field(default_factory=dict)
@@ -177,12 +184,22 @@ def build(scene: Scene, resolution=70) -> Grid:
     planes = np.vstack([o.polyhedron.planes for o in scene.objects])
     first_plane = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
     np.cumsum([len(o.polyhedron.faces) for o in scene.objects], out=first_plane[1:])
+    verts = np.vstack([o.polyhedron.vertices for o in scene.objects])
+    first_vertex = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
+    np.cumsum([len(o.polyhedron.vertices) for o in scene.objects], out=first_vertex[1:])
+    dirs = np.vstack([o.polyhedron.edge_directions for o in scene.objects])
+    first_dir = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
+    np.cumsum([len(o.polyhedron.edge_directions) for o in scene.objects], out=first_dir[1:])
     g = Grid(lo=lo, hi=hi, res=res, cell=cell,
              offsets=UInt32(offsets), indices=UInt32(obj.astype(np.uint32)),
              ranges=UInt32(np.stack([offsets[:-1], offsets[1:]], axis=1).ravel()),
              planes=Float(planes.astype(np.float32).ravel()),
-             first_plane=UInt32(first_plane), n_objects=len(scene.objects))
-    dr.eval(g.offsets, g.ranges, g.indices, g.planes, g.first_plane)
+             first_plane=UInt32(first_plane),
+             vertices=Float(verts.astype(np.float32).ravel()), first_vertex=UInt32(first_vertex),
+             edge_dirs=Float(dirs.astype(np.float32).ravel()), first_edge_dir=UInt32(first_dir),
+             n_objects=len(scene.objects))
+    dr.eval(g.offsets, g.ranges, g.indices, g.planes, g.first_plane, g.vertices, g.first_vertex,
+            g.edge_dirs, g.first_edge_dir)
     g.build_s = time.perf_counter() - t0
     per_voxel = np.diff(offsets)
     g.stats = {"resolution": list(res), "voxels": n_vox, "references": int(len(obj)),

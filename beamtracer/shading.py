@@ -37,7 +37,7 @@ from . import trace
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .scene import Scene
-from .trace import NONE
+from .trace import INF, NONE
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 KIND = {"diffuse": DIFFUSE, "mirror": MIRROR, "dielectric": DIELECTRIC}
@@ -295,7 +295,7 @@ def _cat1(vals):
 
 
 def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: VisibilityFn,
-             records: dict | None = None) -> Array3f:
+             records: dict | None = None, first_hit=None, first_visibility=None) -> Array3f:
     """Radiance of every camera sample: the ray tree traced as wavefronts per depth.
 
     Args:
@@ -305,6 +305,12 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         visibility: how light visibility is decided (shadow rays, or known).
         records: if given, filled with the first-hit ``object``/``face``/``t``
             of the camera rays (AOVs).
+        first_hit: ``(obj, face)`` of the camera rays when already known (the
+            beam tracer's uniform regions): ``t`` is then a ray–plane
+            intersection, no traversal.
+        first_visibility: per light, the known visibility at the first hits
+            (no shadow rays at depth 1), or ``None`` for a light whose shadow
+            rays are still to be traced.
 
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
@@ -318,17 +324,25 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             break
         # ---------------------------------------------------------- trace
         in_glass = rays.inside != NONE
-        t_air, obj_air, face_air = trace.hit(ctx.grid, rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
-                                             active=~in_glass)
-        t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
-        t = dr.select(in_glass, t_glass, t_air)
-        obj = dr.select(in_glass, rays.inside, obj_air)
-        face = dr.select(in_glass, face_glass, face_air)
+        if depth == 1 and first_hit is not None:
+            obj, face = first_hit
+            known = obj != NONE
+            n_k, d_k = trace.plane_of(ctx.grid, obj, face, known)
+            # The same expression as the clipping in trace.clip: bit-identical t.
+            t = dr.select(known, (d_k - dr.dot(n_k, rays.o)) / dr.dot(n_k, rays.d), INF)
+            stats["known"] = stats.get("known", 0) + n
+        else:
+            t_air, obj_air, face_air = trace.hit(ctx.grid, rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
+                                                 active=~in_glass)
+            t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
+            t = dr.select(in_glass, t_glass, t_air)
+            obj = dr.select(in_glass, rays.inside, obj_air)
+            face = dr.select(in_glass, face_glass, face_air)
+            stats["traced"] += n
         dr.eval(t, obj, face)
         found = obj != NONE
         if records is not None and depth == 1:
             records.update(object=obj, face=face, t=t)
-        stats["traced"] += n
         # ------------------------------------------------------------ miss
         dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * bg, rays.sample, ~found)
         # ---------------------------------------------------------- shade
@@ -340,7 +354,12 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         width = rays.cone_w + rays.spread * t
         diffuse = found & (kind == DIFFUSE)
         alb = ctx.albedo(obj, face, mat, p, width * width, cos_i, diffuse)
-        Ld = direct(ctx, p, n_out, obj, alb, rays.key, visibility, diffuse)
+        vis = visibility
+        if depth == 1 and first_visibility is not None:
+            def vis(ctx_, k, *args):
+                v = first_visibility[k]
+                return visibility(ctx_, k, *args) if v is None else v
+        Ld = direct(ctx, p, n_out, obj, alb, rays.key, vis, diffuse)
         dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * Ld, rays.sample, diffuse)
         dr.eval(L)
         if depth == ctx.max_depth:

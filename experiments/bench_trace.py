@@ -4,7 +4,8 @@ Primary rays (one per pixel centre, in 8×8-pixel packets) and shadow rays
 (from the primary hits to the first point light) at 1024² on ``cubes`` and
 ``town`` for grid resolutions 10, 30, 50, 70 and 90, against Mitsuba's
 ``ray_intersect_preliminary`` and ``ray_test`` (Embree on the LLVM variant) on
-the very same rays, in the same process. Each figure is the median of
+the very same rays, in the same process, Mitsuba timed again beside every
+row. Each figure is the median of
 ``--repeats`` warm runs (kernels compiled and cached by a first run), with
 ``dr.sync_thread()`` before every clock read.
 
@@ -65,7 +66,6 @@ def bench_scene(name: str, width: int, repeats: int, grids=GRIDS) -> list[dict]:
     def mi_primary():
         pi = ms.ray_intersect_preliminary(mray)
         dr.eval(pi.t, pi.prim_index, pi.shape)
-    t_mi_primary = _time(mi_primary, repeats)
 
     rows = []
     for N in grids:
@@ -91,6 +91,9 @@ def bench_scene(name: str, width: int, repeats: int, grids=GRIDS) -> list[dict]:
         def ours_shadow():
             b = trace.occluded(g, ps, ws, ds, exclude=ex)
             dr.eval(b)
+        # Mitsuba is timed again beside every row: a ratio is only as good as
+        # the two timings are close in time on a shared machine.
+        t_mi_primary = _time(mi_primary, repeats)
         tp = _time(ours_primary, repeats)
         ts = _time(ours_shadow, repeats)
 
@@ -105,7 +108,7 @@ def bench_scene(name: str, width: int, repeats: int, grids=GRIDS) -> list[dict]:
 
             def mi_shadow():
                 dr.eval(ms.ray_test(sray))
-            t_mi_shadow = _time(mi_shadow, repeats)
+        t_mi_shadow = _time(mi_shadow, repeats)
         rows.append({
             "scene": name, "grid": N, "width": width, "primary_rays": n, "shadow_rays": n_shadow,
             "build_s": round(g.build_s, 4), "grid_bytes": g.nbytes,

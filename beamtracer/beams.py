@@ -1,0 +1,254 @@
+"""Beams as bounding volumes: is any object inside a pyramid? (paper §2.1.1, Figs. 3–4; DESIGN §5.2)
+
+A beam here is the pyramid with apex ``E`` (the eye, a light, a virtual eye)
+over a planar quad ``ABCD`` (where its four edge rays meet a face, or the
+virtual background plane). :func:`pyramid_blocked` answers, one Dr.Jit lane
+per beam, whether any object other than the excluded ones may intersect it:
+
+1. **Voxels** (Fig. 3): the pyramid is walked in slabs perpendicular to the
+   major axis of its central direction; each slab is bounded by the box of
+   the pyramid's cross-sections at its two faces (the intersections of the
+   pyramid's eight edges with the slab planes, and the vertices inside the
+   slab). A convex body lies in the hull of those points, so no voxel it
+   touches is missed.
+2. **Objects** listed in those voxels are tested by separating planes, in the
+   paper's order (Fig. 4): the apex plane (normal along the beam axis), the
+   far cap (the plane of ABCD), the four side planes, and the planes that
+   contain a lateral beam edge ``e`` with normal ``e × E`` for each edge
+   direction ``E`` of the polyhedron; with ``face_normals`` also the
+   polyhedron's own face planes, tested first (cheapest). Each plane is
+   exact for itself, so any subset is conservative: a missed separation
+   costs a needless split, never quality.
+
+.. note::
+   A separation must clear a margin ``eps`` (about 1e-6 of the scene size):
+   float32 round-off can then only make the test say "intersects".
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+
+from .backend import Array3f, Array3i, Array4f, Bool, Float, Int32, UInt32
+from .grid import Grid
+from .trace import NONE
+
+INF = float("inf")
+
+
+def _sel3(v: Array3f, a: Int32) -> Float:
+    return dr.select(a == 0, v.x, dr.select(a == 1, v.y, v.z))
+
+
+def _plane_through(apex: Array3f, p: Array3f, q: Array3f, inner: Array3f) -> tuple[Array3f, Float]:
+    """Plane through apex, p, q, normal pointing away from ``inner``."""
+    n = dr.normalize(dr.cross(p - apex, q - apex))
+    flip = dr.dot(n, inner - apex) > 0
+    n = dr.select(flip, -n, n)
+    return n, dr.dot(n, apex)
+
+
+class Beam:
+    """The pyramid apex–ABCD and its bounding planes (outward normals)."""
+
+    def __init__(self, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
+                 cap_n: Array3f, cap_d: Float):
+        self.apex, self.corners = apex, (A, B, C, D)
+        centre = (A + B + C + D) * 0.25
+        axis = dr.normalize(centre - apex)
+        self.axis = axis
+        # Apex plane: every beam point p has axis · (p − apex) ≥ 0.
+        planes = [(-axis, -dr.dot(axis, apex))]
+        # Far cap, oriented away from the apex.
+        flip = dr.dot(cap_n, apex) - cap_d > 0
+        planes.append((dr.select(flip, -cap_n, cap_n), dr.select(flip, -cap_d, cap_d)))
+        # Four side planes.
+        for p, q in ((A, B), (B, C), (C, D), (D, A)):
+            planes.append(_plane_through(apex, p, q, centre))
+        self.planes = planes
+        self.verts = (apex, A, B, C, D)
+        self.edges = [(apex, A), (apex, B), (apex, C), (apex, D), (A, B), (B, C), (C, D), (D, A)]
+
+
+@dr.syntax
+def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bool, active: Bool) -> Bool:
+    """Whether one of the separating planes proves object ``obj`` outside the beam."""
+    sep = Bool(False)
+    # ---- the polyhedron's own face planes: the whole beam outside one of them ----
+    if face_normals:
+        j = dr.gather(UInt32, grid.first_plane, obj, active)
+        j_end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
+        while active & (j < j_end) & ~sep:
+            plane = dr.gather(Array4f, grid.planes, j)
+            n = Array3f(plane.x, plane.y, plane.z)
+            lo = Float(INF)
+            for v in beam.verts:
+                lo = dr.minimum(lo, dr.dot(n, v))
+            sep |= lo - plane.w > eps
+            j += 1
+    # ---- the beam's planes: the whole polyhedron outside one of them ----
+    if ~sep:
+        k = dr.gather(UInt32, grid.first_vertex, obj, active)
+        k_end = dr.gather(UInt32, grid.first_vertex, obj + 1, active)
+        m0, m1, m2, m3, m4, m5 = (Float(INF) for _ in range(6))
+        while active & (k < k_end):
+            v = dr.gather(Array3f, grid.vertices, k)
+            m0 = dr.minimum(m0, dr.dot(beam.planes[0][0], v))
+            m1 = dr.minimum(m1, dr.dot(beam.planes[1][0], v))
+            m2 = dr.minimum(m2, dr.dot(beam.planes[2][0], v))
+            m3 = dr.minimum(m3, dr.dot(beam.planes[3][0], v))
+            m4 = dr.minimum(m4, dr.dot(beam.planes[4][0], v))
+            m5 = dr.minimum(m5, dr.dot(beam.planes[5][0], v))
+            k += 1
+        for m, (_, d) in zip((m0, m1, m2, m3, m4, m5), beam.planes):
+            sep |= m - d > eps
+    # ---- planes through a lateral beam edge e with normal e × E (Fig. 4.d) ----
+    if ~sep:
+        q = dr.gather(UInt32, grid.first_edge_dir, obj, active)
+        q_end = dr.gather(UInt32, grid.first_edge_dir, obj + 1, active)
+        while active & (q < q_end) & ~sep:
+            E = dr.gather(Array3f, grid.edge_dirs, q)
+            for c in beam.corners:
+                axis = dr.cross(c - beam.apex, E)
+                ln = dr.norm(axis)
+                axis = axis / dr.maximum(ln, 1e-30)
+                b_lo, b_hi = Float(INF), Float(-INF)
+                for v in beam.verts:
+                    x = dr.dot(axis, v)
+                    b_lo = dr.minimum(b_lo, x)
+                    b_hi = dr.maximum(b_hi, x)
+                o_lo, o_hi = _project(grid, obj, axis, active)
+                sep |= (ln > 1e-12) & ((o_lo - b_hi > eps) | (b_lo - o_hi > eps))
+            q += 1
+    return sep
+
+
+@dr.syntax
+def _project(grid: Grid, obj: UInt32, axis: Array3f, active: Bool) -> tuple[Float, Float]:
+    k = dr.gather(UInt32, grid.first_vertex, obj, active)
+    k_end = dr.gather(UInt32, grid.first_vertex, obj + 1, active)
+    lo, hi = Float(INF), Float(-INF)
+    while active & (k < k_end):
+        x = dr.dot(axis, dr.gather(Array3f, grid.vertices, k))
+        lo = dr.minimum(lo, x)
+        hi = dr.maximum(hi, x)
+        k += 1
+    return lo, hi
+
+
+def _permuted(beam: Beam, a: Int32, b: Int32, c: Int32):
+    """The beam's vertices and edges in (a, b, c) coordinates (loop invariants), and its a-range."""
+    vabc = [(_sel3(v, a), _sel3(v, b), _sel3(v, c)) for v in beam.verts]
+    index = {id(v): i for i, v in enumerate(beam.verts)}
+    edges = [(vabc[index[id(p)]], vabc[index[id(q)]]) for p, q in beam.edges]
+    min_a = max_a = vabc[0][0]
+    for x, _, _ in vabc[1:]:
+        min_a = dr.minimum(min_a, x)
+        max_a = dr.maximum(max_a, x)
+    return vabc, edges, min_a, max_a
+
+
+@dr.syntax
+def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_normals: bool = True,
+                    active: Bool = True) -> tuple[Bool, UInt32]:
+    """Whether any object but ``exclude`` may intersect the beam (one lane per beam).
+
+    Returns:
+        ``(blocked, tests)``: ``blocked`` is conservative (true whenever an
+        object intersects; sometimes also when none does); ``tests`` counts
+        the object tests of each lane.
+    """
+    active = Bool(active)
+    lo_g = Array3f(*[float(x) for x in grid.lo])
+    cell = Array3f(*[float(x) for x in grid.cell])
+    res = Array3i(*[int(r) for r in grid.res])
+    # Major axis of the beam direction, and the two others.
+    ax = dr.abs(beam.axis)
+    a = Int32(dr.select((ax.x >= ax.y) & (ax.x >= ax.z), 0, dr.select(ax.y >= ax.z, 1, 2)))
+    b = (a + 1) % 3
+    c = (a + 2) % 3
+    res_a, res_b, res_c = (Int32(_sel3(Array3f(res), k)) for k in (a, b, c))
+    lo_a, lo_b, lo_c = (_sel3(lo_g, k) for k in (a, b, c))
+    cell_a, cell_b, cell_c = (_sel3(cell, k) for k in (a, b, c))
+    stride = Array3i(1, res.x, res.x * res.y)
+    st_a, st_b, st_c = (Int32(_sel3(Array3f(stride), k)) for k in (a, b, c))
+
+    vabc, edges, min_a, max_a = _permuted(beam, a, b, c)
+    k0 = Int32(dr.clip(dr.floor((min_a - lo_a) / cell_a), 0, Float(res_a - 1)))
+    k1 = Int32(dr.clip(dr.floor((max_a - lo_a) / cell_a), 0, Float(res_a - 1)))
+
+    blocked = Bool(False)
+    tests = UInt32(0)
+    k = Int32(k0)
+    while active & (k <= k1) & ~blocked:
+        # ---- the slab's box in the (b, c) plane ----
+        s0 = dr.maximum(lo_a + Float(k) * cell_a, min_a)
+        s1 = dr.minimum(lo_a + Float(k + 1) * cell_a, max_a)
+        b_lo, b_hi, c_lo, c_hi = Float(INF), Float(-INF), Float(INF), Float(-INF)
+        for x, vb, vc in vabc:
+            inside = (x >= s0) & (x <= s1)
+            b_lo = dr.select(inside, dr.minimum(b_lo, vb), b_lo)
+            b_hi = dr.select(inside, dr.maximum(b_hi, vb), b_hi)
+            c_lo = dr.select(inside, dr.minimum(c_lo, vc), c_lo)
+            c_hi = dr.select(inside, dr.maximum(c_hi, vc), c_hi)
+        for (pa, pb, pc), (qa, qb, qc) in edges:
+            den = qa - pa
+            inv = dr.rcp(den)
+            for s in (s0, s1):
+                t = (s - pa) * inv
+                cross = (den != 0) & (t >= 0) & (t <= 1)
+                xb = dr.fma(t, qb - pb, pb)
+                xc = dr.fma(t, qc - pc, pc)
+                b_lo = dr.select(cross, dr.minimum(b_lo, xb), b_lo)
+                b_hi = dr.select(cross, dr.maximum(b_hi, xb), b_hi)
+                c_lo = dr.select(cross, dr.minimum(c_lo, xc), c_lo)
+                c_hi = dr.select(cross, dr.maximum(c_hi, xc), c_hi)
+        u0 = Int32(dr.clip(dr.floor((b_lo - lo_b) / cell_b), 0, Float(res_b - 1)))
+        u1 = Int32(dr.clip(dr.floor((b_hi - lo_b) / cell_b), 0, Float(res_b - 1)))
+        w0 = Int32(dr.clip(dr.floor((c_lo - lo_c) / cell_c), 0, Float(res_c - 1)))
+        w1 = Int32(dr.clip(dr.floor((c_hi - lo_c) / cell_c), 0, Float(res_c - 1)))
+        u = Int32(u0)
+        while (u <= u1) & ~blocked & (b_lo <= b_hi):
+            w = Int32(w0)
+            last = UInt32(NONE)
+            while (w <= w1) & ~blocked:
+                vox = UInt32(k * st_a + u * st_b + w * st_c)
+                i = dr.gather(UInt32, grid.offsets, vox)
+                end = dr.gather(UInt32, grid.offsets, vox + 1)
+                while (i < end) & ~blocked:
+                    obj = dr.gather(UInt32, grid.indices, i)
+                    if (obj != exclude) & (obj != last):
+                        tests += 1
+                        blocked = ~_separated(grid, beam, obj, eps, face_normals, Bool(True))
+                        last = obj
+                    i += 1
+                w += 1
+            u += 1
+        k += 1
+    return blocked, tests
+
+
+@dr.freeze
+def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
+                    cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
+                    active: Bool):
+    beam = Beam(apex, A, B, C, D, cap_n, cap_d)
+    blocked, tests = pyramid_blocked(grid, beam, exclude, eps, face_normals, active)
+    return blocked, tests
+
+
+def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float,
+            face_normals: bool, active: Bool) -> tuple[Bool, UInt32]:
+    """:func:`pyramid_blocked` for the beam apex–ABCD, as a frozen function.
+
+    Tracing the nested loops of the beam test in Python costs more than running
+    them; ``dr.freeze`` records the kernels once and replays them for every
+    level and chunk. All arguments are broadcast to the width of ``active``.
+    """
+    n = dr.width(active)
+
+    def full(v, t):
+        return v if dr.width(v) == n else dr.zeros(t, n) + v
+    A, B, C, D = (full(c, Array3f) for c in corners)
+    return _blocked_frozen(grid, full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float),
+                           full(UInt32(exclude), UInt32), float(eps), bool(face_normals), full(Bool(active), Bool))

@@ -1,0 +1,529 @@
+"""The beam tracer: adaptive image subdivision with vision and shadow beams (paper §2, DESIGN §5).
+
+The paper's recursion runs breadth-first, one Dr.Jit wavefront per level;
+Python loops over chunks of the image and over levels, never over regions.
+
+**Regions and the lattice** (§5.1, Fig. 1). Every region corner lies on the
+lattice of the finest level, spacing ``1/N`` pixel (``N = --subdiv``). Level 0
+splits the image into ``T×T``-pixel tiles (``--tile``); a region at level ℓ has
+side ``S = T N / 2^ℓ`` lattice units, the same for the whole level. Corner
+records (nearest hit object and face, and per point light the first blocker)
+live in a dense per-chunk lattice: a lattice point is traced once, the first
+time a region needs it, and children reuse their parent's corners, tracing
+only the new edge midpoints and centres.
+
+**Classification** (§2.1.1, Fig. 2; DESIGN §5.2–5.3), per level, for all
+regions at once:
+
+- vision: different objects or some misses (case 1), or different faces of
+  one object (case 2): ambiguous. All four on one face (case 3): the pyramid
+  eye–ABCD, truncated at the face plane, must contain no other object. No hit
+  at all (case 4): the same test with the pyramid truncated at the virtual
+  background plane (parallel to the image plane through the grid corner
+  farthest from the eye).
+- shadows, per point light, for case-3 regions: the face turned away from
+  the light: attached shadow. All four corners lit: the pyramid light–ABCD
+  must hold no object but the receiver. All four blocked by one object: in
+  shadow (a convex blocker meeting all four edges blocks the whole pyramid).
+  Otherwise ambiguous.
+- A region is uniform only if its vision beam and every shadow beam are.
+  Regions on mirrors and glass, and under sphere lights, are ambiguous here
+  (their beams are issue 6) and so subdivide to the limit: correct, not fast.
+
+**Rendering** (§2.2.1; DESIGN §5.5). A region of a pixel or more colours each
+of its pixels by the mean of the pixel's four corner rays, whose object, face
+and shadow state are known (uniform) or were traced (ambiguous at the
+``--subdiv 1`` limit): a ray–plane intersection, no traversal, no shadow rays.
+A region smaller than a pixel contributes one ray through its middle (known
+object where uniform, fully traced where ambiguous at the limit), weighted by
+its area, to the pixel that holds it (box filter).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import drjit as dr
+import numpy as np
+
+from . import beams
+from . import grid as grid_mod
+from .backend import Array2f, Array3f, Bool, Float, UInt32
+from .camera import Frame, generate_rays
+from .errors import SettingsError
+from .raytracer import Render, _bar, _ids_to_numpy, _to_numpy
+from .scene import Scene
+from .shading import DIFFUSE, Rays, ShadingContext, radiance, shadow_ray_visibility
+from .trace import NONE, hit, occluded, plane_of
+
+#: Region classes (the ``class`` AOV): uniform, or which beam made it ambiguous.
+UNIFORM, AMBIGUOUS_VISION, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR = 0, 1, 2, 3
+CLASS_NAMES = ("uniform", "ambiguous-vision", "ambiguous-shadow", "ambiguous-specular")
+#: Light state of a uniform region, per point light.
+LIT, SHADOW = 1, 0
+
+
+@dataclass(frozen=True)
+class BTSettings:
+    """Settings of a beam-traced render (saved beside every result)."""
+
+    grid: int | tuple = 70
+    subdiv: int = 1
+    tile: int = 16
+    face_normals: bool = True     # add the polyhedra's face planes to the paper's separating planes
+    beam_grid: int | tuple | None = None  # grid the beams walk (default: the ray grid)
+    chunk: int = 256              # chunk side in pixels (a multiple of the tile)
+    light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
+    seed: int = 0
+    max_depth: int | None = None
+
+    def validate(self) -> "BTSettings":
+        grid_mod.parse_resolution(self.grid)
+        if self.subdiv not in (1, 2, 4, 8, 16):
+            raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {self.subdiv}")
+        if self.tile < 1 or self.tile & (self.tile - 1):
+            raise SettingsError(f"--tile must be a power of two, got {self.tile}")
+        if self.chunk < self.tile or self.chunk % self.tile:
+            raise SettingsError(f"chunk ({self.chunk}) must be a multiple of --tile ({self.tile})")
+        if self.max_depth is not None and self.max_depth < 1:
+            raise SettingsError(f"--max-depth must be >= 1, got {self.max_depth}")
+        return self
+
+
+@dataclass
+class _Lattice:
+    """Corner records of one chunk, dense over its lattice points."""
+
+    side: int                       # lattice points per row (C N + 1)
+    obj: UInt32
+    face: UInt32
+    blockers: list                  # per point light: UInt32 first blocker (NONE: lit)
+    traced: UInt32                  # 1 once traced
+
+
+@dataclass
+class _Stats:
+    levels: list = field(default_factory=list)
+    traced_points: int = 0
+    shadow_rays: int = 0
+    known_rays: int = 0
+    full_rays: int = 0
+    object_tests: int = 0
+    beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0})
+    time: dict = field(default_factory=lambda: {"trace_corners": 0.0, "classify": 0.0, "render": 0.0})
+
+
+def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = True,
+           grid: grid_mod.Grid | None = None) -> Render:
+    """Render a scene with the beam tracer."""
+    settings.validate()
+    W, H = scene.camera.width, scene.camera.height
+    t0 = time.perf_counter()
+    g = grid if grid is not None else grid_mod.build(scene, settings.grid)
+    ctx = ShadingContext.build(scene, g, settings.max_depth)
+    frame = Frame.of(scene.camera)
+    dr.sync_thread()
+    build_s = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    tr = _BeamTracer(scene, ctx, frame, settings)
+    image = dr.zeros(Array3f, W * H)
+    depth = dr.zeros(UInt32, W * H)
+    klass = dr.zeros(UInt32, W * H)
+    obj_aov = dr.full(UInt32, NONE, W * H)
+    C = min(settings.chunk, _ceil_to(max(W, H), settings.tile))
+    chunks = [(x, y) for y in range(0, H, C) for x in range(0, W, C)]
+    bar = _bar(len(chunks), progress, f"bt {settings.subdiv}x{settings.subdiv}")
+    for cx, cy in chunks:
+        tr.chunk(cx, cy, C, image, depth, klass, obj_aov)
+        bar.update(1)
+    bar.close()
+    dr.sync_thread()
+    render_s = time.perf_counter() - t1
+
+    st = tr.stats
+    stats = {
+        "method": "bt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
+        "scene_hash": scene.content_hash(), "build_s": build_s, "render_s": render_s, "grid": g.stats,
+        "regions_per_level": st.levels,
+        "beams": st.beams, "object_tests": st.object_tests,
+        "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
+                 "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
+                 "camera": st.traced_points + st.full_rays + st.known_rays},
+        "time": st.time,
+    }
+    stats["rays_per_pixel"] = stats["rays"]["camera"] / (W * H)
+    stats["traversals_per_pixel"] = stats["rays"]["traced"] / (W * H)
+    layers = {"object": _ids_to_numpy(obj_aov, W, H),
+              "depth": np.array(depth).reshape(H, W).astype(np.float32),
+              "class": np.array(klass).reshape(H, W).astype(np.float32)}
+    return Render(_to_numpy(image, W, H), layers, stats)
+
+
+def _count(mask) -> int:
+    """Number of true lanes (a Python int; synchronises)."""
+    return int(np.array(dr.count(mask)).ravel()[0]) if dr.width(mask) else 0
+
+
+def _total(x) -> int:
+    return int(np.array(dr.sum(x)).ravel()[0]) if dr.width(x) else 0
+
+
+def _ceil_to(x: int, m: int) -> int:
+    return (x + m - 1) // m * m
+
+
+class _BeamTracer:
+    def __init__(self, scene: Scene, ctx: ShadingContext, frame: Frame, settings: BTSettings):
+        self.scene, self.ctx, self.frame, self.s = scene, ctx, frame, settings
+        self.N = settings.subdiv
+        self.point_lights = [k for k, l in enumerate(scene.lights) if l.type == "point"]
+        self.has_sphere = any(l.type == "sphere" for l in scene.lights)
+        size = float(np.max(scene.bounds[1] - scene.bounds[0]))
+        self.eps = 2e-6 * max(size, 1.0)
+        self.stats = _Stats()
+        self.beam_grid = ctx.grid if settings.beam_grid is None else grid_mod.build(scene, settings.beam_grid)
+        self.pixel_angle = 2.0 * frame.tan_half / frame.height
+        self.visibility = shadow_ray_visibility(settings.light_samples, settings.seed)
+        # Virtual background plane: parallel to the image plane, through the grid
+        # corner farthest from the eye (§2.1.1, Fig. 5).
+        lo, hi = ctx.grid.lo, ctx.grid.hi
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        self.bg_d = float(np.max((corners - frame.eye) @ frame.forward) + frame.forward @ frame.eye)
+        # Material kind per object (diffuse or not), for the vision classification.
+        kinds = [{"diffuse": DIFFUSE, "mirror": 1, "dielectric": 2}[scene.materials[o.material].type]
+                 for o in scene.objects]
+        self.obj_diffuse = Bool(np.array([k == DIFFUSE for k in kinds]))
+
+    # ---------------------------------------------------------------- chunk
+    def chunk(self, cx: int, cy: int, C: int, image, depth_aov, class_aov, obj_aov):
+        s, N, T = self.s, self.N, self.s.tile
+        W, H = self.frame.width, self.frame.height
+        side = C * N + 1
+        n_lat = side * side
+        lat = _Lattice(side, dr.full(UInt32, NONE, n_lat), dr.full(UInt32, NONE, n_lat),
+                       [dr.full(UInt32, NONE, n_lat) for _ in self.point_lights], dr.zeros(UInt32, n_lat))
+        self.cx, self.cy = cx, cy
+        # Level 0: the tiles of this chunk that overlap the image.
+        tx = (min(C, W - cx) + T - 1) // T
+        ty = (min(C, H - cy) + T - 1) // T
+        idx = dr.arange(UInt32, tx * ty)
+        ry = idx // tx
+        X0 = (idx - ry * tx) * (T * N)
+        Y0 = ry * (T * N)
+        S = T * N
+        uniform = []   # (X0, Y0, S, obj, face, light states, level) of uniform regions
+        leaves = []    # (X0, Y0, S, class, level) of regions ambiguous at the limit
+        level = 0
+        self._trace_corners(lat, X0, Y0, S, offsets=((0, 0), (S, 0), (0, S), (S, S)))
+        while True:
+            n = dr.width(X0)
+            if n == 0:
+                break
+            t0 = time.perf_counter()
+            cls, obj, face, states = self._classify(lat, X0, Y0, S)
+            dr.eval(cls, obj, face, *states)
+            self.stats.time["classify"] += time.perf_counter() - t0
+            counts = [_count(cls == k) for k in range(4)]
+            while len(self.stats.levels) <= level:
+                self.stats.levels.append({"size_px": S / N, "regions": 0, **{c: 0 for c in CLASS_NAMES}})
+            row = self.stats.levels[level]
+            row["regions"] += n
+            for name, c in zip(CLASS_NAMES, counts):
+                row[name] += c
+            is_u = cls == UNIFORM
+            sel = dr.compress(is_u)
+            if dr.width(sel):
+                uniform.append((dr.gather(UInt32, X0, sel), dr.gather(UInt32, Y0, sel), S,
+                                dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel),
+                                [dr.gather(UInt32, st, sel) for st in states], level,
+                                UNIFORM))
+            sel = dr.compress(~is_u)
+            if dr.width(sel) == 0:
+                break
+            aX, aY, acls = (dr.gather(UInt32, v, sel) for v in (X0, Y0, cls))
+            if S == 1:
+                leaves.append((aX, aY, S, acls, level))
+                break
+            h = S // 2
+            # Children (0,0), (1,0), (0,1), (1,1); trace their new corners (deduplicated).
+            m = dr.width(aX)
+            k = dr.arange(UInt32, 4 * m)
+            r = k // 4
+            q = k - r * 4
+            X0 = dr.gather(UInt32, aX, r) + (q & 1) * h
+            Y0 = dr.gather(UInt32, aY, r) + (q >> 1) * h
+            self._trace_corners(lat, aX, aY, h, offsets=((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)))
+            S = h
+            level += 1
+        t0 = time.perf_counter()
+        self._render(lat, uniform, leaves, image, depth_aov, class_aov, obj_aov)
+        self.stats.time["render"] += time.perf_counter() - t0
+
+    # -------------------------------------------------------- corner rays
+    def _raster(self, X: UInt32, Y: UInt32) -> Array2f:
+        N = self.N
+        return Array2f(Float(X) * (1.0 / N) + float(self.cx), Float(Y) * (1.0 / N) + float(self.cy))
+
+    def _trace_corners(self, lat: _Lattice, X0: UInt32, Y0: UInt32, S: int, offsets):
+        """Trace the lattice points ``(X0 + dx, Y0 + dy)`` not traced yet."""
+        t0 = time.perf_counter()
+        m = dr.width(X0)
+        k = dr.arange(UInt32, len(offsets) * m)
+        r = k // len(offsets)
+        q = k - r * len(offsets)
+        dx = UInt32(0)
+        dy = UInt32(0)
+        for j, (ox, oy) in enumerate(offsets):
+            dx = dr.select(q == j, ox, dx)
+            dy = dr.select(q == j, oy, dy)
+        X = dr.gather(UInt32, X0, r) + dx
+        Y = dr.gather(UInt32, Y0, r) + dy
+        idx = X + lat.side * Y
+        # Mark, then take each untraced point once.
+        need = dr.zeros(UInt32, lat.side * lat.side)
+        dr.scatter(need, 1, idx)
+        todo = dr.compress((need == 1) & (lat.traced == 0))
+        n = dr.width(todo)
+        if n:
+            Yt = todo // lat.side
+            Xt = todo - Yt * lat.side
+            o, d = generate_rays(self.frame, self._raster(Xt, Yt))
+            t, obj, face = hit(self.ctx.grid, o, d, tmin=self.ctx.tmin)
+            dr.scatter(lat.obj, obj, todo)
+            dr.scatter(lat.face, face, todo)
+            found = obj != NONE
+            p = o + d * t
+            for k_l, li in enumerate(self.point_lights):
+                light = self.scene.lights[li]
+                to_l = Array3f(*light.position) - p
+                dist = dr.norm(to_l)
+                n_f, _ = plane_of(self.ctx.grid, obj, face, found)
+                front = found & (dr.dot(n_f, to_l) > 0)
+                b = occluded(self.ctx.grid, p, to_l / dist, dist, tmin=self.ctx.tmin, exclude=obj, active=front)
+                dr.scatter(lat.blockers[k_l], b, todo)
+            dr.scatter(lat.traced, 1, todo)
+            dr.eval(lat.obj, lat.face, lat.traced, *lat.blockers)
+            self.stats.traced_points += n
+            self.stats.shadow_rays += n * len(self.point_lights)
+        self.stats.time["trace_corners"] += time.perf_counter() - t0
+
+    # ----------------------------------------------------- classification
+    def _classify(self, lat: _Lattice, X0: UInt32, Y0: UInt32, S: int):
+        """Classify regions: ``(class, obj, face, per-light states)``."""
+        ctx, side = self.ctx, lat.side
+        ids = [X0 + side * Y0, X0 + S + side * Y0, X0 + S + side * (Y0 + S), X0 + side * (Y0 + S)]  # A B C D
+        objs = [dr.gather(UInt32, lat.obj, i) for i in ids]
+        faces = [dr.gather(UInt32, lat.face, i) for i in ids]
+        same_obj = (objs[0] == objs[1]) & (objs[0] == objs[2]) & (objs[0] == objs[3])
+        same_face = same_obj & (faces[0] == faces[1]) & (faces[0] == faces[2]) & (faces[0] == faces[3])
+        obj, face = objs[0], faces[0]
+        all_miss = same_obj & (obj == NONE)
+        on_face = same_face & (obj != NONE)
+        diffuse = dr.gather(Bool, self.obj_diffuse, obj, on_face)
+        specular = on_face & ~diffuse
+        case3 = on_face & diffuse & ~Bool(self.has_sphere)
+
+        # Corner rays and their far points A, B, C, D on the cap plane.
+        corners_xy = [(X0, Y0), (X0 + S, Y0), (X0 + S, Y0 + S), (X0, Y0 + S)]
+        eye = Array3f(*map(float, self.frame.eye))
+        dirs = [generate_rays(self.frame, self._raster(x, y))[1] for x, y in corners_xy]
+        n_f, d_f = plane_of(ctx.grid, obj, face, case3)
+        fwd = Array3f(*map(float, self.frame.forward))
+        cap_n = dr.select(case3, n_f, fwd)
+        cap_d = dr.select(case3, d_f, self.bg_d)
+        P = [eye + d * ((cap_d - dr.dot(cap_n, eye)) / dr.dot(cap_n, d)) for d in dirs]
+        test = case3 | all_miss
+        blocked, tests = beams.blocked(self.beam_grid, eye, P, cap_n, cap_d, dr.select(case3, obj, NONE),
+                                       self.eps, self.s.face_normals, test)
+        self.stats.object_tests += _total(tests)
+        self.stats.beams["vision"] += _count(case3)
+        self.stats.beams["background"] += _count(all_miss)
+        vision_ok = test & ~blocked
+
+        # Shadow beams, per point light, for case-3 regions whose vision beam is uniform.
+        shadow_ok = Bool(True)
+        states = []
+        for k_l, li in enumerate(self.point_lights):
+            light = self.scene.lights[li]
+            S_pos = Array3f(*light.position)
+            bl = [dr.gather(UInt32, lat.blockers[k_l], i) for i in ids]
+            attached = dr.dot(n_f, S_pos) - d_f <= 0
+            all_lit = (bl[0] == NONE) & (bl[1] == NONE) & (bl[2] == NONE) & (bl[3] == NONE)
+            same_blk = (bl[0] == bl[1]) & (bl[0] == bl[2]) & (bl[0] == bl[3]) & (bl[0] != NONE)
+            need = case3 & vision_ok & ~attached & all_lit
+            sblocked, stests = beams.blocked(self.beam_grid, S_pos, P, n_f, d_f, obj, self.eps,
+                                             self.s.face_normals, need)
+            self.stats.object_tests += _total(stests)
+            self.stats.beams["shadow"] += _count(need)
+            lit = need & ~sblocked
+            dark = attached | same_blk
+            ok = lit | dark
+            shadow_ok &= ok | ~case3
+            states.append(dr.select(lit, UInt32(LIT), UInt32(SHADOW)))
+        uniform = (case3 & vision_ok & shadow_ok) | (all_miss & vision_ok)
+        cls = dr.select(uniform, UNIFORM,
+                        dr.select(specular, AMBIGUOUS_SPECULAR,
+                                  dr.select(case3 & vision_ok, AMBIGUOUS_SHADOW, AMBIGUOUS_VISION)))
+        return UInt32(cls), obj, face, states
+
+    # --------------------------------------------------------- rendering
+    def _render(self, lat: _Lattice, uniform, leaves, image, depth_aov, class_aov, obj_aov):
+        N = self.N
+        W, H = self.frame.width, self.frame.height
+        C = (lat.side - 1) // N
+        cside = C + 1
+        n_lights = len(self.scene.lights)
+        # ---- pixel corners of regions >= 1 pixel: one record per corner ----
+        c_obj = dr.full(UInt32, NONE, cside * cside)
+        c_face = dr.full(UInt32, NONE, cside * cside)
+        c_state = [dr.full(UInt32, SHADOW, cside * cside) for _ in self.point_lights]
+        c_known = dr.zeros(UInt32, cside * cside)   # 1: known object (uniform), 2: traced (full)
+        pix_regions = []
+        sub_samples = []  # (X, Y lattice centre ×2, weight, obj, face, states, known)
+        for (X0, Y0, S, obj, face, states, level, cls) in uniform:
+            if S >= N:
+                P = S // N
+                m = dr.width(X0)
+                k = dr.arange(UInt32, m * (P + 1) * (P + 1))
+                r = k // ((P + 1) * (P + 1))
+                q = k - r * ((P + 1) * (P + 1))
+                qy = q // (P + 1)
+                qx = q - qy * (P + 1)
+                cx = dr.gather(UInt32, X0, r) // N + qx
+                cy = dr.gather(UInt32, Y0, r) // N + qy
+                ci = cx + cside * cy
+                dr.scatter(c_obj, dr.gather(UInt32, obj, r), ci)
+                dr.scatter(c_face, dr.gather(UInt32, face, r), ci)
+                for k_l in range(len(self.point_lights)):
+                    dr.scatter(c_state[k_l], dr.gather(UInt32, states[k_l], r), ci)
+                dr.scatter(c_known, 1, ci)
+                pix_regions.append((X0, Y0, S, level, UNIFORM, obj))
+            else:
+                sub_samples.append((X0, Y0, S, level, UNIFORM, obj, face, states))
+        for (X0, Y0, S, cls, level) in leaves:
+            if S >= N:  # N = 1: the pixel is the mean of its four traced corners
+                for dx, dy in ((0, 0), (S, 0), (0, S), (S, S)):
+                    li = (X0 + dx) + lat.side * (Y0 + dy)
+                    ci = (X0 + dx) // N + cside * ((Y0 + dy) // N)
+                    # The corner's own record: its hit and its shadow rays are known.
+                    dr.scatter(c_obj, dr.gather(UInt32, lat.obj, li), ci)
+                    dr.scatter(c_face, dr.gather(UInt32, lat.face, li), ci)
+                    for k_l in range(len(self.point_lights)):
+                        b = dr.gather(UInt32, lat.blockers[k_l], li)
+                        dr.scatter(c_state[k_l], dr.select(b == NONE, UInt32(LIT), UInt32(SHADOW)), ci)
+                    dr.scatter(c_known, 2, ci)
+                pix_regions.append((X0, Y0, S, level, cls, None))
+            else:
+                sub_samples.append((X0, Y0, S, level, cls, None, None, None))
+        # Evaluate every marked pixel corner once.
+        corner_L = dr.zeros(Array3f, cside * cside)
+        marked = dr.compress(c_known != 0)
+        if dr.width(marked):
+            Yc = marked // cside
+            Xc = marked - Yc * cside
+            raster = Array2f(Float(Xc) + float(self.cx), Float(Yc) + float(self.cy))
+            # Known object (uniform regions) or traced record (corners of
+            # regions ambiguous at the N = 1 limit): no traversal either way.
+            L = self._shade_known(raster, dr.gather(UInt32, c_obj, marked), dr.gather(UInt32, c_face, marked),
+                                  [dr.gather(UInt32, st, marked) for st in c_state],
+                                  self.pixel_angle, Bool(True), key=self._global_key(Xc * N, Yc * N))
+            dr.scatter(corner_L, L, marked)
+            dr.eval(corner_L)
+        # Pixels of regions >= 1 pixel: mean of the four corners.
+        for (X0, Y0, S, level, cls, obj) in pix_regions:
+            P = S // N
+            m = dr.width(X0)
+            k = dr.arange(UInt32, m * P * P)
+            r = k // (P * P)
+            q = k - r * (P * P)
+            qy = q // P
+            qx = q - qy * P
+            px = dr.gather(UInt32, X0, r) // N + qx
+            py = dr.gather(UInt32, Y0, r) // N + qy
+            valid = (px + self.cx < W) & (py + self.cy < H)
+            ci = px + cside * py
+            L = (dr.gather(Array3f, corner_L, ci) + dr.gather(Array3f, corner_L, ci + 1) +
+                 dr.gather(Array3f, corner_L, ci + cside) + dr.gather(Array3f, corner_L, ci + cside + 1)) * 0.25
+            pix = (px + self.cx) + W * (py + self.cy)
+            dr.scatter(image, L, pix, valid)
+            dr.scatter_reduce(dr.ReduceOp.Max, depth_aov, UInt32(level), pix, valid)
+            klass = UInt32(cls) if isinstance(cls, int) else dr.gather(UInt32, cls, r)
+            dr.scatter_reduce(dr.ReduceOp.Max, class_aov, klass, pix, valid)
+            if obj is not None:
+                ids = dr.gather(UInt32, obj, r)
+            else:  # the traced record of the pixel's top-left corner
+                ids = dr.gather(UInt32, lat.obj, px * N + lat.side * (py * N))
+            dr.scatter(obj_aov, ids, pix, valid)
+        # Sub-pixel regions: one ray through the middle, weighted by area.
+        for (X0, Y0, S, level, cls, obj, face, states) in sub_samples:
+            centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + float(self.cx),
+                             Float(Y0) * (1.0 / N) + (S * 0.5 / N) + float(self.cy))
+            key = self._global_key(X0 + S // 2, Y0 + S // 2) if S > 1 else self._global_key(X0, Y0) * 2 + 1
+            spread = self.pixel_angle * S / N
+            if obj is not None:
+                L = self._shade_known(centre, obj, face, states, spread, Bool(True), key=key)
+                ids = obj
+            else:
+                rec = {}
+                L = self._shade_full(centre, spread, Bool(True), key=key, records=rec)
+                ids = rec["object"]
+            px = UInt32(dr.floor(centre.x))
+            py = UInt32(dr.floor(centre.y))
+            valid = (px < W) & (py < H)
+            pix = px + W * py
+            w = (S / N) ** 2
+            dr.scatter_reduce(dr.ReduceOp.Add, image, L * w, pix, valid)
+            dr.scatter_reduce(dr.ReduceOp.Max, depth_aov, UInt32(level), pix, valid)
+            dr.scatter_reduce(dr.ReduceOp.Max, class_aov, UInt32(cls), pix, valid)
+            dr.scatter(obj_aov, ids, pix, valid)
+        dr.eval(image, depth_aov, class_aov, obj_aov)
+
+    def _global_key(self, X: UInt32, Y: UInt32) -> UInt32:
+        """A global id of lattice point (X, Y) of this chunk (seeds random numbers)."""
+        N = self.N
+        row = self.frame.width * N + 1
+        return (X + dr.opaque(UInt32, self.cx * N)) + row * (Y + dr.opaque(UInt32, self.cy * N))
+
+    def _shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
+                     key: UInt32) -> Array3f:
+        o, d = generate_rays(self.frame, raster)
+        n = dr.width(o)
+        rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                    dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
+        vis = []
+        kp = 0
+        for k, l in enumerate(self.scene.lights):
+            if l.type == "point":
+                vis.append(dr.select(states[kp] == LIT, 1.0, 0.0))
+                kp += 1
+            else:
+                vis.append(None)  # sphere lights: shadow rays (their beams are issue 6)
+        act = Bool(active)
+        L = radiance(self.ctx, rays, n, self.visibility, first_hit=(dr.select(act, obj, NONE), face),
+                     first_visibility=vis)
+        self.stats.known_rays += _count(act) if dr.width(act) > 1 else n
+        return L
+
+    def _shade_full(self, raster: Array2f, spread: float, active, key: UInt32, records=None) -> Array3f:
+        o, d = generate_rays(self.frame, raster)
+        n = dr.width(o)
+        rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                    dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
+        act = Bool(active)
+        if dr.width(act) > 1:
+            sel = dr.compress(act)
+            out = dr.zeros(Array3f, n)
+            if dr.width(sel):
+                sub = rays.gather(sel)
+                sub.sample = dr.arange(UInt32, dr.width(sel))
+                rec = {}
+                Ls = radiance(self.ctx, sub, dr.width(sel), self.visibility, rec)
+                dr.scatter(out, Ls, sel)
+                self.stats.full_rays += dr.width(sel)
+            return out
+        L = radiance(self.ctx, rays, n, self.visibility, records)
+        self.stats.full_rays += n
+        return L
