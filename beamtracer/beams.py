@@ -11,12 +11,13 @@ per beam, whether any object other than the excluded ones may intersect it:
    pyramid's eight edges with the slab planes, and the vertices inside the
    slab). A convex body lies in the hull of those points, so no voxel it
    touches is missed.
-2. **Objects** listed in those voxels are tested by separating planes, in the
-   paper's order (Fig. 4): the apex plane (normal along the beam axis), the
-   far cap (the plane of ABCD), the four side planes, and the planes that
-   contain a lateral beam edge ``e`` with normal ``e × E`` for each edge
-   direction ``E`` of the polyhedron; with ``face_normals`` also the
-   polyhedron's own face planes, tested first (cheapest). Each plane is
+2. **Objects** listed in those voxels are tested by separating planes: the
+   paper's (Fig. 4) the apex plane (normal along the beam axis), the far cap
+   (the plane of ABCD), the four side planes, and the planes that contain a
+   lateral beam edge ``e`` with normal ``e × E`` for each edge direction ``E``
+   of the polyhedron; with ``face_normals`` also the polyhedron's own face
+   planes. The beam's own planes are tried first against the object's
+   bounding sphere (one dot product each), then against its vertices. Each plane is
    exact for itself, so any subset is conservative: a missed separation
    costs a needless split, never quality.
 
@@ -29,7 +30,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from .backend import Array3f, Array3i, Array4f, Bool, Float, Int32, UInt32
+from .backend import Array2u, Array3f, Array3i, Array4f, Bool, Float, Int32, UInt32
 from .grid import Grid
 from .trace import NONE
 
@@ -73,19 +74,12 @@ class Beam:
 @dr.syntax
 def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bool, active: Bool) -> Bool:
     """Whether one of the separating planes proves object ``obj`` outside the beam."""
+    # ---- bounding sphere against the beam's planes: a cheap first try ----
+    sphere = dr.gather(Array4f, grid.spheres, obj, active)
+    centre = Array3f(sphere.x, sphere.y, sphere.z)
     sep = Bool(False)
-    # ---- the polyhedron's own face planes: the whole beam outside one of them ----
-    if face_normals:
-        j = dr.gather(UInt32, grid.first_plane, obj, active)
-        j_end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
-        while active & (j < j_end) & ~sep:
-            plane = dr.gather(Array4f, grid.planes, j)
-            n = Array3f(plane.x, plane.y, plane.z)
-            lo = Float(INF)
-            for v in beam.verts:
-                lo = dr.minimum(lo, dr.dot(n, v))
-            sep |= lo - plane.w > eps
-            j += 1
+    for n_b, d_b in beam.planes:
+        sep |= dr.dot(n_b, centre) - d_b > sphere.w + eps
     # ---- the beam's planes: the whole polyhedron outside one of them ----
     if ~sep:
         k = dr.gather(UInt32, grid.first_vertex, obj, active)
@@ -102,6 +96,18 @@ def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bo
             k += 1
         for m, (_, d) in zip((m0, m1, m2, m3, m4, m5), beam.planes):
             sep |= m - d > eps
+    # ---- the polyhedron's own face planes: the whole beam outside one of them ----
+    if face_normals & ~sep:
+        j = dr.gather(UInt32, grid.first_plane, obj, active)
+        j_end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
+        while active & (j < j_end) & ~sep:
+            plane = dr.gather(Array4f, grid.planes, j)
+            n = Array3f(plane.x, plane.y, plane.z)
+            lo = Float(INF)
+            for v in beam.verts:
+                lo = dr.minimum(lo, dr.dot(n, v))
+            sep |= lo - plane.w > eps
+            j += 1
     # ---- planes through a lateral beam edge e with normal e × E (Fig. 4.d) ----
     if ~sep:
         q = dr.gather(UInt32, grid.first_edge_dir, obj, active)
@@ -134,6 +140,82 @@ def _project(grid: Grid, obj: UInt32, axis: Array3f, active: Bool) -> tuple[Floa
         hi = dr.maximum(hi, x)
         k += 1
     return lo, hi
+
+
+def _lateral_box(vabc, s0: Float, s1: Float):
+    """Box in (b, c) of the four lateral edges (apex → corner, clamped) between planes a = s0, s1."""
+    (pa, pb, pc) = vabc[0]
+    b_lo, b_hi, c_lo, c_hi = Float(INF), Float(-INF), Float(INF), Float(-INF)
+    for qa, qb, qc in vabc[1:]:
+        inv = dr.rcp(qa - pa)
+        for s in (s0, s1):
+            t = dr.clip((s - pa) * inv, 0.0, 1.0)
+            xb = dr.fma(t, qb - pb, pb)
+            xc = dr.fma(t, qc - pc, pc)
+            b_lo, b_hi = dr.minimum(b_lo, xb), dr.maximum(b_hi, xb)
+            c_lo, c_hi = dr.minimum(c_lo, xc), dr.maximum(c_hi, xc)
+    return b_lo, b_hi, c_lo, c_hi
+
+
+def _full_box(vabc, edges, s0: Float, s1: Float):
+    """Box in (b, c) of the pyramid between planes a = s0 and a = s1: its
+    vertices inside the slab and its eight edges' crossings of both planes."""
+    b_lo, b_hi, c_lo, c_hi = Float(INF), Float(-INF), Float(INF), Float(-INF)
+    for x, vb, vc in vabc:
+        inside = (x >= s0) & (x <= s1)
+        b_lo = dr.select(inside, dr.minimum(b_lo, vb), b_lo)
+        b_hi = dr.select(inside, dr.maximum(b_hi, vb), b_hi)
+        c_lo = dr.select(inside, dr.minimum(c_lo, vc), c_lo)
+        c_hi = dr.select(inside, dr.maximum(c_hi, vc), c_hi)
+    for (pa, pb, pc), (qa, qb, qc) in edges:
+        den = qa - pa
+        inv = dr.rcp(den)
+        for s in (s0, s1):
+            t = (s - pa) * inv
+            cross = (den != 0) & (t >= 0) & (t <= 1)
+            xb = dr.fma(t, qb - pb, pb)
+            xc = dr.fma(t, qc - pc, pc)
+            b_lo = dr.select(cross, dr.minimum(b_lo, xb), b_lo)
+            b_hi = dr.select(cross, dr.maximum(b_hi, xb), b_hi)
+            c_lo = dr.select(cross, dr.minimum(c_lo, xc), c_lo)
+            c_hi = dr.select(cross, dr.maximum(c_hi, xc), c_hi)
+    return b_lo, b_hi, c_lo, c_hi
+
+
+class _SlabWalk:
+    """The voxels of one slab's box and the objects they list (loop constants held here)."""
+
+    def __init__(self, grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
+                 beam, exclude, eps, face_normals):
+        self.grid, self.beam, self.exclude, self.eps, self.face_normals = grid, beam, exclude, eps, face_normals
+        self.st_a, self.st_b, self.st_c = st_a, st_b, st_c
+        self.lo_b, self.lo_c, self.cell_b, self.cell_c, self.res_b, self.res_c = lo_b, lo_c, cell_b, cell_c, res_b, res_c
+
+    @dr.syntax
+    def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32):
+        grid, beam, exclude = self.grid, self.beam, self.exclude
+        u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
+        u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
+        w0 = Int32(dr.clip(dr.floor((c_lo - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
+        w1 = Int32(dr.clip(dr.floor((c_hi - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
+        u = Int32(u0)
+        while (u <= u1) & ~blocked & (b_lo <= b_hi):
+            w = Int32(w0)
+            last = UInt32(NONE)
+            while (w <= w1) & ~blocked:
+                vox = UInt32(k * self.st_a + u * self.st_b + w * self.st_c)
+                rng = dr.gather(Array2u, grid.ranges, vox)
+                i, end = UInt32(rng.x), UInt32(rng.y)
+                while (i < end) & ~blocked:
+                    obj = dr.gather(UInt32, grid.indices, i)
+                    if (obj != exclude) & (obj != last):
+                        tests += 1
+                        blocked = ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
+                        last = obj
+                    i += 1
+                w += 1
+            u += 1
+        return blocked, tests
 
 
 def _permuted(beam: Beam, a: Int32, b: Int32, c: Int32):
@@ -177,53 +259,27 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     k0 = Int32(dr.clip(dr.floor((min_a - lo_a) / cell_a), 0, Float(res_a - 1)))
     k1 = Int32(dr.clip(dr.floor((max_a - lo_a) / cell_a), 0, Float(res_a - 1)))
 
+    # Slabs away from the far cap are bounded by the four lateral edges alone
+    # (clamped at the apex): a cheap box, linear in the slab's position. Only
+    # the few slabs that the cap crosses need all eight edges.
+    cap_lo, cap_hi = vabc[1][0], vabc[1][0]
+    for x, _, _ in vabc[2:]:
+        cap_lo = dr.minimum(cap_lo, x)
+        cap_hi = dr.maximum(cap_hi, x)
+    walk = _SlabWalk(grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
+                     beam, exclude, eps, face_normals)
     blocked = Bool(False)
     tests = UInt32(0)
     k = Int32(k0)
     while active & (k <= k1) & ~blocked:
-        # ---- the slab's box in the (b, c) plane ----
         s0 = dr.maximum(lo_a + Float(k) * cell_a, min_a)
         s1 = dr.minimum(lo_a + Float(k + 1) * cell_a, max_a)
-        b_lo, b_hi, c_lo, c_hi = Float(INF), Float(-INF), Float(INF), Float(-INF)
-        for x, vb, vc in vabc:
-            inside = (x >= s0) & (x <= s1)
-            b_lo = dr.select(inside, dr.minimum(b_lo, vb), b_lo)
-            b_hi = dr.select(inside, dr.maximum(b_hi, vb), b_hi)
-            c_lo = dr.select(inside, dr.minimum(c_lo, vc), c_lo)
-            c_hi = dr.select(inside, dr.maximum(c_hi, vc), c_hi)
-        for (pa, pb, pc), (qa, qb, qc) in edges:
-            den = qa - pa
-            inv = dr.rcp(den)
-            for s in (s0, s1):
-                t = (s - pa) * inv
-                cross = (den != 0) & (t >= 0) & (t <= 1)
-                xb = dr.fma(t, qb - pb, pb)
-                xc = dr.fma(t, qc - pc, pc)
-                b_lo = dr.select(cross, dr.minimum(b_lo, xb), b_lo)
-                b_hi = dr.select(cross, dr.maximum(b_hi, xb), b_hi)
-                c_lo = dr.select(cross, dr.minimum(c_lo, xc), c_lo)
-                c_hi = dr.select(cross, dr.maximum(c_hi, xc), c_hi)
-        u0 = Int32(dr.clip(dr.floor((b_lo - lo_b) / cell_b), 0, Float(res_b - 1)))
-        u1 = Int32(dr.clip(dr.floor((b_hi - lo_b) / cell_b), 0, Float(res_b - 1)))
-        w0 = Int32(dr.clip(dr.floor((c_lo - lo_c) / cell_c), 0, Float(res_c - 1)))
-        w1 = Int32(dr.clip(dr.floor((c_hi - lo_c) / cell_c), 0, Float(res_c - 1)))
-        u = Int32(u0)
-        while (u <= u1) & ~blocked & (b_lo <= b_hi):
-            w = Int32(w0)
-            last = UInt32(NONE)
-            while (w <= w1) & ~blocked:
-                vox = UInt32(k * st_a + u * st_b + w * st_c)
-                i = dr.gather(UInt32, grid.offsets, vox)
-                end = dr.gather(UInt32, grid.offsets, vox + 1)
-                while (i < end) & ~blocked:
-                    obj = dr.gather(UInt32, grid.indices, i)
-                    if (obj != exclude) & (obj != last):
-                        tests += 1
-                        blocked = ~_separated(grid, beam, obj, eps, face_normals, Bool(True))
-                        last = obj
-                    i += 1
-                w += 1
-            u += 1
+        cheap = (s1 < cap_lo) | (s0 > cap_hi)
+        if cheap:
+            b_lo, b_hi, c_lo, c_hi = _lateral_box(vabc, s0, s1)
+        else:
+            b_lo, b_hi, c_lo, c_hi = _full_box(vabc, edges, s0, s1)
+        blocked, tests = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests)
         k += 1
     return blocked, tests
 

@@ -74,6 +74,7 @@ class BTSettings:
     tile: int = 16
     face_normals: bool = True     # add the polyhedra's face planes to the paper's separating planes
     beam_grid: int | tuple | None = None  # grid the beams walk (default: the ray grid)
+    classify_limit: bool = False  # also run the beam tests at the subdivision limit (same image, slower)
     chunk: int = 256              # chunk side in pixels (a multiple of the tile)
     light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
     seed: int = 0
@@ -175,6 +176,27 @@ def _ceil_to(x: int, m: int) -> int:
     return (x + m - 1) // m * m
 
 
+@dr.freeze
+def _corner_records(grid: grid_mod.Grid, o: Array3f, d: Array3f, lights: tuple, tmin: float):
+    """Corner records of rays: nearest hit, and per point light the first blocker.
+
+    Faces turned away from a light get no shadow ray (``NONE``: attached shadow
+    is decided from the face plane, not from the blocker). Frozen: recorded
+    once, replayed for every level and chunk.
+    """
+    t, obj, face = hit(grid, o, d, tmin=tmin)
+    found = obj != NONE
+    p = o + d * t
+    n_f, _ = plane_of(grid, obj, face, found)
+    blockers = []
+    for pos in lights:
+        to_l = Array3f(*pos) - p
+        dist = dr.norm(to_l)
+        front = found & (dr.dot(n_f, to_l) > 0)
+        blockers.append(occluded(grid, p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
+    return obj, face, blockers
+
+
 class _BeamTracer:
     def __init__(self, scene: Scene, ctx: ShadingContext, frame: Frame, settings: BTSettings):
         self.scene, self.ctx, self.frame, self.s = scene, ctx, frame, settings
@@ -218,18 +240,29 @@ class _BeamTracer:
         leaves = []    # (X0, Y0, S, class, level) of regions ambiguous at the limit
         level = 0
         self._trace_corners(lat, X0, Y0, S, offsets=((0, 0), (S, 0), (0, S), (S, S)))
+        parent_cls = dr.full(UInt32, AMBIGUOUS_VISION, dr.width(X0))
         while True:
             n = dr.width(X0)
             if n == 0:
+                break
+            while len(self.stats.levels) <= level:
+                self.stats.levels.append({"size_px": S / N, "regions": 0, "unclassified": 0,
+                                          **{c: 0 for c in CLASS_NAMES}})
+            row = self.stats.levels[level]
+            if S == 1 and not s.classify_limit:
+                # At the limit the render does not depend on the class: a pixel
+                # region (N = 1) is the mean of its four traced corners, a
+                # sub-pixel region gets one fully traced ray either way. The
+                # beam tests would only cost time. (Children keep their parent's class.)
+                row["regions"] += n
+                row["unclassified"] += n
+                leaves.append((X0, Y0, S, parent_cls, level))
                 break
             t0 = time.perf_counter()
             cls, obj, face, states = self._classify(lat, X0, Y0, S)
             dr.eval(cls, obj, face, *states)
             self.stats.time["classify"] += time.perf_counter() - t0
             counts = [_count(cls == k) for k in range(4)]
-            while len(self.stats.levels) <= level:
-                self.stats.levels.append({"size_px": S / N, "regions": 0, **{c: 0 for c in CLASS_NAMES}})
-            row = self.stats.levels[level]
             row["regions"] += n
             for name, c in zip(CLASS_NAMES, counts):
                 row[name] += c
@@ -255,6 +288,7 @@ class _BeamTracer:
             q = k - r * 4
             X0 = dr.gather(UInt32, aX, r) + (q & 1) * h
             Y0 = dr.gather(UInt32, aY, r) + (q >> 1) * h
+            parent_cls = dr.gather(UInt32, acls, r)
             self._trace_corners(lat, aX, aY, h, offsets=((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)))
             S = h
             level += 1
@@ -291,18 +325,11 @@ class _BeamTracer:
             Yt = todo // lat.side
             Xt = todo - Yt * lat.side
             o, d = generate_rays(self.frame, self._raster(Xt, Yt))
-            t, obj, face = hit(self.ctx.grid, o, d, tmin=self.ctx.tmin)
+            lights = tuple(tuple(float(x) for x in self.scene.lights[li].position) for li in self.point_lights)
+            obj, face, blockers = _corner_records(self.ctx.grid, o, d, lights, float(self.ctx.tmin))
             dr.scatter(lat.obj, obj, todo)
             dr.scatter(lat.face, face, todo)
-            found = obj != NONE
-            p = o + d * t
-            for k_l, li in enumerate(self.point_lights):
-                light = self.scene.lights[li]
-                to_l = Array3f(*light.position) - p
-                dist = dr.norm(to_l)
-                n_f, _ = plane_of(self.ctx.grid, obj, face, found)
-                front = found & (dr.dot(n_f, to_l) > 0)
-                b = occluded(self.ctx.grid, p, to_l / dist, dist, tmin=self.ctx.tmin, exclude=obj, active=front)
+            for k_l, b in enumerate(blockers):
                 dr.scatter(lat.blockers[k_l], b, todo)
             dr.scatter(lat.traced, 1, todo)
             dr.eval(lat.obj, lat.face, lat.traced, *lat.blockers)

@@ -46,6 +46,8 @@ class Grid:
             in one ``Float`` buffer (gathered as ``Array4f``).
         first_plane: ``UInt32[n_objects + 1]``: object k owns planes ``first_plane[k]:first_plane[k+1]``.
         vertices, first_vertex: every vertex (flat xyz) and each object's first one.
+        spheres: per object a bounding sphere ``(cx, cy, cz, r)`` (centroid of
+            its vertices; ``r`` grown by 1e-6 relative so float32 keeps it bounding).
         edge_dirs, first_edge_dir: every distinct edge direction (flat xyz) and each object's first one
             (the beam tests' separating planes, paper Fig. 4.d).
         build_s: build time in seconds; ``nbytes``: device memory of the voxel lists.
@@ -64,6 +66,7 @@ class Grid:
     first_vertex: UInt32
     edge_dirs: Float
     first_edge_dir: UInt32
+    spheres: Float
     n_objects: int
     build_s: float = 0.0
     stats: dict = field(default_factory=dict)
@@ -71,6 +74,16 @@ class Grid:
     @property
     def nbytes(self) -> int:
         return 4 * (dr.width(self.offsets) + dr.width(self.ranges) + dr.width(self.indices))
+
+
+def _bounding_spheres(scene: Scene) -> np.ndarray:
+    out = []
+    for o in scene.objects:
+        v = o.polyhedron.vertices
+        c = v.mean(axis=0)
+        r = float(np.max(np.linalg.norm(v - c, axis=1)))
+        out.append((*c, r * (1 + 1e-6) + 1e-6 * (np.abs(c).max() + r)))
+    return np.array(out)
 
 
 def parse_resolution(value) -> tuple[int, int, int]:
@@ -197,9 +210,10 @@ def build(scene: Scene, resolution=70) -> Grid:
              first_plane=UInt32(first_plane),
              vertices=Float(verts.astype(np.float32).ravel()), first_vertex=UInt32(first_vertex),
              edge_dirs=Float(dirs.astype(np.float32).ravel()), first_edge_dir=UInt32(first_dir),
+             spheres=Float(_bounding_spheres(scene).astype(np.float32).ravel()),
              n_objects=len(scene.objects))
     dr.eval(g.offsets, g.ranges, g.indices, g.planes, g.first_plane, g.vertices, g.first_vertex,
-            g.edge_dirs, g.first_edge_dir)
+            g.edge_dirs, g.first_edge_dir, g.spheres)
     g.build_s = time.perf_counter() - t0
     per_voxel = np.diff(offsets)
     g.stats = {"resolution": list(res), "voxels": n_vox, "references": int(len(obj)),
