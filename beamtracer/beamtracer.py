@@ -75,6 +75,8 @@ class BTSettings:
     face_normals: bool = True     # add the polyhedra's face planes to the paper's separating planes
     beam_grid: int | tuple | None = None  # grid the beams walk (default: the ray grid)
     classify_limit: bool = False  # also run the beam tests at the subdivision limit (same image, slower)
+    record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
+    weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
     chunk: int = 256              # chunk side in pixels (a multiple of the tile)
     light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
     seed: int = 0
@@ -155,12 +157,17 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
                  "camera": st.traced_points + st.full_rays + st.known_rays},
         "time": st.time,
     }
+    seen, seen_blk = ctx.seen_ids()
+    stats["seen"] = {"objects": len(seen), "blockers": len(seen_blk)}
     stats["rays_per_pixel"] = stats["rays"]["camera"] / (W * H)
     stats["traversals_per_pixel"] = stats["rays"]["traced"] / (W * H)
     layers = {"object": _ids_to_numpy(obj_aov, W, H),
               "depth": np.array(depth).reshape(H, W).astype(np.float32),
               "class": np.array(klass).reshape(H, W).astype(np.float32)}
-    return Render(_to_numpy(image, W, H), layers, stats)
+    out = Render(_to_numpy(image, W, H), layers, stats)
+    out.regions = tr.regions
+    out.seen = {"objects": seen, "blockers": seen_blk}
+    return out
 
 
 def _count(mask) -> int:
@@ -204,14 +211,15 @@ class _BeamTracer:
         self.point_lights = [k for k, l in enumerate(scene.lights) if l.type == "point"]
         self.has_sphere = any(l.type == "sphere" for l in scene.lights)
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
-        self.eps = 2e-6 * max(size, 1.0)
+        self.eps = 2e-6 * max(size, 1.0) - settings.weaken_for_testing
+        self.regions = []
         self.stats = _Stats()
         self.beam_grid = ctx.grid if settings.beam_grid is None else grid_mod.build(scene, settings.beam_grid)
         self.pixel_angle = 2.0 * frame.tan_half / frame.height
         self.visibility = shadow_ray_visibility(settings.light_samples, settings.seed)
         # Virtual background plane: parallel to the image plane, through the grid
         # corner farthest from the eye (§2.1.1, Fig. 5).
-        lo, hi = ctx.grid.lo, ctx.grid.hi
+        lo, hi = np.array(ctx.grid.lo), np.array(ctx.grid.hi)
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         self.bg_d = float(np.max((corners - frame.eye) @ frame.forward) + frame.forward @ frame.eye)
         # Material kind per object (diffuse or not), for the vision classification.
@@ -273,6 +281,11 @@ class _BeamTracer:
                                 dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel),
                                 [dr.gather(UInt32, st, sel) for st in states], level,
                                 UNIFORM))
+                if s.record_regions:
+                    u = uniform[-1]
+                    self.regions.append({"X0": np.array(u[0]) + cx * N, "Y0": np.array(u[1]) + cy * N,
+                                         "S": S, "obj": np.array(u[3]), "face": np.array(u[4]),
+                                         "states": [np.array(x) for x in u[5]]})
             sel = dr.compress(~is_u)
             if dr.width(sel) == 0:
                 break
@@ -331,6 +344,7 @@ class _BeamTracer:
             dr.scatter(lat.face, face, todo)
             for k_l, b in enumerate(blockers):
                 dr.scatter(lat.blockers[k_l], b, todo)
+            self.ctx.mark_seen(obj, blockers)
             dr.scatter(lat.traced, 1, todo)
             dr.eval(lat.obj, lat.face, lat.traced, *lat.blockers)
             self.stats.traced_points += n

@@ -301,10 +301,36 @@ def tiny_effects(width: int = 64, height: int = 64) -> Scene:
     return b.build(cam, ambient=(0.05, 0.05, 0.05), background=(0.1, 0.1, 0.2))
 
 
+def specks(seed: int = 11, count: int = 40, width: int = 64, height: int = 64) -> Scene:
+    """Cubes 1/4 to 1/2 pixel wide (at 64²) in front of a wall, each casting a shadow on it.
+
+    The detection test of small objects and small shadows (paper §4.1, Image 1).
+    """
+    rng = np.random.default_rng(seed)
+    b = _Builder("specks")
+    wall = b.material(_diffuse("wall", (0.7, 0.7, 0.7)))
+    speck = b.material(_diffuse("speck", (0.9, 0.2, 0.1)))
+    b.add(ph.box([-3.0, -3.0, 0.0], [3.0, 3.0, 0.1]), wall)
+    fov, dist_cam = 30.0, 5.0
+    z = -0.5
+    pixel = 2 * (dist_cam + z) * np.tan(np.radians(fov) / 2) / height  # pixel size at the cubes' depth
+    centres: list[np.ndarray] = []
+    while len(centres) < count:
+        c = np.array([rng.uniform(-0.9, 0.9), rng.uniform(-0.9, 0.9), z])
+        if centres and np.min(np.linalg.norm(np.array(centres) - c, axis=1)) < 4 * pixel:
+            continue
+        e = rng.uniform(0.25, 0.5) * pixel
+        b.add(ph.oriented_box(c, [e / 2] * 3, ph.rotation(rng.normal(size=3), rng.uniform(0, np.pi))), speck)
+        centres.append(c)
+    b.lights.append(Light("point", (0.6, 0.8, -4.0), (30.0, 30.0, 30.0)))
+    cam = Camera((0.0, 0.0, -dist_cam), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), fov, width, height)
+    return b.build(cam, ambient=(0.05, 0.05, 0.05), background=(0.1, 0.1, 0.2))
+
+
 #: Every generated scene: name → generator (no arguments: the canonical scene).
 GENERATORS: dict[str, Callable[[], Scene]] = {
     "cubes": cubes, "town": town, "room": room, "room_soft": room_soft, "pillars": pillars,
-    "tiny_plane": tiny_plane, "tiny_boxes": tiny_boxes, "tiny_effects": tiny_effects,
+    "tiny_plane": tiny_plane, "tiny_boxes": tiny_boxes, "tiny_effects": tiny_effects, "specks": specks,
 }
 PAPER_SCENES = ("cubes", "town", "room", "pillars")
 

@@ -35,7 +35,8 @@ class Grid:
     """The voxel grid and the polyhedra, on the device.
 
     Attributes:
-        lo, hi: the grid box (float64 numpy, world space).
+        lo, hi: the grid box (world space). Static fields are tuples so that a
+            grid is a Dr.Jit PyTree that ``dr.freeze`` can compare.
         res: voxels per axis ``(Nx, Ny, Nz)``.
         cell: voxel size per axis.
         offsets: ``UInt32[Nx Ny Nz + 1]``: voxel v lists ``indices[offsets[v]:offsets[v+1]]``.
@@ -53,10 +54,10 @@ class Grid:
         build_s: build time in seconds; ``nbytes``: device memory of the voxel lists.
     """
 
-    lo: np.ndarray
-    hi: np.ndarray
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
     res: tuple[int, int, int]
-    cell: np.ndarray
+    cell: tuple[float, float, float]
     offsets: UInt32
     ranges: UInt32
     indices: UInt32
@@ -68,8 +69,8 @@ class Grid:
     first_edge_dir: UInt32
     spheres: Float
     n_objects: int
-    build_s: float = 0.0
-    stats: dict = field(default_factory=dict)
+    build_s: float = field(default=0.0, compare=False)
+    stats: dict = field(default_factory=dict, compare=False)
 
     @property
     def nbytes(self) -> int:
@@ -203,7 +204,7 @@ def build(scene: Scene, resolution=70) -> Grid:
     dirs = np.vstack([o.polyhedron.edge_directions for o in scene.objects])
     first_dir = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
     np.cumsum([len(o.polyhedron.edge_directions) for o in scene.objects], out=first_dir[1:])
-    g = Grid(lo=lo, hi=hi, res=res, cell=cell,
+    g = Grid(lo=tuple(map(float, lo)), hi=tuple(map(float, hi)), res=res, cell=tuple(map(float, cell)),
              offsets=UInt32(offsets), indices=UInt32(obj.astype(np.uint32)),
              ranges=UInt32(np.stack([offsets[:-1], offsets[1:]], axis=1).ravel()),
              planes=Float(planes.astype(np.float32).ravel()),

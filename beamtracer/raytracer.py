@@ -71,6 +71,8 @@ class Render:
     image: np.ndarray               # (H, W, 3) linear RGB
     layers: dict[str, np.ndarray]   # (H, W) AOVs
     stats: dict
+    regions: list | None = None     # beam tracer with record_regions: its uniform regions
+    seen: dict | None = None        # ids of objects hit by samples / blocking their shadow rays
 
 
 def _pixel_of(q: UInt32, width: int, height: int):
@@ -130,13 +132,15 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
     dr.sync_thread()
     render_s = time.perf_counter() - t1
 
+    seen, seen_blk = ctx.seen_ids()
     stats = {
+        "seen": {"objects": len(seen), "blockers": len(seen_blk)},
         "method": "rt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
         "scene_hash": scene.content_hash(), "build_s": build_s, "render_s": render_s,
         "grid": g.stats, "rays": counts,
         "rays_per_pixel": counts["camera"] / (W * H),
     }
-    return Render(image, {"object": obj_aov}, stats)
+    return Render(image, {"object": obj_aov}, stats, seen={"objects": seen, "blockers": seen_blk})
 
 
 def _regular(ctx, frame, settings, pixel_angle, visibility, progress):

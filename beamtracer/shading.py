@@ -88,6 +88,8 @@ class ShadingContext:
     background: tuple
     max_depth: int
     tmin: float
+    seen: UInt32 = None           # per object: 1 once a camera sample's first hit is on it
+    seen_blocker: UInt32 = None   # per object: 1 once it blocked a shadow ray of a sample
 
     @staticmethod
     def build(scene: Scene, grid: Grid, max_depth: int | None = None) -> "ShadingContext":
@@ -111,8 +113,19 @@ class ShadingContext:
             textures=tex, lights=list(scene.lights), ambient=tuple(scene.ambient),
             background=tuple(scene.background),
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),
-            tmin=1e-6 * size)
+            tmin=1e-6 * size,
+            seen=dr.zeros(UInt32, len(scene.objects)), seen_blocker=dr.zeros(UInt32, len(scene.objects)))
         return ctx
+
+    def mark_seen(self, obj: UInt32, blockers=()) -> None:
+        """Record which objects samples hit and which blocked their shadow rays (detection, §4.1)."""
+        dr.scatter(self.seen, 1, obj, obj != NONE)
+        for b in blockers:
+            dr.scatter(self.seen_blocker, 1, b, b != NONE)
+
+    def seen_ids(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ids of the objects seen by samples, and of those that blocked a shadow ray."""
+        return np.flatnonzero(np.array(self.seen)), np.flatnonzero(np.array(self.seen_blocker))
 
     # ------------------------------------------------------------ queries
     def material(self, obj: UInt32, active) -> UInt32:
@@ -163,6 +176,7 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
         w = to_c / dist
         if light.type == "point" or K == 0:
             b = trace.occluded(ctx.grid, p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
+            ctx.mark_seen(UInt32(NONE), [dr.select(active, b, NONE)])
             return dr.select(b == NONE, 1.0, 0.0)
         return _sphere_visibility(ctx, k, p, obj, sample, active, K, seed)
 
@@ -211,6 +225,7 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sam
         bq = dr.dot(dirn, to_c)                  # nearest intersection with the sphere
         t_s = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
         blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
+        ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
         dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), point, act)
         dr.eval(vis)
     return vis / (K * K)
@@ -343,6 +358,8 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         found = obj != NONE
         if records is not None and depth == 1:
             records.update(object=obj, face=face, t=t)
+        if depth == 1:
+            ctx.mark_seen(obj)
         # ------------------------------------------------------------ miss
         dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * bg, rays.sample, ~found)
         # ---------------------------------------------------------- shade

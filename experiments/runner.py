@@ -13,6 +13,7 @@ import time
 #: name → module (in run order).
 EXPERIMENTS = {
     "scenes": "experiments.scenes",
+    "rt_vs_mitsuba": "experiments.rt_vs_mitsuba",
 }
 
 

@@ -14,8 +14,8 @@ def _brute_lists(scene, g):
         for iz in range(res[2]):
             for iy in range(res[1]):
                 for ix in range(res[0]):
-                    lo = g.lo + np.array([ix, iy, iz]) * g.cell
-                    box = ph.box(lo, lo + g.cell)
+                    lo = np.array(g.lo) + np.array([ix, iy, iz]) * np.array(g.cell)
+                    box = ph.box(lo, lo + np.array(g.cell))
                     if ph.penetration(box, o.polyhedron) > 0:
                         lists[ix + res[0] * (iy + res[1] * iz)].append(k)
     return lists
@@ -37,8 +37,8 @@ def test_overlap_is_tighter_than_bounding_boxes(load_scene):
     bbox_refs = 0
     for o in s.objects:
         lo, hi = o.polyhedron.bounds
-        i0 = np.clip(np.floor((lo - g.lo) / g.cell), 0, 29)
-        i1 = np.clip(np.floor((hi - g.lo) / g.cell), 0, 29)
+        i0 = np.clip(np.floor((lo - np.array(g.lo)) / np.array(g.cell)), 0, 29)
+        i1 = np.clip(np.floor((hi - np.array(g.lo)) / np.array(g.cell)), 0, 29)
         bbox_refs += int(np.prod(i1 - i0 + 1))
     assert g.stats["references"] < 0.9 * bbox_refs
     assert g.stats["bytes"] == g.nbytes > 0 and g.build_s > 0

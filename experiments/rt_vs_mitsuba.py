@@ -1,0 +1,363 @@
+"""RT against Mitsuba: our ray tracer at 8×8 beside Mitsuba's ss8x8 on the same sample positions (issue 4)
+
+Our ray tracer (``beamtracer.raytracer.render``, ``RTSettings(grid=70,
+subdiv=8)``) and the Mitsuba reference in mode ``ss8x8``
+(``reference.render.render``: stratified sampler, ``jitter`` off, 64 spp, box
+filter) both average 64 camera samples per pixel at the centres of the 8×8
+sub-pixels, so with the same shading model (DESIGN §2) their images should
+agree up to float rounding — except where the reference is random:
+
+- **glass**: the reference picks a dielectric's reflected or refracted branch
+  with probability ``F`` and ``1 − F``; our ray tracer follows both with
+  weights ``F`` and ``1 − F``. A pixel is a *glass pixel* when any of its 64
+  samples meets a dielectric object on its specular chain within
+  ``max_depth`` segments (camera ray, then mirror reflections — the only
+  deterministic part of a path before its first dielectric hit). The mask is
+  computed here by tracing the same 64 sample rays with Mitsuba
+  (:func:`glass_fraction`), not from the one-sample-per-pixel ``object`` AOV;
+  the first-hit mask is reported beside it for comparison.
+- **sphere lights** (none in ``cubes``, ``town`` or ``room``): both renderers
+  take one random shadow sample per shading point.
+
+Per scene it reports the mean and max absolute error (linear RGB, all
+channels) over all pixels and, where the scene has glass, over the pixels
+outside the glass; inside the glass, the fraction of pixels where every
+channel lies within 3 standard errors of the reference (the reference's own
+SE: the per-sample standard deviation over √64, an upper bound), and the same
+against the mean of :data:`SEEDS` ``ss8x8`` renders with different seeds (same
+positions, independent Fresnel choices), with the SE from their spread — the
+test that the ray tracer's exact branch weighting is the expectation the
+reference estimates.
+
+Writes ``results/rt_vs_mitsuba/``: ``rt_vs_mitsuba.csv``, ``rt_vs_mitsuba.json``,
+``diff_<scene>_x<amp>.png`` (|RT − Mitsuba| averaged over channels, times
+``amp``, with a colorbar; glass outlined), ``room_panels.png`` and
+``meta.json``. Mitsuba renders are cached under ``results/references/``; our
+renders under ``results/rt_vs_mitsuba/renders/`` (not committed), keyed by the
+scene hash and the source of ``beamtracer/``; both are reused unless ``force``.
+
+Run: ``beamtracer reproduce rt_vs_mitsuba`` or
+``python -m experiments.rt_vs_mitsuba [--quick] [--force]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from beamtracer import provenance, scene as scene_mod
+from beamtracer.scene import Scene, atomic_write_text
+
+from .paths import result_dir, scene_file
+
+NAME = "rt_vs_mitsuba"
+SCENES = ("cubes", "town", "room")
+RESOLUTION = 512
+QUICK_RESOLUTION = 64
+GRID = 70
+SUBDIV = 8
+#: Seeds of the extra ss8x8 renders used inside the glass (seed 0 is the main one).
+SEEDS = 8
+QUICK_SEEDS = 4
+#: The tolerance of issue 4 (mean absolute error, linear RGB).
+TOLERANCE = 1e-3
+
+
+# --------------------------------------------------------------- renders
+def rt_settings():
+    from beamtracer.raytracer import RTSettings
+    return RTSettings(grid=GRID, subdiv=SUBDIV)
+
+
+def _source_hash() -> str:
+    """Hash of the renderer's source: a cached RT render is stale when it changes."""
+    h = hashlib.sha256()
+    for p in sorted((Path(provenance.ROOT) / "beamtracer").glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def render_rt(scene: Scene, cache: Path | None = None, force: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Our ray tracer at 8×8: ``(image, object AOV, stats)``, cached as EXR + JSON in ``cache``."""
+    from beamtracer import film
+    from beamtracer.raytracer import render
+    settings = rt_settings()
+    key = f"{scene.name}_{scene.content_hash()}_rt{SUBDIV}x{SUBDIV}_g{GRID}_{_source_hash()}"
+    exr = cache / f"{key}.exr" if cache is not None else None
+    if exr is not None and not force and exr.with_suffix(".json").exists():
+        try:
+            image, layers = film.read_exr(exr)
+            stats = json.loads(exr.with_suffix(".json").read_text())
+            return image, layers["object"], {**stats, "cached": True}
+        except Exception:  # noqa: BLE001 - a broken cache is re-rendered
+            pass
+    r = render(scene, settings, progress=False)
+    if exr is not None:
+        film.write_render(exr, r.image, r.stats, r.layers)
+    return r.image, r.layers["object"], {**r.stats, "cached": False}
+
+
+def render_ref(scene: Scene, seed: int = 0, force: bool = False):
+    from reference import render
+    return render.render(scene, "ss8x8", width=scene.camera.width, height=scene.camera.height, seed=seed,
+                         force=force, progress=False)
+
+
+def check_sample_positions(scene: Scene, n: int = 8) -> dict:
+    """Mitsuba's ss8x8 camera samples of an ``n×n``-pixel crop are the RT's sub-pixel centres.
+
+    Renders a small copy (``n×n`` pixels, uncached) with ``keep_samples`` and
+    compares, per pixel, the set of its 64 raster positions with
+    ``(i + (b + ½)/8, j + (a + ½)/8)`` (the raster positions of
+    ``beamtracer.raytracer._regular``).
+    """
+    from reference import render
+    s = scene.with_resolution(n, n)
+    ref = render.render(s, "ss8x8", cache=False, keep_samples=True, progress=False)
+    pos = ref.samples.position.astype(np.float64)                    # (n, n, 64, 2)
+    a = (np.arange(SUBDIV) + 0.5) / SUBDIV
+    j, i, aa, bb = np.meshgrid(np.arange(n), np.arange(n), a, a, indexing="ij")
+    ours = np.stack([i + bb, j + aa], axis=-1).reshape(n, n, SUBDIV * SUBDIV, 2)
+    key = lambda p: np.sort(p[..., 0] * 1e4 + p[..., 1], axis=-1)  # noqa: E731 - sort positions per pixel
+    err = float(np.max(np.abs(key(pos) - key(ours))))
+    return {"pixels": n * n, "samples_per_pixel": SUBDIV * SUBDIV, "max_abs_difference_sorted": err,
+            "same": err < 1e-3}
+
+
+# ------------------------------------------------------------ glass mask
+def glass_fraction(scene: Scene, chunk: int = 1 << 22) -> np.ndarray:
+    """Per pixel, the fraction of its 8×8 sub-pixel-centre samples whose path meets a dielectric.
+
+    Each sample's camera ray is traced with Mitsuba (lights invisible, as in
+    the integrator), followed through mirror reflections, and flagged when it
+    hits a dielectric object on one of its first ``max_depth`` segments.
+    Before its first dielectric hit a path is deterministic, so a sample not
+    flagged is rendered without any random choice by the reference (scenes
+    without sphere lights).
+
+    Returns:
+        ``(H, W)`` float32 in [0, 1].
+    """
+    import drjit as dr
+
+    from reference import export
+    from reference.integrator import DIELECTRIC, MIRROR, ShadingModelIntegrator
+    mi = export.mitsuba()
+    W, H = scene.camera.width, scene.camera.height
+    spp = SUBDIV * SUBDIV
+    integ = ShadingModelIntegrator.for_scene(scene)
+    mscene = mi.load_dict(export.to_mitsuba_dict(scene, spp=1, integrator=integ))
+    sensor = mscene.sensors()[0]
+    count = np.zeros(W * H, np.float64)
+    total = W * H * spp
+    for start in range(0, total, chunk):
+        n = min(chunk, total - start)
+        lane = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
+        pix = lane // spp
+        sub = lane - pix * spp
+        y = pix // W
+        x = pix - y * W
+        a = sub // SUBDIV
+        b = sub - a * SUBDIV
+        raster = mi.Point2f(mi.Float(x) + (mi.Float(b) + 0.5) / SUBDIV, mi.Float(y) + (mi.Float(a) + 0.5) / SUBDIV)
+        ray, _ = sensor.sample_ray(time=0.0, sample1=0.0, sample2=raster * mi.ScalarVector2f(1.0 / W, 1.0 / H),
+                                   sample3=mi.Point2f(0.5))
+        ray = mi.Ray3f(ray)
+        active = mi.Bool(True)
+        glass = dr.zeros(mi.Bool, n)
+        for _ in range(int(scene.max_depth)):
+            si = integ.hit(mscene, ray, active)
+            found = active & si.is_valid()
+            obj = mi.UInt32(mi.Int32(si.shape.eval_attribute_1("face_object", si, found)))
+            mat = dr.gather(mi.UInt32, integ.object_material, obj, found)
+            kind = dr.gather(mi.UInt32, integ.material_kind, mat, found)
+            glass |= found & (kind == DIELECTRIC)
+            active = found & (kind == MIRROR)
+            ray[active] = si.spawn_ray(si.to_world(mi.reflect(si.wi)))
+            dr.eval(ray, active, glass)
+        c = np.asarray(mi.Float(glass), np.float64)
+        np.add.at(count, np.asarray(pix, np.int64), c)
+    return (count / spp).reshape(H, W).astype(np.float32)
+
+
+def dielectric_objects(scene: Scene) -> np.ndarray:
+    return np.array([i for i, o in enumerate(scene.objects) if scene.materials[o.material].type == "dielectric"],
+                    dtype=np.int64)
+
+
+# ---------------------------------------------------------------- figures
+def compare(rt: np.ndarray, ref: np.ndarray, ref_se: np.ndarray, glass: np.ndarray,
+            seed_images: list[np.ndarray] | None = None) -> dict:
+    """The figures of one scene (all linear RGB, over all three channels)."""
+    d = np.abs(rt.astype(np.float64) - ref.astype(np.float64))
+    out = {"mae": float(d.mean()), "max_abs": float(d.max()), "pixels": int(d.shape[0] * d.shape[1]),
+           "glass_pixels": int(glass.sum())}
+    if glass.any():
+        o = d[~glass]
+        out.update(mae_outside_glass=float(o.mean()), max_abs_outside_glass=float(o.max()),
+                   outside_pixels=int((~glass).sum()))
+        g = d[glass]
+        se = ref_se.astype(np.float64)[glass]
+        within = np.all(g <= 3.0 * se + 1e-7, axis=-1)
+        out.update(mae_inside_glass=float(g.mean()), max_abs_inside_glass=float(g.max()),
+                   inside_within_3se=float(within.mean()), inside_mean_se=float(se.mean()))
+        if seed_images:
+            stack = np.stack([s.astype(np.float64) for s in seed_images])     # (S, H, W, 3)
+            S = len(seed_images)
+            mean = stack.mean(0)
+            se_s = stack.std(0, ddof=1) / np.sqrt(S)
+            dm = np.abs(rt.astype(np.float64) - mean)
+            z = dm[glass] / np.maximum(se_s[glass], 1e-12)
+            ok = np.all((dm[glass] <= 3.0 * se_s[glass] + 1e-7), axis=-1)
+            out.update(seeds=S, inside_mae_vs_seed_mean=float(dm[glass].mean()),
+                       inside_within_3se_of_seed_mean=float(ok.mean()),
+                       inside_median_z_vs_seed_mean=float(np.median(z)),
+                       inside_seed_mean_se=float(se_s[glass].mean()),
+                       outside_max_abs_seed_spread=float(np.max(stack.max(0) - stack.min(0), axis=-1)[~glass].max()))
+    return out
+
+
+def _amp(mae_image: np.ndarray) -> int:
+    """A power-of-ten amplification that puts the 99.9th percentile of the difference near 1."""
+    q = float(np.quantile(mae_image, 0.999))
+    return int(10 ** max(0, np.ceil(-np.log10(max(q, 1e-6))))) if q > 0 else 1000
+
+
+def diff_figure(path_stem: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass: np.ndarray | None) -> Path:
+    """``<stem>_x<amp>.png``: |RT − Mitsuba| (mean over channels) times ``amp``, with a colorbar."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    d = np.abs(rt.astype(np.float64) - ref.astype(np.float64)).mean(-1)
+    amp = _amp(d)
+    path = path_stem.with_name(f"{path_stem.name}_x{amp}.png")
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=100)
+    im = ax.imshow(np.clip(d * amp, 0, 1), cmap="inferno", vmin=0, vmax=1, interpolation="nearest")
+    if glass is not None and glass.any():
+        ax.contour(glass.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
+    ax.set_title(f"{name}: |RT 8×8 − Mitsuba ss8x8| × {amp} (mean of RGB)" +
+                 ("\ncyan: glass pixels (any sample meets a dielectric)" if glass is not None and glass.any() else ""),
+                 fontsize=9)
+    ax.set_axis_off()
+    cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    cb.set_label(f"absolute error × {amp} (linear RGB)")
+    fig.tight_layout()
+    from beamtracer.scene import atomic_write_bytes
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def panels_figure(path: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass: np.ndarray) -> Path:
+    """RT, Mitsuba, signed difference (amplified) and the glass mask side by side."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from beamtracer.film import linear_to_srgb
+    d = (rt.astype(np.float64) - ref.astype(np.float64)).mean(-1)
+    lim = float(np.quantile(np.abs(d[~glass]) if (~glass).any() else np.abs(d), 0.999)) or 1e-6
+    fig, axs = plt.subplots(1, 4, figsize=(16, 4.6), dpi=100)
+    axs[0].imshow(linear_to_srgb(rt))
+    axs[0].set_title("RT 8×8 (grid 70)")
+    axs[1].imshow(linear_to_srgb(ref))
+    axs[1].set_title("Mitsuba ss8x8 (seed 0)")
+    im = axs[2].imshow(d, cmap="coolwarm", vmin=-lim, vmax=lim, interpolation="nearest")
+    axs[2].set_title(f"RT − Mitsuba (mean RGB), ±{lim:.1e}\n(99.9th pct outside glass; clipped)", fontsize=9)
+    fig.colorbar(im, ax=axs[2], fraction=0.046, pad=0.04)
+    axs[3].imshow(glass, cmap="gray", interpolation="nearest")
+    axs[3].set_title("glass pixels")
+    for a in axs:
+        a.set_axis_off()
+    fig.suptitle(name)
+    fig.tight_layout()
+    from beamtracer.scene import atomic_write_bytes
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+# ------------------------------------------------------------------- main
+def run_scene(name: str, res: int, out: Path, seeds: int, force: bool = False) -> dict:
+    s = scene_mod.load(scene_file(name)).with_resolution(res, res)
+    t0 = time.perf_counter()
+    rt, rt_obj, rt_stats = render_rt(s, out / "renders", force)
+    t_rt = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ref = render_ref(s, 0, force)
+    t_ref = time.perf_counter() - t0
+    frac = glass_fraction(s) if len(dielectric_objects(s)) else np.zeros((res, res), np.float32)
+    glass = frac > 0
+    first_hit_glass = np.isin(np.rint(rt_obj).astype(np.int64), dielectric_objects(s))
+    seed_images = None
+    if glass.any():
+        seed_images = [ref.image] + [render_ref(s, k, force).image for k in range(1, seeds)]
+    row = {"scene": name, "width": res, "height": res,
+           **compare(rt, ref.image, ref.se, glass, seed_images),
+           "first_hit_glass_pixels": int(first_hit_glass.sum()),
+           "glass_pixels_not_first_hit": int((glass & ~first_hit_glass).sum()),
+           "object_aov_agreement": float(np.mean(np.rint(rt_obj).astype(np.int64) == ref.aovs["object_id"])),
+           "rt_render_s": rt_stats.get("render_s"), "rt_cached": rt_stats.get("cached"),
+           "rt_wall_s": t_rt, "ref_wall_s": t_ref, "ref_cached": ref.cached,
+           "ref_se_mean": float(ref.se.mean()), "scene_hash": s.content_hash()}
+    row["meets_1e-3"] = bool(row.get("mae_outside_glass", row["mae"]) < TOLERANCE)
+    row["diff_png"] = diff_figure(out / f"diff_{name}", name, rt, ref.image, glass).name
+    if glass.any():
+        row["panels_png"] = panels_figure(out / f"{name}_panels.png", name, rt, ref.image, glass).name
+    print(f"  {name:6s} {res}²  MAE {row['mae']:.3g}  max {row['max_abs']:.3g}"
+          + (f"  outside glass MAE {row['mae_outside_glass']:.3g} max {row['max_abs_outside_glass']:.3g}"
+             f"  inside: {row['inside_within_3se']:.1%} within 3 SE" if glass.any() else ""))
+    return row
+
+
+CSV_FIELDS = ("scene", "width", "height", "mae", "max_abs", "glass_pixels", "mae_outside_glass",
+              "max_abs_outside_glass", "mae_inside_glass", "max_abs_inside_glass", "inside_within_3se",
+              "inside_within_3se_of_seed_mean", "inside_mae_vs_seed_mean", "seeds", "first_hit_glass_pixels",
+              "meets_1e-3")
+
+
+def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
+    out = result_dir(NAME, quick)
+    res = QUICK_RESOLUTION if quick else RESOLUTION
+    seeds = QUICK_SEEDS if quick else SEEDS
+    positions = check_sample_positions(scene_mod.load(scene_file(scenes[0])))
+    print(f"  sample positions identical (8×8 pixels, sorted per pixel): {positions['same']} "
+          f"(max |Δ| {positions['max_abs_difference_sorted']:.2g} px)")
+    rows = [run_scene(n, res, out, seeds, force) for n in scenes]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(out / f"{NAME}.csv", buf.getvalue())
+    settings = {"quick": quick, "scenes": list(scenes), "resolution": res, "rt": {"grid": GRID, "subdiv": SUBDIV},
+                "reference": {"mode": "ss8x8", "spp": SUBDIV * SUBDIV, "seeds_inside_glass": seeds},
+                "tolerance_mae": TOLERANCE,
+                "glass_mask": "pixels any of whose 8x8 sub-pixel-centre samples meets a dielectric on its "
+                              "specular (mirror) chain within max_depth segments, traced with Mitsuba",
+                "error": "absolute difference of linear RGB, all channels pooled"}
+    doc = {"what": __doc__.splitlines()[0], "command": "beamtracer reproduce rt_vs_mitsuba" + (" --quick" if quick else ""),
+           "settings": settings, "sample_positions": positions, "scenes": rows}
+    atomic_write_text(out / f"{NAME}.json", json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(out / "meta.json", json.dumps(provenance.meta(settings), indent=2) + "\n")
+    return rows
+
+
+if __name__ == "__main__":
+    import argparse
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--scenes", nargs="+", default=list(SCENES))
+    a = p.parse_args()
+    main(a.quick, a.force, tuple(a.scenes))
