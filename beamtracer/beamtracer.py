@@ -74,10 +74,11 @@ class BTSettings:
     tile: int = 16
     face_normals: bool = True     # add the polyhedra's face planes to the paper's separating planes
     beam_grid: int | tuple | None = None  # grid the beams walk (default: the ray grid)
-    classify_limit: bool = False  # also run the beam tests at the subdivision limit (same image, slower)
+    classify_limit: bool = False  # run the beam tests at every level, the limit included (same image, slower)
+    min_beam_cells: int = 8       # regions smaller than this many finest cells a side are not beam-tested
     record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
-    chunk: int = 256              # chunk side in pixels (a multiple of the tile)
+    chunk: int = 512              # chunk side in pixels (a multiple of the tile)
     light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
     seed: int = 0
     max_depth: int | None = None
@@ -257,6 +258,25 @@ class _BeamTracer:
                 self.stats.levels.append({"size_px": S / N, "regions": 0, "unclassified": 0,
                                           **{c: 0 for c in CLASS_NAMES}})
             row = self.stats.levels[level]
+            if 1 < S < s.min_beam_cells and not s.classify_limit:
+                # Too small for beams to pay (measured: a beam test costs about
+                # as much as ten traced samples): go straight to the limit.
+                # Pixel-sized leaves (N = 1) need their corners traced; sub-pixel
+                # leaves get one fully traced ray at their centre, as always.
+                T = N if S >= N else 1
+                f = S // T
+                k = dr.arange(UInt32, n * f * f)
+                r = k // (f * f)
+                q = k - r * (f * f)
+                qy = q // f
+                X = dr.gather(UInt32, X0, r) + (q - qy * f) * T
+                Y = dr.gather(UInt32, Y0, r) + qy * T
+                if T > 1 or N == 1:
+                    self._trace_corners(lat, X, Y, T, offsets=((0, 0), (T, 0), (0, T), (T, T)))
+                row["regions"] += n
+                row["unclassified"] += n
+                leaves.append((X, Y, T, dr.gather(UInt32, parent_cls, r), level + int(math.log2(f))))
+                break
             if S == 1 and not s.classify_limit:
                 # At the limit the render does not depend on the class: a pixel
                 # region (N = 1) is the mean of its four traced corners, a

@@ -65,6 +65,10 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--light-samples", type=int, default=1, help="rt: K×K stratified shadow rays per sphere light")
     rd.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     rd.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
+    rd.add_argument("--tile", type=int, default=16, help="bt: level-0 tile side in pixels (a power of two; "
+                    "the image size reproduces the paper's single root)")
+    rd.add_argument("--paper-planes", action="store_true",
+                    help="bt: the paper's separating planes only (without the polyhedra's face planes)")
     rd.add_argument("--seed", type=int, default=0)
     rd.add_argument("--max-depth", type=int, default=None, help="ray-tree depth (default: the scene's)")
     rd.add_argument("--no-progress", action="store_true")
@@ -110,11 +114,12 @@ def _cmd_render(args) -> int:
         r = raytracer.render(s, settings, progress=not args.no_progress)
     else:
         from . import beamtracer as bt
-        settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, seed=args.seed,
-                                 max_depth=args.max_depth).validate()
+        settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
+                                 face_normals=not args.paper_planes, max_depth=args.max_depth).validate()
         r = bt.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
     paths = film.write_render(args.output, r.image, stats, r.layers)
+    film.write_aov_pngs(args.output, r.layers)
     print(f"{args.method} {s.camera.width}x{s.camera.height}: build {r.stats['build_s']:.2f} s, "
           f"render {r.stats['render_s']:.2f} s, {r.stats['rays']['traced']} rays traced -> "
           f"{paths['exr']}, {paths['png'].name}, {paths['json'].name}")

@@ -114,3 +114,26 @@ def _json_default(o):
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"cannot serialise {type(o).__name__}")
+
+
+def aov_png_bytes(layer: np.ndarray, levels: int | None = None, cmap: str = "viridis") -> bytes:
+    """A false-colour picture of an integer AOV (subdivision depth, region class)."""
+    import imageio.v3 as iio
+    from matplotlib import colormaps
+    top = int(levels if levels is not None else max(1.0, float(np.nanmax(layer))))
+    x = np.clip(np.asarray(layer, np.float64) / max(top, 1), 0.0, 1.0)
+    rgb = (colormaps[cmap](x)[..., :3] * 255.0 + 0.5).astype(np.uint8)
+    return iio.imwrite("<bytes>", rgb, extension=".png")
+
+
+def write_aov_pngs(out_exr: str | os.PathLike, layers: dict[str, np.ndarray]) -> list[Path]:
+    """``OUT.depth.png`` and ``OUT.class.png`` beside a beam-traced render, where present."""
+    out = Path(out_exr)
+    written = []
+    for name, cmap in (("depth", "viridis"), ("class", "tab10")):
+        if name in layers:
+            p = out.with_suffix(f".{name}.png")
+            levels = 9 if name == "class" else None
+            atomic_write_bytes(p, aov_png_bytes(layers[name], levels, cmap))
+            written.append(p)
+    return written

@@ -14,6 +14,7 @@ import time
 EXPERIMENTS = {
     "scenes": "experiments.scenes",
     "rt_vs_mitsuba": "experiments.rt_vs_mitsuba",
+    "subdivision": "experiments.subdivision",
 }
 
 

@@ -109,7 +109,8 @@ def _violations(scene, settings, rays_per_side=16):
     return bad, checked, r
 
 
-SETTINGS = bt.BTSettings(grid=12, subdiv=2, tile=8, chunk=24, classify_limit=True, record_regions=True)
+SETTINGS = bt.BTSettings(grid=12, subdiv=2, tile=8, chunk=24, classify_limit=True, min_beam_cells=1,
+                         record_regions=True)
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
