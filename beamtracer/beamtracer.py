@@ -263,7 +263,7 @@ class _BeamTracer:
                 # as much as ten traced samples): go straight to the limit.
                 # Pixel-sized leaves (N = 1) need their corners traced; sub-pixel
                 # leaves get one fully traced ray at their centre, as always.
-                T = N if S >= N else 1
+                T = 1  # the finest cell: a pixel when N = 1
                 f = S // T
                 k = dr.arange(UInt32, n * f * f)
                 r = k // (f * f)
@@ -271,7 +271,7 @@ class _BeamTracer:
                 qy = q // f
                 X = dr.gather(UInt32, X0, r) + (q - qy * f) * T
                 Y = dr.gather(UInt32, Y0, r) + qy * T
-                if T > 1 or N == 1:
+                if N == 1:
                     self._trace_corners(lat, X, Y, T, offsets=((0, 0), (T, 0), (0, T), (T, T)))
                 row["regions"] += n
                 row["unclassified"] += n

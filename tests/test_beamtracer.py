@@ -34,7 +34,7 @@ def _corner_mean(scene, grid_res):
 @pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), ("room", 96, 16), ("cubes", 96, 32)])
 def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_scene):
     s = load_scene(name).with_resolution(res, res)
-    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2), progress=False)
+    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2), progress=False)
     np.testing.assert_allclose(r.image, _corner_mean(s, 16), atol=1e-6, rtol=0)
     # Uniform regions exist and saved corner traversals.
     levels = r.stats["regions_per_level"]
@@ -146,3 +146,13 @@ def test_small_objects_and_small_shadows_are_detected(load_scene):
     assert detected(bt8) == (len(cubes), len(cubes))
     assert detected(rt1)[0] < len(cubes) / 2 and detected(ad8)[0] < len(cubes) / 2
     assert bt8.stats["rays_per_pixel"] < 8  # against 64 for rt 8
+
+
+def test_min_beam_cells_does_not_change_the_image(load_scene):
+    """Skipping beam tests on small regions changes the cost, not the picture (N = 1 and N = 4)."""
+    s = load_scene("tiny_boxes").with_resolution(40, 40)
+    for N in (1, 4):
+        a = bt.render(s, bt.BTSettings(grid=8, subdiv=N, tile=8, chunk=16, min_beam_cells=1), progress=False)
+        b = bt.render(s, bt.BTSettings(grid=8, subdiv=N, tile=8, chunk=16, min_beam_cells=16), progress=False)
+        tol = 1e-6 if N == 1 else 1e-4  # N > 1: one centre ray per uniform sub-pixel region vs one per finest cell
+        assert np.abs(a.image - b.image).mean() < tol
