@@ -192,7 +192,8 @@ class _SlabWalk:
         self.lo_b, self.lo_c, self.cell_b, self.cell_c, self.res_b, self.res_c = lo_b, lo_c, cell_b, cell_c, res_b, res_c
 
     @dr.syntax
-    def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32):
+    def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32,
+             blocker: UInt32):
         grid, beam, exclude = self.grid, self.beam, self.exclude
         u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
         u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
@@ -211,11 +212,12 @@ class _SlabWalk:
                     if (obj != exclude) & (obj != last):
                         tests += 1
                         blocked = ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
+                        blocker = dr.select(blocked, obj, blocker)
                         last = obj
                     i += 1
                 w += 1
             u += 1
-        return blocked, tests
+        return blocked, tests, blocker
 
 
 def _permuted(beam: Beam, a: Int32, b: Int32, c: Int32):
@@ -236,9 +238,10 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     """Whether any object but ``exclude`` may intersect the beam (one lane per beam).
 
     Returns:
-        ``(blocked, tests)``: ``blocked`` is conservative (true whenever an
-        object intersects; sometimes also when none does); ``tests`` counts
-        the object tests of each lane.
+        ``(blocked, tests, blocker)``: ``blocked`` is conservative (true
+        whenever an object intersects; sometimes also when none does);
+        ``tests`` counts the object tests of each lane; ``blocker`` is the
+        object that no plane separated (``NONE`` when not blocked).
     """
     active = Bool(active)
     lo_g = Array3f(*[float(x) for x in grid.lo])
@@ -270,6 +273,7 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
                      beam, exclude, eps, face_normals)
     blocked = Bool(False)
     tests = UInt32(0)
+    blocker = UInt32(NONE)
     k = Int32(k0)
     while active & (k <= k1) & ~blocked:
         s0 = dr.maximum(lo_a + Float(k) * cell_a, min_a)
@@ -279,9 +283,9 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
             b_lo, b_hi, c_lo, c_hi = _lateral_box(vabc, s0, s1)
         else:
             b_lo, b_hi, c_lo, c_hi = _full_box(vabc, edges, s0, s1)
-        blocked, tests = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests)
+        blocked, tests, blocker = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests, blocker)
         k += 1
-    return blocked, tests
+    return blocked, tests, blocker
 
 
 @dr.freeze
@@ -289,12 +293,11 @@ def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3
                     cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                     active: Bool):
     beam = Beam(apex, A, B, C, D, cap_n, cap_d)
-    blocked, tests = pyramid_blocked(grid, beam, exclude, eps, face_normals, active)
-    return blocked, tests
+    return pyramid_blocked(grid, beam, exclude, eps, face_normals, active)
 
 
 def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float,
-            face_normals: bool, active: Bool) -> tuple[Bool, UInt32]:
+            face_normals: bool, active: Bool) -> tuple[Bool, UInt32, UInt32]:
     """:func:`pyramid_blocked` for the beam apex–ABCD, as a frozen function.
 
     Tracing the nested loops of the beam test in Python costs more than running
@@ -308,3 +311,21 @@ def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, ex
     A, B, C, D = (full(c, Array3f) for c in corners)
     return _blocked_frozen(grid, full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float),
                            full(UInt32(exclude), UInt32), float(eps), bool(face_normals), full(Bool(active), Bool))
+
+
+def exact_intersects(apex, corners, poly) -> bool:
+    """Exact test (numpy, float64): does the pyramid apex–ABCD intersect polyhedron ``poly``?
+
+    The separating-axis theorem with every candidate axis of two convex
+    polyhedra (both sets of face normals and all edge-pair cross products):
+    the reference the separating-plane test is measured against.
+    """
+    import numpy as np
+
+    from .polyhedra import PolyhedronError, convex_hull, penetration
+    pts = np.vstack([np.asarray(apex, np.float64)[None], np.asarray(corners, np.float64)])
+    try:
+        beam = convex_hull(pts)
+    except PolyhedronError:
+        return True  # degenerate (flat) beam: count as intersecting, the conservative side
+    return penetration(beam, poly) > 0

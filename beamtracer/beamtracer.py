@@ -77,6 +77,7 @@ class BTSettings:
     classify_limit: bool = False  # run the beam tests at every level, the limit included (same image, slower)
     min_beam_cells: int = 8       # regions smaller than this many finest cells a side are not beam-tested
     record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
+    false_positive_sample: int = 256  # "intersects" verdicts checked by an exact test (statistics)
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
     chunk: int = 512              # chunk side in pixels (a multiple of the tile)
     light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
@@ -153,6 +154,8 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
         "scene_hash": scene.content_hash(), "build_s": build_s, "render_s": render_s, "grid": g.stats,
         "regions_per_level": st.levels,
         "beams": st.beams, "object_tests": st.object_tests,
+        "separating_planes": {**tr.fp, "rate": tr.fp["false_positives"] / max(tr.fp["checked"], 1),
+                              "planes": "paper + face normals" if settings.face_normals else "paper"},
         "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
                  "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
                  "camera": st.traced_points + st.full_rays + st.known_rays},
@@ -214,6 +217,7 @@ class _BeamTracer:
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         self.eps = 2e-6 * max(size, 1.0) - settings.weaken_for_testing
         self.regions = []
+        self.fp = {"checked": 0, "false_positives": 0}
         self.stats = _Stats()
         self.beam_grid = ctx.grid if settings.beam_grid is None else grid_mod.build(scene, settings.beam_grid)
         self.pixel_angle = 2.0 * frame.tan_half / frame.height
@@ -397,8 +401,9 @@ class _BeamTracer:
         cap_d = dr.select(case3, d_f, self.bg_d)
         P = [eye + d * ((cap_d - dr.dot(cap_n, eye)) / dr.dot(cap_n, d)) for d in dirs]
         test = case3 | all_miss
-        blocked, tests = beams.blocked(self.beam_grid, eye, P, cap_n, cap_d, dr.select(case3, obj, NONE),
-                                       self.eps, self.s.face_normals, test)
+        blocked, tests, blocker = beams.blocked(self.beam_grid, eye, P, cap_n, cap_d, dr.select(case3, obj, NONE),
+                                                self.eps, self.s.face_normals, test)
+        self._sample_false_positives(eye, P, blocked & test, blocker)
         self.stats.object_tests += _total(tests)
         self.stats.beams["vision"] += _count(case3)
         self.stats.beams["background"] += _count(all_miss)
@@ -415,8 +420,9 @@ class _BeamTracer:
             all_lit = (bl[0] == NONE) & (bl[1] == NONE) & (bl[2] == NONE) & (bl[3] == NONE)
             same_blk = (bl[0] == bl[1]) & (bl[0] == bl[2]) & (bl[0] == bl[3]) & (bl[0] != NONE)
             need = case3 & vision_ok & ~attached & all_lit
-            sblocked, stests = beams.blocked(self.beam_grid, S_pos, P, n_f, d_f, obj, self.eps,
-                                             self.s.face_normals, need)
+            sblocked, stests, sblocker = beams.blocked(self.beam_grid, S_pos, P, n_f, d_f, obj, self.eps,
+                                                       self.s.face_normals, need)
+            self._sample_false_positives(S_pos, P, sblocked & need, sblocker)
             self.stats.object_tests += _total(stests)
             self.stats.beams["shadow"] += _count(need)
             lit = need & ~sblocked
@@ -429,6 +435,24 @@ class _BeamTracer:
                         dr.select(specular, AMBIGUOUS_SPECULAR,
                                   dr.select(case3 & vision_ok, AMBIGUOUS_SHADOW, AMBIGUOUS_VISION)))
         return UInt32(cls), obj, face, states
+
+    def _sample_false_positives(self, apex, P, blocked, blocker, per_call: int = 16):
+        """Check a few "intersects" verdicts with the exact test (numpy): false positives."""
+        if self.fp["checked"] >= self.s.false_positive_sample:
+            return
+        idx = np.flatnonzero(np.array(blocked))
+        if len(idx) == 0:
+            return
+        take = idx[np.linspace(0, len(idx) - 1, min(per_call, len(idx))).astype(int)]
+        sel = UInt32(take.astype(np.uint32))
+        ap = np.array(dr.gather(Array3f, dr.zeros(Array3f, dr.width(blocked)) + apex, sel)).T
+        cs = [np.array(dr.gather(Array3f, c, sel)).T for c in P]
+        objs = np.array(dr.gather(UInt32, blocker, sel))
+        for k in range(len(take)):
+            poly = self.scene.objects[int(objs[k])].polyhedron
+            exact = beams.exact_intersects(ap[k], [c[k] for c in cs], poly)
+            self.fp["checked"] += 1
+            self.fp["false_positives"] += int(not exact)
 
     # --------------------------------------------------------- rendering
     def _render(self, lat: _Lattice, uniform, leaves, image, depth_aov, class_aov, obj_aov):
