@@ -79,7 +79,7 @@ class BTSettings:
     record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
     false_positive_sample: int = 256  # "intersects" verdicts checked by an exact test (statistics)
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
-    chunk: int = 512              # chunk side in pixels (a multiple of the tile)
+    chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
     light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
     seed: int = 0
     max_depth: int | None = None
@@ -90,8 +90,8 @@ class BTSettings:
             raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {self.subdiv}")
         if self.tile < 1 or self.tile & (self.tile - 1):
             raise SettingsError(f"--tile must be a power of two, got {self.tile}")
-        if self.chunk < self.tile or self.chunk % self.tile:
-            raise SettingsError(f"chunk ({self.chunk}) must be a multiple of --tile ({self.tile})")
+        if self.chunk < 1:
+            raise SettingsError(f"chunk must be positive, got {self.chunk}")
         if self.max_depth is not None and self.max_depth < 1:
             raise SettingsError(f"--max-depth must be >= 1, got {self.max_depth}")
         return self
@@ -138,7 +138,8 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
     depth = dr.zeros(UInt32, W * H)
     klass = dr.zeros(UInt32, W * H)
     obj_aov = dr.full(UInt32, NONE, W * H)
-    C = min(settings.chunk, _ceil_to(max(W, H), settings.tile))
+    # Chunks hold whole tiles: a tile as large as the image is the paper's single root.
+    C = min(_ceil_to(settings.chunk, settings.tile), _ceil_to(max(W, H), settings.tile))
     chunks = [(x, y) for y in range(0, H, C) for x in range(0, W, C)]
     bar = _bar(len(chunks), progress, f"bt {settings.subdiv}x{settings.subdiv}")
     for cx, cy in chunks:

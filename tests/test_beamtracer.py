@@ -156,3 +156,11 @@ def test_min_beam_cells_does_not_change_the_image(load_scene):
         b = bt.render(s, bt.BTSettings(grid=8, subdiv=N, tile=8, chunk=16, min_beam_cells=16), progress=False)
         tol = 1e-6 if N == 1 else 1e-4  # N > 1: one centre ray per uniform sub-pixel region vs one per finest cell
         assert np.abs(a.image - b.image).mean() < tol
+
+
+def test_single_root_tile_reproduces_the_paper(load_scene):
+    """--tile equal to the image size (one root region, as in the paper) renders the same image."""
+    s = load_scene("tiny_boxes").with_resolution(64, 64)
+    one_root = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=64, chunk=8), progress=False)
+    assert one_root.stats["regions_per_level"][0]["regions"] == 1
+    np.testing.assert_allclose(one_root.image, _corner_mean(s, 16), atol=1e-6, rtol=0)
