@@ -20,18 +20,33 @@ agree up to float rounding — except where the reference is random:
   take one random shadow sample per shading point.
 
 Per scene it reports the mean and max absolute error (linear RGB, all
-channels) over all pixels and, where the scene has glass, over the pixels
-outside the glass; inside the glass, the fraction of pixels where every
+channels pooled) over all pixels and, where the scene has glass, over the
+pixels outside the glass. Inside the glass: the fraction of pixels where every
 channel lies within 3 standard errors of the reference (the reference's own
-SE: the per-sample standard deviation over √64, an upper bound), and the same
-against the mean of :data:`SEEDS` ``ss8x8`` renders with different seeds (same
-positions, independent Fresnel choices), with the SE from their spread — the
-test that the ray tracer's exact branch weighting is the expectation the
-reference estimates.
+SE: the per-sample standard deviation over √64, an upper bound), and a bias
+test against :data:`SEEDS` ``ss8x8`` renders of different seeds (same
+positions, independent Fresnel choices): per seed the mean of RT − Mitsuba over
+the glass pixels, their mean ± its standard error, and the ratio of the
+mean absolute error against one seed to that against the seeds' mean (≈ √S
+when the ray tracer's exact branch weighting is the expectation the
+reference estimates, ≈ 1 when a bias dominates).
+
+Diagnostics (``room``, in ``diagnostics`` of the JSON and extra CSV rows):
+
+- ``room_rt_unfiltered``: our texture lookups at level 0
+  (:func:`unfiltered_textures`). Our ray tracer filters each lookup over the
+  footprint of its sub-pixel ray cone (trilinear mip-mapping), Mitsuba's
+  ``checkerboard`` is point-sampled; on the far floor and in the mirror the
+  footprint of a 1/8-pixel ray exceeds a texel at 512², so the two differ
+  along check edges. This row shows what is left without that.
+- ``room_glass_lifted``: the glass block raised :data:`GLASS_LIFT` off the
+  table (:func:`lift_glass`), which removes a coplanar contact that the two
+  renderers resolve differently.
 
 Writes ``results/rt_vs_mitsuba/``: ``rt_vs_mitsuba.csv``, ``rt_vs_mitsuba.json``,
 ``diff_<scene>_x<amp>.png`` (|RT − Mitsuba| averaged over channels, times
-``amp``, with a colorbar; glass outlined), ``room_panels.png`` and
+``amp``, with a colorbar; glass outlined), ``<scene>_panels.png`` (RT,
+Mitsuba, signed difference, glass mask) for the scenes with glass, and
 ``meta.json``. Mitsuba renders are cached under ``results/references/``; our
 renders under ``results/rt_vs_mitsuba/renders/`` (not committed), keyed by the
 scene hash and the source of ``beamtracer/``; both are reused unless ``force``.
@@ -42,7 +57,9 @@ Run: ``beamtracer reproduce rt_vs_mitsuba`` or
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -67,6 +84,8 @@ SEEDS = 8
 QUICK_SEEDS = 4
 #: The tolerance of issue 4 (mean absolute error, linear RGB).
 TOLERANCE = 1e-3
+#: How far the diagnostic variant of ``room`` lifts the glass off the table (metres).
+GLASS_LIFT = 1e-3
 
 
 # --------------------------------------------------------------- renders
@@ -84,12 +103,34 @@ def _source_hash() -> str:
     return h.hexdigest()[:16]
 
 
-def render_rt(scene: Scene, cache: Path | None = None, force: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Our ray tracer at 8×8: ``(image, object AOV, stats)``, cached as EXR + JSON in ``cache``."""
+@contextlib.contextmanager
+def unfiltered_textures():
+    """Within the block, our texture lookups ignore the footprint: level 0, nearest texel.
+
+    That is a point-sampled checkerboard, as Mitsuba's ``checkerboard``
+    texture is; a diagnostic only (``beamtracer.texture.lookup`` is wrapped,
+    and restored on exit).
+    """
+    from beamtracer import texture
+    lookup = texture.lookup
+    texture.lookup = lambda tex, t, uv, area_uv, active: lookup(tex, t, uv, area_uv * 0.0, active)
+    try:
+        yield
+    finally:
+        texture.lookup = lookup
+
+
+def render_rt(scene: Scene, cache: Path | None = None, force: bool = False,
+              unfiltered: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Our ray tracer at 8×8: ``(image, object AOV, stats)``, cached as EXR + JSON in ``cache``.
+
+    ``unfiltered``: texture lookups at level 0 (:func:`unfiltered_textures`).
+    """
     from beamtracer import film
     from beamtracer.raytracer import render
     settings = rt_settings()
-    key = f"{scene.name}_{scene.content_hash()}_rt{SUBDIV}x{SUBDIV}_g{GRID}_{_source_hash()}"
+    key = (f"{scene.name}_{scene.content_hash()}_rt{SUBDIV}x{SUBDIV}_g{GRID}_{_source_hash()}"
+           + ("_unfiltered" if unfiltered else ""))
     exr = cache / f"{key}.exr" if cache is not None else None
     if exr is not None and not force and exr.with_suffix(".json").exists():
         try:
@@ -98,9 +139,16 @@ def render_rt(scene: Scene, cache: Path | None = None, force: bool = False) -> t
             return image, layers["object"], {**stats, "cached": True}
         except Exception:  # noqa: BLE001 - a broken cache is re-rendered
             pass
-    r = render(scene, settings, progress=False)
+    with unfiltered_textures() if unfiltered else contextlib.nullcontext():
+        r = render(scene, settings, progress=False)
     if exr is not None:
         film.write_render(exr, r.image, r.stats, r.layers)
+        # Renders of an older source of the same scene and settings are stale: remove them.
+        stem = key.rsplit("_", 2 if unfiltered else 1)[0]
+        for old in cache.glob(f"{stem}_*"):
+            rest = old.name[len(stem) + 1:].split(".")[0]
+            if old.stem != key and rest.endswith("_unfiltered") == unfiltered:
+                old.unlink()
     return r.image, r.layers["object"], {**r.stats, "cached": False}
 
 
@@ -209,45 +257,55 @@ def compare(rt: np.ndarray, ref: np.ndarray, ref_se: np.ndarray, glass: np.ndarr
         out.update(mae_inside_glass=float(g.mean()), max_abs_inside_glass=float(g.max()),
                    inside_within_3se=float(within.mean()), inside_mean_se=float(se.mean()))
         if seed_images:
+            # Seeds change only the Fresnel choices (same positions): the RT, which weights both
+            # branches exactly, should be their expectation. Per seed k, b_k = mean over the glass
+            # pixels of (RT − image_k); their mean estimates the bias, their spread its SE.
             stack = np.stack([s.astype(np.float64) for s in seed_images])     # (S, H, W, 3)
             S = len(seed_images)
-            mean = stack.mean(0)
-            se_s = stack.std(0, ddof=1) / np.sqrt(S)
-            dm = np.abs(rt.astype(np.float64) - mean)
-            z = dm[glass] / np.maximum(se_s[glass], 1e-12)
-            ok = np.all((dm[glass] <= 3.0 * se_s[glass] + 1e-7), axis=-1)
-            out.update(seeds=S, inside_mae_vs_seed_mean=float(dm[glass].mean()),
-                       inside_within_3se_of_seed_mean=float(ok.mean()),
-                       inside_median_z_vs_seed_mean=float(np.median(z)),
-                       inside_seed_mean_se=float(se_s[glass].mean()),
-                       outside_max_abs_seed_spread=float(np.max(stack.max(0) - stack.min(0), axis=-1)[~glass].max()))
+            b = np.array([(rt.astype(np.float64) - s)[glass].mean() for s in stack])
+            dm = np.abs(rt.astype(np.float64) - stack.mean(0))[glass]
+            out.update(seeds=S,
+                       inside_bias=float(b.mean()), inside_bias_se=float(b.std(ddof=1) / np.sqrt(S)),
+                       inside_bias_z=float(b.mean() / max(b.std(ddof=1) / np.sqrt(S), 1e-30)),
+                       inside_mae_vs_seed_mean=float(dm.mean()),
+                       # Without bias, averaging S seeds divides the random error by about √S.
+                       inside_mae_ratio_single_over_seed_mean=float(g.mean() / dm.mean()),
+                       inside_mae_ratio_expected=float(np.sqrt(S)),
+                       outside_max_seed_spread=float((stack.max(0) - stack.min(0))[~glass].max()))
     return out
 
 
-def _amp(mae_image: np.ndarray) -> int:
-    """A power-of-ten amplification that puts the 99.9th percentile of the difference near 1."""
-    q = float(np.quantile(mae_image, 0.999))
-    return int(10 ** max(0, np.ceil(-np.log10(max(q, 1e-6))))) if q > 0 else 1000
+#: Amplification of the linear difference images (the same for every scene, so they compare).
+DIFF_AMP = 100
 
 
 def diff_figure(path_stem: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass: np.ndarray | None) -> Path:
-    """``<stem>_x<amp>.png``: |RT − Mitsuba| (mean over channels) times ``amp``, with a colorbar."""
+    """``<stem>_x<amp>.png``: |RT − Mitsuba| (mean over channels) times :data:`DIFF_AMP`
+    beside the same on a log scale (1e-8 to 1e-1), each with a colorbar; glass outlined."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
     d = np.abs(rt.astype(np.float64) - ref.astype(np.float64)).mean(-1)
-    amp = _amp(d)
+    amp = DIFF_AMP
     path = path_stem.with_name(f"{path_stem.name}_x{amp}.png")
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=100)
-    im = ax.imshow(np.clip(d * amp, 0, 1), cmap="inferno", vmin=0, vmax=1, interpolation="nearest")
-    if glass is not None and glass.any():
-        ax.contour(glass.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
-    ax.set_title(f"{name}: |RT 8×8 − Mitsuba ss8x8| × {amp} (mean of RGB)" +
-                 ("\ncyan: glass pixels (any sample meets a dielectric)" if glass is not None and glass.any() else ""),
-                 fontsize=9)
-    ax.set_axis_off()
-    cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-    cb.set_label(f"absolute error × {amp} (linear RGB)")
+    for stale in path_stem.parent.glob(f"{path_stem.name}_x*.png"):   # an earlier run's amplification
+        if stale != path:
+            stale.unlink()
+    fig, axs = plt.subplots(1, 2, figsize=(12.8, 5.8), dpi=100)
+    im0 = axs[0].imshow(np.clip(d * amp, 0, 1), cmap="inferno", vmin=0, vmax=1, interpolation="nearest")
+    axs[0].set_title(f"|RT 8×8 − Mitsuba ss8x8| × {amp} (mean of RGB, clipped at 1)", fontsize=9)
+    fig.colorbar(im0, ax=axs[0], fraction=0.046, pad=0.04).set_label(f"absolute error × {amp} (linear RGB)")
+    im1 = axs[1].imshow(np.maximum(d, 1e-8), cmap="inferno", norm=LogNorm(1e-8, 1e-1), interpolation="nearest")
+    axs[1].set_title("the same, log scale (float rounding shows as ~1e-7)", fontsize=9)
+    fig.colorbar(im1, ax=axs[1], fraction=0.046, pad=0.04).set_label("absolute error (linear RGB)")
+    for ax in axs:
+        if glass is not None and glass.any():
+            ax.contour(glass.astype(float), levels=[0.5], colors="cyan", linewidths=0.6)
+        ax.set_axis_off()
+    fig.suptitle(f"{name}: MAE {d.mean():.2g}, max {d.max():.2g} (mean of RGB)"
+                 + ("; cyan: glass pixels (any sample meets a dielectric)" if glass is not None and glass.any()
+                    else ""), fontsize=10)
     fig.tight_layout()
     from beamtracer.scene import atomic_write_bytes
     buf = io.BytesIO()
@@ -289,21 +347,42 @@ def panels_figure(path: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass:
 
 
 # ------------------------------------------------------------------- main
-def run_scene(name: str, res: int, out: Path, seeds: int, force: bool = False) -> dict:
-    s = scene_mod.load(scene_file(name)).with_resolution(res, res)
+def lift_glass(scene: Scene, gap: float = GLASS_LIFT) -> Scene:
+    """The scene with every dielectric object moved up by ``gap`` (diagnostic variant).
+
+    In ``room`` the glass block rests on the table: its bottom face is
+    coplanar with the table top, and a ray refracted out through it starts
+    *on* the table's surface. Neither renderer sees that surface: Mitsuba's
+    spawned origin lies just inside the table, so the ray hits the table's far
+    face from inside; ours rejects the table (its entry lies below ``tmin``) and
+    the ray passes through it. Lifting the glass removes the contact.
+    """
+    from beamtracer.polyhedra import Polyhedron
+    objs = list(scene.objects)
+    for i in dielectric_objects(scene):
+        p = objs[i].polyhedron
+        objs[i] = dataclasses.replace(objs[i], polyhedron=Polyhedron.from_faces(p.vertices + [0.0, gap, 0.0], p.faces))
+    return dataclasses.replace(scene, name=f"{scene.name}_glass_lifted", objects=tuple(objs))
+
+
+def run_scene(s: Scene, out: Path, seeds: int, force: bool = False, label: str | None = None,
+              figures: bool = True, unfiltered: bool = False) -> dict:
+    """Render ``s`` with both renderers and compare (one row of the results)."""
+    name = label or s.name
+    res = s.camera.width
     t0 = time.perf_counter()
-    rt, rt_obj, rt_stats = render_rt(s, out / "renders", force)
+    rt, rt_obj, rt_stats = render_rt(s, out / "renders", force, unfiltered)
     t_rt = time.perf_counter() - t0
     t0 = time.perf_counter()
     ref = render_ref(s, 0, force)
     t_ref = time.perf_counter() - t0
-    frac = glass_fraction(s) if len(dielectric_objects(s)) else np.zeros((res, res), np.float32)
+    frac = glass_fraction(s) if len(dielectric_objects(s)) else np.zeros(rt.shape[:2], np.float32)
     glass = frac > 0
     first_hit_glass = np.isin(np.rint(rt_obj).astype(np.int64), dielectric_objects(s))
     seed_images = None
     if glass.any():
         seed_images = [ref.image] + [render_ref(s, k, force).image for k in range(1, seeds)]
-    row = {"scene": name, "width": res, "height": res,
+    row = {"scene": name, "width": res, "height": s.camera.height,
            **compare(rt, ref.image, ref.se, glass, seed_images),
            "first_hit_glass_pixels": int(first_hit_glass.sum()),
            "glass_pixels_not_first_hit": int((glass & ~first_hit_glass).sum()),
@@ -312,18 +391,21 @@ def run_scene(name: str, res: int, out: Path, seeds: int, force: bool = False) -
            "rt_wall_s": t_rt, "ref_wall_s": t_ref, "ref_cached": ref.cached,
            "ref_se_mean": float(ref.se.mean()), "scene_hash": s.content_hash()}
     row["meets_1e-3"] = bool(row.get("mae_outside_glass", row["mae"]) < TOLERANCE)
-    row["diff_png"] = diff_figure(out / f"diff_{name}", name, rt, ref.image, glass).name
-    if glass.any():
-        row["panels_png"] = panels_figure(out / f"{name}_panels.png", name, rt, ref.image, glass).name
-    print(f"  {name:6s} {res}²  MAE {row['mae']:.3g}  max {row['max_abs']:.3g}"
+    if figures:
+        row["diff_png"] = diff_figure(out / f"diff_{name}", name, rt, ref.image, glass).name
+        if glass.any():
+            row["panels_png"] = panels_figure(out / f"{name}_panels.png", name, rt, ref.image, glass).name
+    print(f"  {name:18s} {res}²  MAE {row['mae']:.3g}  max {row['max_abs']:.3g}"
           + (f"  outside glass MAE {row['mae_outside_glass']:.3g} max {row['max_abs_outside_glass']:.3g}"
-             f"  inside: {row['inside_within_3se']:.1%} within 3 SE" if glass.any() else ""))
+             f"  inside: {row['inside_within_3se']:.1%} within 3 SE; bias {row['inside_bias']:.2g} "
+             f"± {row['inside_bias_se']:.1g} (z {row['inside_bias_z']:.1f})"
+             if glass.any() else ""))
     return row
 
 
 CSV_FIELDS = ("scene", "width", "height", "mae", "max_abs", "glass_pixels", "mae_outside_glass",
               "max_abs_outside_glass", "mae_inside_glass", "max_abs_inside_glass", "inside_within_3se",
-              "inside_within_3se_of_seed_mean", "inside_mae_vs_seed_mean", "seeds", "first_hit_glass_pixels",
+              "inside_bias", "inside_bias_se", "inside_mae_vs_seed_mean", "seeds", "first_hit_glass_pixels",
               "meets_1e-3")
 
 
@@ -334,11 +416,21 @@ def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
     positions = check_sample_positions(scene_mod.load(scene_file(scenes[0])))
     print(f"  sample positions identical (8×8 pixels, sorted per pixel): {positions['same']} "
           f"(max |Δ| {positions['max_abs_difference_sorted']:.2g} px)")
-    rows = [run_scene(n, res, out, seeds, force) for n in scenes]
+    rows = [run_scene(scene_mod.load(scene_file(n)).with_resolution(res, res), out, seeds, force) for n in scenes]
+    diagnostics = []
+    if "room" in scenes:
+        room = scene_mod.load(scene_file("room")).with_resolution(res, res)
+        print("  diagnostics (room):")
+        diagnostics.append({"what": "room, our texture lookups at level 0 (nearest texel, as Mitsuba's unfiltered "
+                                    "checkerboard): what remains outside the glass without the mip filter",
+                            **run_scene(room, out, seeds, force, "room_rt_unfiltered", False, True)})
+        diagnostics.append({"what": f"room with the glass block lifted {GLASS_LIFT * 1e3:g} mm off the table "
+                                    "(no coplanar contact): the inside-glass agreement without the contact",
+                            **run_scene(lift_glass(room), out, seeds, force, None, True)})
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
     w.writeheader()
-    w.writerows(rows)
+    w.writerows(rows + diagnostics)
     atomic_write_text(out / f"{NAME}.csv", buf.getvalue())
     settings = {"quick": quick, "scenes": list(scenes), "resolution": res, "rt": {"grid": GRID, "subdiv": SUBDIV},
                 "reference": {"mode": "ss8x8", "spp": SUBDIV * SUBDIV, "seeds_inside_glass": seeds},
@@ -346,8 +438,10 @@ def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
                 "glass_mask": "pixels any of whose 8x8 sub-pixel-centre samples meets a dielectric on its "
                               "specular (mirror) chain within max_depth segments, traced with Mitsuba",
                 "error": "absolute difference of linear RGB, all channels pooled"}
-    doc = {"what": __doc__.splitlines()[0], "command": "beamtracer reproduce rt_vs_mitsuba" + (" --quick" if quick else ""),
-           "settings": settings, "sample_positions": positions, "scenes": rows}
+    command = "beamtracer reproduce rt_vs_mitsuba" + (" --quick" if quick else "")
+    doc = {"what": __doc__.splitlines()[0], "command": command,
+           "settings": settings, "sample_positions": positions, "scenes": rows,
+           "diagnostics": diagnostics}
     atomic_write_text(out / f"{NAME}.json", json.dumps(doc, indent=2) + "\n")
     atomic_write_text(out / "meta.json", json.dumps(provenance.meta(settings), indent=2) + "\n")
     return rows

@@ -23,6 +23,42 @@ DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 KINDS = {"diffuse": DIFFUSE, "mirror": MIRROR, "dielectric": DIELECTRIC}
 
 
+#: Offset of a spawned ray's origin off the surface, along the geometric
+#: normal toward the new direction, in units of ``1 + max|p|``: 2⁻²⁰ (16 float
+#: ulps). Mitsuba's own ``spawn_ray`` uses ``RayEpsilon`` = 1500 · 2⁻²⁴ ≈ 8.9e-5,
+#: which moves shadow-ray origins by about 1 mm in ``cubes`` (|p| ≈ 10) and
+#: shifts shadow edges by a third of an 8×8 sub-pixel there: measured against
+#: our ray tracer at 512², ss8x8 on ``cubes`` had a mean absolute error of
+#: 9.5e-5 and 675 pixels off by more than 1e-2 with it, 1.7e-6 and 6 pixels
+#: with 2⁻²⁰, and an exact float64 segment test sided with the smaller offset
+#: on every disagreeing sample examined. The faces are flat, so hit points
+#: are off their plane by about an ulp: at 2⁻²⁴ up to 2 % of the shadow rays
+#: from front-facing points hit their own polyhedron (``cubes``, ``town``),
+#: at 2⁻²¹ none did (``cubes``, ``town``, ``room``, point lights, 512² × 64
+#: spp); 2⁻²⁰ leaves a margin.
+RAY_OFFSET = 2.0 ** -20
+
+
+def _offset(si: mi.SurfaceInteraction3f, d: mi.Vector3f) -> mi.Point3f:
+    """``si.p`` moved off the surface by :data:`RAY_OFFSET` to the side ``d`` points to."""
+    mag = (1.0 + dr.max(dr.abs(si.p))) * RAY_OFFSET
+    return si.p + si.n * dr.select(dr.dot(si.n, d) >= 0, mag, -mag)
+
+
+def spawn_ray(si: mi.SurfaceInteraction3f, d: mi.Vector3f) -> mi.Ray3f:
+    """``si.spawn_ray(d)`` with the origin offset of :data:`RAY_OFFSET`."""
+    return mi.Ray3f(_offset(si, d), d)
+
+
+def spawn_ray_to(si: mi.SurfaceInteraction3f, target: mi.Point3f) -> mi.Ray3f:
+    """``si.spawn_ray_to(target)`` with the origin offset of :data:`RAY_OFFSET` (unit direction,
+    ``maxt`` just short of the target)."""
+    o = _offset(si, target - si.p)
+    d = target - o
+    dist = dr.norm(d)
+    return mi.Ray3f(mi.Ray3f(o, d / dist), dist * (1.0 - 1e-5))  # (ray, maxt): Ray3f(o, d, x) sets the time
+
+
 class ShadingModelIntegrator(mi.SamplingIntegrator):
     r"""
     Beam-tracer shading model (:monosp:`beamtracer_shading`)
@@ -48,6 +84,9 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
     - **lights are invisible**: a camera or secondary ray that hits a light's
       sphere continues past it, and shadow rays ignore every light sphere
       (their own and the others').
+    - secondary and shadow rays start :data:`RAY_OFFSET` off the surface
+      (far less than Mitsuba's own ``spawn_ray``, whose offset moves shadow
+      edges by a fraction of a sub-pixel);
     - a ray that misses returns the **background**; a path holds at most
       ``max_depth`` rays, the camera ray included: a specular surface hit by
       the last of them contributes black.
@@ -156,7 +195,7 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=active)
         on_light = active & si.is_valid() & si.shape.is_emitter()
         while on_light:
-            ray = si.spawn_ray(ray.d)
+            ray = spawn_ray(si, ray.d)
             si_next = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=on_light)
             si[on_light] = si_next
             on_light &= si_next.is_valid() & si_next.shape.is_emitter()
@@ -169,7 +208,7 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
 
         Light spheres never block: the shadow ray steps through them.
         """
-        ray = si.spawn_ray_to(target)
+        ray = spawn_ray_to(si, target)
         blocker = mi.Int32(-1)                      # First blocker found
         searching = mi.Bool(active)                 # Lanes still stepping through lights
         while searching:
@@ -178,7 +217,7 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
             on_light = hit & si_b.shape.is_emitter()
             blocked = hit & ~on_light
             blocker[blocked] = mi.Int32(si_b.shape.eval_attribute_1("face_object", si_b, blocked))
-            ray[on_light] = si_b.spawn_ray_to(target)
+            ray[on_light] = spawn_ray_to(si_b, target)
             searching = on_light
         return blocker
 
@@ -256,7 +295,7 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
             # ------------------------- Next ray ---------------------------
             depth[active] += 1
             active = (mirror | dielectric) & (depth < self.max_depth)
-            ray[active] = si.spawn_ray(si.to_world(wo))
+            ray[active] = spawn_ray(si, si.to_world(wo))
 
         aovs = [mi.Float(object_id)] + [mi.Float(b) for b in blockers]
         return L, mi.Bool(True), aovs

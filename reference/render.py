@@ -6,8 +6,11 @@ shading model, DESIGN §2) and Mitsuba's ``stratified`` sampler:
 ``ss8x8``
     ``jitter`` off, 64 spp by default: the sample positions are the centres of
     the 8×8 sub-pixels, box-filtered (the paper's "pixel subdivisions",
-    DESIGN §6). Sphere lights get one sample per camera sample, at the centre
-    of a (randomly permuted) 8×8 stratum of the light's cone.
+    DESIGN §6). The integrator's own random numbers (the Fresnel branch
+    choice; one sphere-light sample per camera sample) come from a second,
+    *jittered* stratified sampler: jitter-free they would be stratum centres
+    (k + ½)/64, a fixed quadrature rather than random choices, biased
+    whatever the seed.
 ``stochastic``
     jittered 8×8 (64 spp), one area-light sample per camera sample: the
     paper's stochastic ray tracing of soft shadows (Image 4).
@@ -61,7 +64,9 @@ GROUND_TRUTH_SPP = 1024
 GROUND_TRUTH_PASS_SPP = 64
 DEFAULT_SPP = {"ss8x8": 64, "stochastic": 64, "ground-truth": GROUND_TRUTH_SPP}
 #: Bumped when the integrator or the file layout changes: older caches are re-rendered.
-CACHE_VERSION = 1
+#: 2: ray origins offset by ``integrator.RAY_OFFSET``, not Mitsuba's ``RayEpsilon``; ss8x8 shading
+#: samples jittered.
+CACHE_VERSION = 2
 #: Seeds of ground-truth passes: ``seed · 2¹⁶ + pass``.
 _MAX_SEED = _MAX_PASSES = 1 << 16
 
@@ -198,18 +203,38 @@ def se_summary(image: np.ndarray, se: np.ndarray) -> dict:
 
 
 # ------------------------------------------------------------------ passes
-def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool):
-    """One launch of ``spp`` samples per pixel: per-pixel sums (and per-sample records)."""
+#: Seed offset of the jittered sampler that feeds the integrator in ``ss8x8``.
+SHADING_SEED_OFFSET = 1 << 31
+
+
+def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter: bool = True):
+    """One launch of ``spp`` samples per pixel: per-pixel sums (and per-sample records).
+
+    ``jitter``: whether the scene's (stratified) sampler jitters.
+    """
     import drjit as dr
     sensor = mscene.sensors()[0]
     W, H = (int(v) for v in sensor.film().crop_size())
     n = W * H * spp
 
-    # --------------------------- Prepare the sampler ---------------------------
+    # --------------------------- Prepare the samplers --------------------------
     sampler = sensor.sampler().clone()
     sampler.set_sample_count(spp)
     sampler.set_samples_per_wavefront(spp)
     sampler.seed(dr.opaque(mi.UInt32, seed), n)
+    # Without jitter every dimension of the stratified sampler gives stratum
+    # centres (k + ½)/spp, permuted: right for the camera positions of ss8x8,
+    # but the integrator's own numbers (Fresnel branch, sphere-light sample)
+    # would be a fixed quadrature, not random: a pixel of constant F would
+    # reflect round(spp·F) of its samples whatever the seed. They come from a
+    # jittered stratified sampler of another seed instead (unbiased, still
+    # stratified per pixel).
+    if not jitter:
+        shading_sampler = mi.load_dict({"type": "stratified", "sample_count": spp, "jitter": True})
+        shading_sampler.set_samples_per_wavefront(spp)
+        shading_sampler.seed(dr.opaque(mi.UInt32, (seed + SHADING_SEED_OFFSET) & 0xFFFFFFFF), n)
+    else:
+        shading_sampler = sampler
 
     # --------------------------- Sample camera rays ----------------------------
     idx = dr.arange(mi.UInt32, n) // dr.opaque(mi.UInt32, spp)   # Pixel of each sample
@@ -220,7 +245,7 @@ def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool):
                                     sample3=mi.Point2f(0.5))
 
     # ----------------------------- Sample radiance -----------------------------
-    L, _, aovs = integrator.sample(mscene, sampler, ray)
+    L, _, aovs = integrator.sample(mscene, shading_sampler, ray)
     L = L * weight
 
     # --------------------------------- Develop ---------------------------------
@@ -347,7 +372,7 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
     for p in bar:
         t0 = time.perf_counter()
         keep = p == 0
-        s1, s2, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), keep)
+        s1, s2, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), keep, s.jitter)
         pass_times.append(time.perf_counter() - t0)
         if keep:
             samples = rec

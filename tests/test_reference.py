@@ -233,12 +233,16 @@ def test_object_ids_and_blockers_equal_brute_force(name, load_scene):
 # ---------------------------------------------------- Mitsuba's own render path
 def test_registered_plugin_renders_like_the_driver(load_scene, scenes_dir):
     """``mi.render`` with the registered ``beamtracer_shading`` plugin gives the
-    image of :func:`reference.render.render` (same sampler, same samples)."""
+    image of :func:`reference.render.render` (same sampler, same samples).
+
+    In mode ``stochastic``: in ``ss8x8`` our driver feeds the integrator from a
+    second, jittered sampler, which ``mi.render`` has no way to do.
+    """
     from reference import export
     mi = export.mitsuba()
     s = load_scene("tiny_effects").with_resolution(24, 24)
-    ours = _reference(s, "ss8x8", spp=16)
-    d = export.to_mitsuba_dict(s, spp=16, sampler="stratified", jitter=False,
+    ours = _reference(s, "stochastic", spp=16)
+    d = export.to_mitsuba_dict(s, spp=16, sampler="stratified", jitter=True,
                                integrator={"type": "beamtracer_shading",
                                            "scene_file": str(scenes_dir / "tiny_effects.json")})
     img = np.array(mi.render(mi.load_dict(d)))
