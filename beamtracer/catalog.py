@@ -196,7 +196,9 @@ def _room(name: str, soft: bool, seed: int, width: int, height: int) -> Scene:
     # Mirror on the back wall (it shows the floor, the table and the camera side),
     # glass block on the table.
     b.add(ph.box([0.9, 0.25, D / 2 - 0.03], [2.7, 2.3, D / 2]), m_mirror)
-    b.add(ph.box([tx + 0.15, th, tz - 0.35], [tx + 0.55, th + 0.3, tz - 0.05]), m_glass)
+    # The glass stands 1 mm above the table: a ray leaving its bottom face
+    # crosses air before it meets the table (a shared face would be ambiguous).
+    b.add(ph.box([tx + 0.15, th + 0.001, tz - 0.35], [tx + 0.55, th + 0.301, tz - 0.05]), m_glass)
 
     # Objects smaller than a pixel (about 5.5 mm at 1024² here): 2 to 4 mm cubes
     # on the table and the floor, randomly turned.
@@ -294,7 +296,7 @@ def tiny_effects(width: int = 64, height: int = 64) -> Scene:
     b.add(ph.box([-3.0, -0.2, -3.0], [3.0, 0.0, 3.0]), floor)
     b.add(ph.box([-3.0, 0.0, 2.0], [3.0, 2.0, 2.2]), wall)
     b.add(ph.box([-2.0, 0.0, 0.0], [-1.9, 1.5, 1.5]), mirror)
-    b.add(ph.box([0.3, 0.0, 0.0], [1.2, 0.8, 0.2]), glass)
+    b.add(ph.box([0.3, 0.001, 0.0], [1.2, 0.801, 0.2]), glass)  # 1 mm above the floor, as in room
     b.lights += [Light("point", (1.0, 3.0, -2.0), (10.0, 10.0, 10.0)),
                  Light("sphere", (-1.0, 3.0, -0.5), (6.0, 6.0, 6.0), radius=0.3)]
     cam = Camera((0.5, 2.0, -4.0), (0.0, 0.5, 0.5), (0.0, 1.0, 0.0), 50.0, width, height)
