@@ -53,7 +53,7 @@ from . import grid as grid_mod
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .camera import Frame, generate_rays
 from .errors import SettingsError
-from .raytracer import Render, _bar, _ids_to_numpy, _to_numpy
+from .raytracer import Render, _bar, _ids_to_numpy, _to_numpy, validate_common
 from .scene import Scene
 from .shading import DIFFUSE, Rays, ShadingContext, radiance, shadow_ray_visibility
 from .trace import NONE, hit, occluded, plane_of
@@ -85,15 +85,11 @@ class BTSettings:
     max_depth: int | None = None
 
     def validate(self) -> "BTSettings":
-        grid_mod.parse_resolution(self.grid)
-        if self.subdiv not in (1, 2, 4, 8, 16):
-            raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {self.subdiv}")
+        validate_common(self)
         if self.tile < 1 or self.tile & (self.tile - 1):
             raise SettingsError(f"--tile must be a power of two, got {self.tile}")
         if self.chunk < 1:
             raise SettingsError(f"chunk must be positive, got {self.chunk}")
-        if self.max_depth is not None and self.max_depth < 1:
-            raise SettingsError(f"--max-depth must be >= 1, got {self.max_depth}")
         return self
 
 

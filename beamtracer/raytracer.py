@@ -32,7 +32,7 @@ from .backend import Array2f, Array3f, Float, UInt32
 from .camera import Frame, generate_rays
 from .errors import SettingsError
 from .scene import Scene
-from .shading import Rays, ShadingContext, radiance, shadow_ray_visibility
+from .shading import Rays, ShadingContext, concat, radiance, shadow_ray_visibility
 from .trace import NONE
 
 TILE = 8
@@ -52,16 +52,21 @@ class RTSettings:
     chunk_rays: int = 1 << 21
 
     def validate(self) -> "RTSettings":
-        grid_mod.parse_resolution(self.grid)
-        if self.subdiv not in (1, 2, 4, 8, 16):
-            raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {self.subdiv}")
+        validate_common(self)
         if self.light_samples < 1:
             raise SettingsError(f"--light-samples must be >= 1, got {self.light_samples}")
         if not (self.threshold >= 0 and math.isfinite(self.threshold)):
             raise SettingsError(f"--threshold must be a finite number >= 0, got {self.threshold}")
-        if self.max_depth is not None and self.max_depth < 1:
-            raise SettingsError(f"--max-depth must be >= 1, got {self.max_depth}")
         return self
+
+
+def validate_common(settings) -> None:
+    """The settings both renderers share: grid, subdivision limit, ray-tree depth."""
+    grid_mod.parse_resolution(settings.grid)
+    if settings.subdiv not in (1, 2, 4, 8, 16):
+        raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {settings.subdiv}")
+    if settings.max_depth is not None and settings.max_depth < 1:
+        raise SettingsError(f"--max-depth must be >= 1, got {settings.max_depth}")
 
 
 @dataclass
@@ -233,27 +238,14 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
                              False, "", key_base=counts["camera"])
         top, left, mid, right, bottom = (dr.gather(Array3f, new, dr.arange(UInt32, m) * 5 + q) for q in range(5))
         # Children in order (0,0), (1,0), (0,1), (1,1).
-        x0 = _cat([x0, x0 + h, x0, x0 + h])
-        y0 = _cat([y0, y0, y0 + h, y0 + h])
-        pix = _cat([pix] * 4)
-        c00, c10, c01, c11 = (_cat([c00, top, left, mid]), _cat([top, c10, mid, right]),
-                              _cat([left, mid, c01, bottom]), _cat([mid, right, bottom, c11]))
+        x0 = concat([x0, x0 + h, x0, x0 + h])
+        y0 = concat([y0, y0, y0 + h, y0 + h])
+        pix = concat([pix] * 4)
+        c00, c10, c01, c11 = (concat([c00, top, left, mid]), concat([top, c10, mid, right]),
+                              concat([left, mid, c01, bottom]), concat([mid, right, bottom, c11]))
         size = h
     obj_aov = dr.full(UInt32, NONE, W * H)
     return _to_numpy(image, W, H), _ids_to_numpy(obj_aov, W, H), counts
-
-
-def _cat(vals):
-    t = type(vals[0])
-    if dr.size_v(t) == 3:
-        return t(*[_cat([v[k] for v in vals]) for k in range(3)])
-    sizes = [dr.width(v) for v in vals]
-    out = dr.empty(t, sum(sizes))
-    off = 0
-    for v, s in zip(vals, sizes):
-        dr.scatter(out, v, dr.arange(UInt32, s) + dr.opaque(UInt32, off))
-        off += s
-    return out
 
 
 def _trace_chunked(ctx, frame, raster: Array2f, spread, visibility, chunk, counts, progress, label,

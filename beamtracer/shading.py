@@ -285,28 +285,25 @@ class Rays:
         return Rays(*[dr.gather(type(v), v, idx) for v in (getattr(self, f) for f in Rays.FIELDS)])
 
 
+def concat(vals: list):
+    """Concatenate Dr.Jit arrays of one type (flat or 3-vectors) end to end."""
+    t = type(vals[0])
+    if dr.size_v(t) == 3:
+        return t(*[concat([v[k] for v in vals]) for k in range(3)])
+    sizes = [dr.width(v) for v in vals]
+    out = dr.empty(t, sum(sizes))
+    off = 0
+    for v, n in zip(vals, sizes):
+        dr.scatter(out, v, dr.arange(UInt32, n) + dr.opaque(UInt32, off))
+        off += n
+    return out
+
+
 def _concat(parts: list[Rays]) -> Rays:
     parts = [r for r in parts if r is not None and dr.width(r.sample) > 0]
     if len(parts) == 1:
         return parts[0]
-
-    def cat(vals):
-        t = type(vals[0])
-        if dr.size_v(t) == 3:
-            return t(*[_cat1([v[k] for v in vals]) for k in range(3)])
-        return _cat1(vals)
-    return Rays(*[cat([getattr(r, f) for r in parts]) for f in Rays.FIELDS])
-
-
-def _cat1(vals):
-    t = type(vals[0])
-    sizes = [dr.width(v) for v in vals]
-    out = dr.empty(t, sum(sizes))
-    off = 0
-    for v, s in zip(vals, sizes):
-        dr.scatter(out, v, dr.arange(UInt32, s) + dr.opaque(UInt32, off))
-        off += s
-    return out
+    return Rays(*[concat([getattr(r, f) for r in parts]) for f in Rays.FIELDS])
 
 
 def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: VisibilityFn,

@@ -59,6 +59,18 @@ def spawn_ray_to(si: mi.SurfaceInteraction3f, target: mi.Point3f) -> mi.Ray3f:
     return mi.Ray3f(mi.Ray3f(o, d / dist), dist * (1.0 - 1e-5))  # (ray, maxt): Ray3f(o, d, x) sets the time
 
 
+def _past_light(si: mi.SurfaceInteraction3f, d: mi.Vector3f) -> mi.Ray3f:
+    """A ray that continues along ``d`` just past a light sphere's surface.
+
+    Lights are invisible, so this offset costs no accuracy; it is along the
+    ray (not the normal, which minimal intersections may not fill in) and
+    large enough (1e-4 of the coordinates) to clear a sphere's intersection
+    error, which the tiny :data:`RAY_OFFSET` does not: at 512² ``pillars``
+    looped on its light sphere with it.
+    """
+    return mi.Ray3f(si.p + d * ((1.0 + dr.max(dr.abs(si.p))) * 1e-4), d)
+
+
 class ShadingModelIntegrator(mi.SamplingIntegrator):
     r"""
     Beam-tracer shading model (:monosp:`beamtracer_shading`)
@@ -194,8 +206,10 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         """Nearest hit that is not a light sphere (lights are invisible, DESIGN §2)."""
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=active)
         on_light = active & si.is_valid() & si.shape.is_emitter()
-        while on_light:
-            ray = spawn_ray(si, ray.d)
+        steps = mi.UInt32(0)                        # Light surfaces crossed (capped: no endless loop)
+        while on_light & (steps < 8):
+            ray = _past_light(si, ray.d)
+            steps += 1
             si_next = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=on_light)
             si[on_light] = si_next
             on_light &= si_next.is_valid() & si_next.shape.is_emitter()
@@ -211,14 +225,19 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         ray = spawn_ray_to(si, target)
         blocker = mi.Int32(-1)                      # First blocker found
         searching = mi.Bool(active)                 # Lanes still stepping through lights
-        while searching:
+        steps = mi.UInt32(0)                        # Light surfaces crossed (capped: no endless loop)
+        while searching & (steps < 8):
+            steps += 1
             si_b = scene.ray_intersect(ray, ray_flags=mi.RayFlags.Minimal, coherent=False, active=searching)
             hit = searching & si_b.is_valid()
             on_light = hit & si_b.shape.is_emitter()
             blocked = hit & ~on_light
             blocker[blocked] = mi.Int32(si_b.shape.eval_attribute_1("face_object", si_b, blocked))
-            ray[on_light] = spawn_ray_to(si_b, target)
-            searching = on_light
+            past = _past_light(si_b, ray.d)
+            rest = target - past.o
+            dist = dr.norm(rest)
+            ray[on_light] = mi.Ray3f(mi.Ray3f(past.o, rest / dist), dist * (1.0 - 1e-5))
+            searching = on_light & (dr.dot(rest, ray.d) > 0)
         return blocker
 
     # ---------------------------------------------------------------- sample
