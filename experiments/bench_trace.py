@@ -4,8 +4,8 @@ Primary rays (one per pixel centre, in 8×8-pixel packets) and shadow rays
 (from the primary hits to the first point light) at 1024² on ``cubes`` and
 ``town`` for grid resolutions 10, 30, 50, 70 and 90, against Mitsuba's
 ``ray_intersect_preliminary`` and ``ray_test`` (Embree on the LLVM variant) on
-the very same rays, in the same process, Mitsuba timed again beside every
-row. Each figure is the median of
+the very same rays, in the same process, Mitsuba and ours alternating run by run. Each figure
+is the median of
 ``--repeats`` warm runs (kernels compiled and cached by a first run), with
 ``dr.sync_thread()`` before every clock read.
 
@@ -34,6 +34,22 @@ from beamtracer.scene import atomic_write_text
 from .paths import result_dir, scene_file
 
 GRIDS = (10, 30, 50, 70, 90)
+
+
+def _time_pair(fa, fb, repeats: int) -> tuple[float, float]:
+    """Median times of two functions, runs alternating (a, b, a, b, ...) after a
+    warm-up of each, so that a change in the machine's speed hits both alike."""
+    fa()
+    fb()
+    ta, tb = [], []
+    for _ in range(repeats):
+        for f, out in ((fa, ta), (fb, tb)):
+            dr.sync_thread()
+            t0 = time.perf_counter()
+            f()
+            dr.sync_thread()
+            out.append(time.perf_counter() - t0)
+    return statistics.median(ta), statistics.median(tb)
 
 
 def _time(fn, repeats: int) -> float:
@@ -93,9 +109,7 @@ def bench_scene(name: str, width: int, repeats: int, grids=GRIDS) -> list[dict]:
             dr.eval(b)
         # Mitsuba is timed again beside every row: a ratio is only as good as
         # the two timings are close in time on a shared machine.
-        t_mi_primary = _time(mi_primary, repeats)
-        tp = _time(ours_primary, repeats)
-        ts = _time(ours_shadow, repeats)
+        t_mi_primary, tp = _time_pair(mi_primary, ours_primary, repeats)
 
         if N == grids[0]:
             # Mitsuba's shadow rays: same segments, started just off the surface
@@ -108,7 +122,7 @@ def bench_scene(name: str, width: int, repeats: int, grids=GRIDS) -> list[dict]:
 
             def mi_shadow():
                 dr.eval(ms.ray_test(sray))
-        t_mi_shadow = _time(mi_shadow, repeats)
+        t_mi_shadow, ts = _time_pair(mi_shadow, ours_shadow, repeats)
         rows.append({
             "scene": name, "grid": N, "width": width, "primary_rays": n, "shadow_rays": n_shadow,
             "build_s": round(g.build_s, 4), "grid_bytes": g.nbytes,
