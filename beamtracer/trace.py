@@ -93,27 +93,6 @@ class _DDA:
 
 
 @dr.syntax
-def _advance(cell: Array3i, t_next: Array3f, t_delta: Array3f, step: Array3i, res: Array3i, walking: Bool):
-    """Cross the nearest voxel boundary (Amanatides & Woo): the lanes still walking
-    step one voxel along the axis whose boundary comes first; a lane that leaves
-    the grid stops."""
-    if walking:
-        if (t_next.x <= t_next.y) & (t_next.x <= t_next.z):
-            cell.x += step.x
-            t_next.x += t_delta.x
-            walking &= (cell.x >= 0) & (cell.x < res.x)
-        elif t_next.y <= t_next.z:
-            cell.y += step.y
-            t_next.y += t_delta.y
-            walking &= (cell.y >= 0) & (cell.y < res.y)
-        else:
-            cell.z += step.z
-            t_next.z += t_delta.z
-            walking &= (cell.z >= 0) & (cell.z < res.z)
-    return cell, t_next, walking
-
-
-@dr.syntax
 def hit(grid: Grid, o: Array3f, d: Array3f, tmin=0.0, tmax=INF, exclude=None, active=True):
     """Nearest hit of rays ``o + t d``, ``t ∈ (tmin, tmax)`` (``Intersect``).
 
@@ -151,7 +130,19 @@ def hit(grid: Grid, o: Array3f, d: Array3f, tmin=0.0, tmax=INF, exclude=None, ac
         # ---- step to the next voxel (or stop: the hit lies in this voxel) ----
         t_leave = dr.min(t_next)
         walking &= (best_t > t_leave) & (t_leave < t_exit)
-        cell, t_next, walking = _advance(cell, t_next, t_delta, step, res, walking)
+        if walking:
+            if (t_next.x <= t_next.y) & (t_next.x <= t_next.z):
+                cell.x += step.x
+                t_next.x += t_delta.x
+                walking &= (cell.x >= 0) & (cell.x < res.x)
+            elif t_next.y <= t_next.z:
+                cell.y += step.y
+                t_next.y += t_delta.y
+                walking &= (cell.y >= 0) & (cell.y < res.y)
+            else:
+                cell.z += step.z
+                t_next.z += t_delta.z
+                walking &= (cell.z >= 0) & (cell.z < res.z)
     found = best_obj != NONE
     return dr.select(found, best_t, INF), best_obj, best_face
 
@@ -186,7 +177,19 @@ def occluded(grid: Grid, o: Array3f, d: Array3f, tmax, tmin=0.0, exclude=None, a
             i += 1
         t_leave = dr.min(t_next)
         walking &= (blocker == NONE) & (t_leave < t_exit)
-        cell, t_next, walking = _advance(cell, t_next, t_delta, step, res, walking)
+        if walking:
+            if (t_next.x <= t_next.y) & (t_next.x <= t_next.z):
+                cell.x += step.x
+                t_next.x += t_delta.x
+                walking &= (cell.x >= 0) & (cell.x < res.x)
+            elif t_next.y <= t_next.z:
+                cell.y += step.y
+                t_next.y += t_delta.y
+                walking &= (cell.y >= 0) & (cell.y < res.y)
+            else:
+                cell.z += step.z
+                t_next.z += t_delta.z
+                walking &= (cell.z >= 0) & (cell.z < res.z)
     return blocker
 
 
