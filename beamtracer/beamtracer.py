@@ -457,7 +457,6 @@ class _BeamTracer:
         W, H = self.frame.width, self.frame.height
         C = (lat.side - 1) // N
         cside = C + 1
-        n_lights = len(self.scene.lights)
         # ---- pixel corners of regions >= 1 pixel: one record per corner ----
         c_obj = dr.full(UInt32, NONE, cside * cside)
         c_face = dr.full(UInt32, NONE, cside * cside)

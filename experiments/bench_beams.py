@@ -17,9 +17,6 @@ Run: ``python -m experiments.bench_beams [--width 1024] [--repeats 3]``.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import json
 import statistics
 import time
 
@@ -27,9 +24,9 @@ import drjit as dr
 
 from beamtracer import beamtracer as bt
 from beamtracer import grid as grid_mod
-from beamtracer import provenance, raytracer, scene
-from beamtracer.scene import atomic_write_text
+from beamtracer import raytracer, scene
 
+from .tables import write_rows
 from .paths import result_dir, scene_file
 
 
@@ -88,16 +85,9 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     for name in scenes:
         rows += bench_scene(name, width, repeats, grid_res=16 if quick else 70)
     out = result_dir("bench_beams", quick)
-    flat = [{k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in r.items()} for r in rows]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(flat[0]))
-    w.writeheader()
-    w.writerows(flat)
-    atomic_write_text(out / "bench_beams.csv", buf.getvalue())
-    atomic_write_text(out / "bench_beams.json", json.dumps(rows, indent=2) + "\n")
-    atomic_write_text(out / "meta.json", json.dumps(provenance.meta(
-        {"width": width, "repeats": repeats, "scenes": scenes, "bt": "defaults of BTSettings",
-         "timing": "median render_s after one warm-up, same process, same grid"}), indent=2) + "\n")
+    write_rows(out, "bench_beams", rows, {"width": width, "repeats": repeats, "scenes": scenes,
+                                          "bt": "defaults of BTSettings",
+                                          "timing": "median render_s after one warm-up, interleaved, same grid"})
     return rows
 
 

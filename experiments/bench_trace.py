@@ -16,9 +16,6 @@ Writes ``results/bench_trace/bench_trace.csv``, ``.json`` and ``meta.json``.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import json
 import statistics
 import time
 
@@ -26,11 +23,11 @@ import drjit as dr
 import numpy as np
 
 from beamtracer import grid as grid_mod
-from beamtracer import provenance, scene, trace
-from beamtracer.backend import Array3f, Float
+from beamtracer import scene, trace
+from beamtracer.backend import Array3f
 from beamtracer.camera import Frame, generate_rays, raster_tiles
-from beamtracer.scene import atomic_write_text
 
+from .tables import write_rows
 from .paths import result_dir, scene_file
 
 GRIDS = (10, 30, 50, 70, 90)
@@ -149,15 +146,8 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     for name in scenes:
         rows += bench_scene(name, width, repeats, grids)
     out = result_dir("bench_trace", quick)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_text(out / "bench_trace.csv", buf.getvalue())
-    atomic_write_text(out / "bench_trace.json", json.dumps(rows, indent=2) + "\n")
-    atomic_write_text(out / "meta.json", json.dumps(provenance.meta(
-        {"width": width, "repeats": repeats, "scenes": scenes, "grids": grids, "packets": "8x8 pixels"}),
-        indent=2) + "\n")
+    write_rows(out, "bench_trace", rows, {"width": width, "repeats": repeats, "scenes": scenes, "grids": grids,
+                                          "packets": "8x8 pixels"})
     return rows
 
 

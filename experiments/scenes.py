@@ -7,16 +7,13 @@ committed scene file differs from what the generator writes (a stale file).
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import tempfile
 import time
 from pathlib import Path
 
-from beamtracer import catalog, provenance, scene
-from beamtracer.scene import atomic_write_text
+from beamtracer import catalog, scene
 
+from .tables import write_rows
 from .paths import SCENES, result_dir
 
 
@@ -39,11 +36,5 @@ def main(quick: bool = False, force: bool = False) -> list[dict]:
                          "materials": len(c["materials"]), "hash": s.content_hash(),
                          "load_s": round(load_s, 3)})
             print(f"  {name:10s} {c['polyhedra']:5d} polyhedra {c['faces']:6d} faces  load {load_s:.2f} s")
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_text(out / "scenes.csv", buf.getvalue())
-    atomic_write_text(out / "scenes.json", json.dumps(rows, indent=2) + "\n")
-    atomic_write_text(out / "meta.json", json.dumps(provenance.meta({"quick": quick, "scenes": names}), indent=2) + "\n")
+    write_rows(out, "scenes", rows, {"quick": quick, "scenes": names})
     return rows
