@@ -50,6 +50,7 @@ import numpy as np
 
 from . import beams
 from . import grid as grid_mod
+from . import specular as specular_mod
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .camera import Frame, generate_rays
 from .errors import SettingsError
@@ -59,8 +60,13 @@ from .shading import DIFFUSE, Rays, ShadingContext, radiance, shadow_ray_visibil
 from .trace import NONE, hit, occluded, plane_of
 
 #: Region classes (the ``class`` AOV): uniform, or which beam made it ambiguous.
+#: ``ambiguous-specular``: on a mirror or glass where its beams are not built (sphere lights in the
+#: scene, a ray tree deeper than ``specular_mod.MAX_TREE_DEPTH``); reflection / refraction: a beam of
+#: that kind in the region's ray tree was not uniform (``specular``).
 UNIFORM, AMBIGUOUS_VISION, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR = 0, 1, 2, 3
-CLASS_NAMES = ("uniform", "ambiguous-vision", "ambiguous-shadow", "ambiguous-specular")
+AMBIGUOUS_REFLECTION, AMBIGUOUS_REFRACTION = 4, 5
+CLASS_NAMES = ("uniform", "ambiguous-vision", "ambiguous-shadow", "ambiguous-specular", "ambiguous-reflection",
+               "ambiguous-refraction")
 #: Light state of a uniform region, per point light.
 LIT, SHADOW = 1, 0
 
@@ -81,6 +87,7 @@ class BTSettings:
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
     chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
     light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
+    specular_beams: bool = True   # reflection and refraction beams (False: mirror and glass regions ambiguous)
     seed: int = 0
     max_depth: int | None = None
 
@@ -102,6 +109,8 @@ class _Lattice:
     face: UInt32
     blockers: list                  # per point light: UInt32 first blocker (NONE: lit)
     traced: UInt32                  # 1 once traced
+    spec_row: UInt32 = None         # row of the point's ray-tree record (first hit specular), else NONE
+    trees: specular_mod.Trees = None    # the ray-tree records of this chunk
 
 
 @dataclass
@@ -111,8 +120,10 @@ class _Stats:
     shadow_rays: int = 0
     known_rays: int = 0
     full_rays: int = 0
+    tree_rays: int = 0              # secondary rays of the corner ray trees (mirrors and glass)
     object_tests: int = 0
-    beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0})
+    beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0, "reflection": 0,
+                                                 "refraction": 0})
     time: dict = field(default_factory=lambda: {"trace_corners": 0.0, "classify": 0.0, "render": 0.0})
 
 
@@ -155,6 +166,7 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
                               "planes": "paper + face normals" if settings.face_normals else "paper"},
         "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
                  "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
+                 "corner_tree_secondary": st.tree_rays,
                  "camera": st.traced_points + st.full_rays + st.known_rays},
         "time": st.time,
     }
@@ -228,6 +240,8 @@ class _BeamTracer:
         kinds = [{"diffuse": DIFFUSE, "mirror": 1, "dielectric": 2}[scene.materials[o.material].type]
                  for o in scene.objects]
         self.obj_diffuse = Bool(np.array([k == DIFFUSE for k in kinds]))
+        self.specular_beams = settings.specular_beams and not all(k == DIFFUSE for k in kinds) \
+            and specular_mod.supported(scene)
 
     # ---------------------------------------------------------------- chunk
     def chunk(self, cx: int, cy: int, C: int, image, depth_aov, class_aov, obj_aov):
@@ -236,7 +250,9 @@ class _BeamTracer:
         side = C * N + 1
         n_lat = side * side
         lat = _Lattice(side, dr.full(UInt32, NONE, n_lat), dr.full(UInt32, NONE, n_lat),
-                       [dr.full(UInt32, NONE, n_lat) for _ in self.point_lights], dr.zeros(UInt32, n_lat))
+                       [dr.full(UInt32, NONE, n_lat) for _ in self.point_lights], dr.zeros(UInt32, n_lat),
+                       dr.full(UInt32, NONE, n_lat),
+                       specular_mod.Trees.empty(specular_mod.tree_nodes(self.ctx.max_depth), len(self.point_lights)))
         self.cx, self.cy = cx, cy
         # Level 0: the tiles of this chunk that overlap the image.
         tx = (min(C, W - cx) + T - 1) // T
@@ -291,7 +307,7 @@ class _BeamTracer:
             cls, obj, face, states = self._classify(lat, X0, Y0, S)
             dr.eval(cls, obj, face, *states)
             self.stats.time["classify"] += time.perf_counter() - t0
-            counts = [_count(cls == k) for k in range(4)]
+            counts = [_count(cls == k) for k in range(len(CLASS_NAMES))]
             row["regions"] += n
             for name, c in zip(CLASS_NAMES, counts):
                 row[name] += c
@@ -306,7 +322,8 @@ class _BeamTracer:
                     u = uniform[-1]
                     self.regions.append({"X0": np.array(u[0]) + cx * N, "Y0": np.array(u[1]) + cy * N,
                                          "S": S, "obj": np.array(u[3]), "face": np.array(u[4]),
-                                         "states": [np.array(x) for x in u[5]]})
+                                         "states": [np.array(x) for x in u[5]],
+                                         **self._spec_record(sel)})
             sel = dr.compress(~is_u)
             if dr.width(sel) == 0:
                 break
@@ -366,6 +383,7 @@ class _BeamTracer:
             for k_l, b in enumerate(blockers):
                 dr.scatter(lat.blockers[k_l], b, todo)
             self.ctx.mark_seen(obj, blockers)
+            specular_mod.record_corners(self, lat, todo, o, d, obj, face)
             dr.scatter(lat.traced, 1, todo)
             dr.eval(lat.obj, lat.face, lat.traced, *lat.blockers)
             self.stats.traced_points += n
@@ -387,22 +405,24 @@ class _BeamTracer:
         diffuse = dr.gather(Bool, self.obj_diffuse, obj, on_face)
         specular = on_face & ~diffuse
         case3 = on_face & diffuse & ~Bool(self.has_sphere)
+        spec3 = specular & ~Bool(self.has_sphere) & Bool(self.specular_beams)  # vision beam, then ray-tree beams
 
         # Corner rays and their far points A, B, C, D on the cap plane.
         corners_xy = [(X0, Y0), (X0 + S, Y0), (X0 + S, Y0 + S), (X0, Y0 + S)]
         eye = Array3f(*map(float, self.frame.eye))
         dirs = [generate_rays(self.frame, self._raster(x, y))[1] for x, y in corners_xy]
-        n_f, d_f = plane_of(ctx.grid, obj, face, case3)
+        n_f, d_f = plane_of(ctx.grid, obj, face, case3 | spec3)
         fwd = Array3f(*map(float, self.frame.forward))
-        cap_n = dr.select(case3, n_f, fwd)
-        cap_d = dr.select(case3, d_f, self.bg_d)
+        cap_n = dr.select(case3 | spec3, n_f, fwd)
+        cap_d = dr.select(case3 | spec3, d_f, self.bg_d)
         P = [eye + d * ((cap_d - dr.dot(cap_n, eye)) / dr.dot(cap_n, d)) for d in dirs]
-        test = case3 | all_miss
-        blocked, tests, blocker = beams.blocked(self.beam_grid, eye, P, cap_n, cap_d, dr.select(case3, obj, NONE),
+        test = case3 | spec3 | all_miss
+        blocked, tests, blocker = beams.blocked(self.beam_grid, eye, P, cap_n, cap_d,
+                                                dr.select(case3 | spec3, obj, NONE),
                                                 self.eps, self.s.face_normals, test)
         self._sample_false_positives(eye, P, blocked & test, blocker)
         self.stats.object_tests += _total(tests)
-        self.stats.beams["vision"] += _count(case3)
+        self.stats.beams["vision"] += _count(case3 | spec3)
         self.stats.beams["background"] += _count(all_miss)
         vision_ok = test & ~blocked
 
@@ -427,11 +447,23 @@ class _BeamTracer:
             ok = lit | dark
             shadow_ok &= ok | ~case3
             states.append(dr.select(lit, UInt32(LIT), UInt32(SHADOW)))
-        uniform = (case3 & vision_ok & shadow_ok) | (all_miss & vision_ok)
+        # Reflection and refraction beams of the ray tree (specular_mod.classify).
+        spec_ok, spec_fail, self._spec_codes, self._spec_states = specular_mod.classify(
+            self, lat, ids, dirs, obj, face, spec3 & vision_ok)
+        uniform = (case3 & vision_ok & shadow_ok) | (all_miss & vision_ok) | spec_ok
         cls = dr.select(uniform, UNIFORM,
-                        dr.select(specular, AMBIGUOUS_SPECULAR,
-                                  dr.select(case3 & vision_ok, AMBIGUOUS_SHADOW, AMBIGUOUS_VISION)))
+                        dr.select(spec3 & vision_ok, spec_fail,
+                                  dr.select(specular & ~spec3, AMBIGUOUS_SPECULAR,
+                                            dr.select(case3 & vision_ok, AMBIGUOUS_SHADOW, AMBIGUOUS_VISION))))
         return UInt32(cls), obj, face, states
+
+    def _spec_record(self, sel: UInt32) -> dict:
+        """The ray-tree records of the uniform regions ``sel`` (for tests: ``record_regions``)."""
+        K = specular_mod.tree_nodes(self.ctx.max_depth)
+        k = dr.arange(UInt32, dr.width(sel) * K)
+        src = dr.gather(UInt32, sel, k // K) * K + k % K
+        return {"tree": np.array(dr.gather(UInt32, self._spec_codes, src)).reshape(-1, K),
+                "tree_states": [np.array(dr.gather(UInt32, st, src)).reshape(-1, K) for st in self._spec_states]}
 
     def _sample_false_positives(self, apex, P, blocked, blocker, per_call: int = 16):
         """Check a few "intersects" verdicts with the exact test (numpy): false positives."""
