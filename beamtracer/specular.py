@@ -139,53 +139,30 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
     node = dr.zeros(UInt32, n)
     inside = dr.full(UInt32, NONE, n)
     exclude = dr.full(UInt32, NONE, n)
-    known = obj != NONE
-    n_k, d_k = plane_of(ctx.grid, obj, face, known)
-    t = dr.select(known, (d_k - dr.dot(n_k, o)) / dr.dot(n_k, d), dr.inf)
     for depth in range(1, D + 1):
         if dr.width(row) == 0:
             break
         if depth > 1:
-            in_glass = inside != NONE
-            t_air, obj_air, face_air = hit(ctx.grid, o, d, tmin=ctx.tmin, exclude=exclude, active=~in_glass)
-            t_glass, face_glass = exit_point(ctx.grid, inside, o, d, active=in_glass)
-            t = dr.select(in_glass, t_glass, t_air)
-            obj = dr.select(in_glass, inside, obj_air)
-            face = dr.select(in_glass, face_glass, face_air)
-        in_glass = inside != NONE
-        found = obj != NONE
+            obj, face = UInt32(NONE), UInt32(NONE)
+        dr.make_opaque(o, d, obj, face, inside, exclude)   # the same recording at every depth
+        obj, face, p, blk, spec, refl_d, refr_d, refr_ok = _tree_step(
+            ctx.grid, ctx.obj_material, ctx.mat_kind, ctx.mat_ior, o, d, obj, face, inside, exclude,
+            lights, float(ctx.tmin), depth == 1)
         slot = row * K + node
         dr.scatter(code, pack(obj, face), slot)
-        p = o + d * t
-        n_out, _ = plane_of(ctx.grid, obj, face, found)
-        mat = ctx.material(obj, found)
-        kind = ctx.kind(mat, found)
-        diffuse = found & (kind == DIFFUSE)
-        for k_l, pos in enumerate(lights):
-            to_l = Array3f(*pos) - p
-            dist = dr.norm(to_l)
-            front = diffuse & (dr.dot(n_out, to_l) > 0)
-            b = occluded(ctx.grid, p, to_l / dist, dist, tmin=ctx.tmin, exclude=obj, active=front)
-            dr.scatter(blockers[k_l], b, slot, front)
-        specular = found & (kind != DIFFUSE)
+        for k_l, b in enumerate(blk):
+            dr.scatter(blockers[k_l], b, slot, b != NONE)
         if depth == ctx.max_depth:
             break
         if depth == D:
-            dr.scatter(beyond, 1, row, specular)
+            dr.scatter(beyond, 1, row, spec)
             break
-        # Children, as in shading.radiance.
-        glass = found & (kind == DIELECTRIC)
-        ior = dr.gather(Float, ctx.mat_ior, mat, glass)
-        n_in = dr.select(in_glass, -n_out, n_out)
-        eta = dr.select(in_glass, dr.rcp(ior), ior)
-        cosi = dr.abs(dr.dot(d, n_out))
-        F, cos_t = fresnel(cosi, eta)
-        d_refl = reflect(d, n_in)
-        d_refr = dr.normalize(refract(d, n_in, eta, cosi, cos_t))
+        # Children, as in shading.radiance: reflected (mirror, glass), refracted (glass, no TIR).
+        in_glass = inside != NONE
         parts = []
         for mask, dn, branch, ins, exc in (
-                (specular, d_refl, 1, dr.select(in_glass, obj, NONE), dr.select(in_glass, NONE, obj)),
-                (glass & (F < 1.0), d_refr, 2, dr.select(in_glass, NONE, obj), dr.select(in_glass, obj, NONE))):
+                (spec, refl_d, 1, dr.select(in_glass, obj, NONE), dr.select(in_glass, NONE, obj)),
+                (refr_ok, refr_d, 2, dr.select(in_glass, NONE, obj), dr.select(in_glass, obj, NONE))):
             idx = dr.compress(mask)
             if dr.width(idx):
                 parts.append([dr.gather(type(v), v, idx) for v in (p, dn, row, node * 2 + branch, ins, exc)])
@@ -196,6 +173,49 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
         dr.eval(o, d, row, node, inside, exclude)
     dr.eval(code, beyond, *blockers)
     return code, blockers, beyond
+
+
+@dr.freeze
+def _tree_step(grid, obj_material, mat_kind, mat_ior, o, d, obj, face, inside, exclude, lights, tmin, first):
+    """One depth of :func:`trace_tree` (frozen: recorded once, replayed for every depth and level).
+
+    Returns the hits, their points, the first blocker per light at diffuse
+    hits (``NONE``: lit or turned away), which hits are specular, and the
+    reflected and refracted directions (with whether refraction exists).
+    """
+    in_glass = inside != NONE
+    if first:   # the camera ray's hit is known: a ray-plane intersection, as in radiance
+        known = obj != NONE
+        n_k, d_k = plane_of(grid, obj, face, known)
+        t = dr.select(known, (d_k - dr.dot(n_k, o)) / dr.dot(n_k, d), dr.inf)
+    else:
+        t_air, obj_air, face_air = hit(grid, o, d, tmin=tmin, exclude=exclude, active=~in_glass)
+        t_glass, face_glass = exit_point(grid, inside, o, d, active=in_glass)
+        t = dr.select(in_glass, t_glass, t_air)
+        obj = dr.select(in_glass, inside, obj_air)
+        face = dr.select(in_glass, face_glass, face_air)
+    found = obj != NONE
+    p = o + d * t
+    n_out, _ = plane_of(grid, obj, face, found)
+    mat = dr.gather(UInt32, obj_material, obj, found)
+    kind = dr.gather(UInt32, mat_kind, mat, found)
+    diffuse = found & (kind == DIFFUSE)
+    blk = []
+    for pos in lights:
+        to_l = Array3f(*pos) - p
+        dist = dr.norm(to_l)
+        front = diffuse & (dr.dot(n_out, to_l) > 0)
+        blk.append(occluded(grid, p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
+    spec = found & (kind != DIFFUSE)
+    glass = found & (kind == DIELECTRIC)
+    ior = dr.gather(Float, mat_ior, mat, glass)
+    n_in = dr.select(in_glass, -n_out, n_out)
+    eta = dr.select(in_glass, dr.rcp(ior), ior)
+    cosi = dr.abs(dr.dot(d, n_out))
+    F, cos_t = fresnel(cosi, eta)
+    refl_d = reflect(d, n_in)
+    refr_d = dr.normalize(refract(d, n_in, eta, cosi, cos_t))
+    return obj, face, p, blk, spec, refl_d, refr_d, glass & (F < 1.0)
 
 
 def record_corners(tr, lat, todo: UInt32, o: Array3f, d: Array3f, obj: UInt32, face: UInt32) -> None:
@@ -377,6 +397,54 @@ def inside_object(grid: Grid, obj: UInt32, p: Array3f, tol: float, active: Bool)
     return ok
 
 
+@dr.freeze
+def _node_beam(grid, beam_grid, P0, P1, P2, P3, D0, D1, D2, D3, n_src, src, tgt, tfc, same, miss, in_glass,
+               lo, hi, size, tol, eps, face_normals):
+    """The beam of one ray-tree node per lane, and whether it is uniform (frozen).
+
+    Side planes from the quad ``P`` and the corner rays ``D`` (:func:`side_planes`),
+    the near plane (the parent face), the far cap (the face hit, or beyond the
+    scene bounds on a miss), the far quad; the eight vertices must satisfy the
+    six planes and the far quad must lie in the face hit. In air the beam must
+    hold no object but ``src`` and ``tgt``.
+
+    Returns:
+        ``(ok, tests, F, n_face, d_face)``: ``F`` the far quad, ``(n_face,
+        d_face)`` the outward plane of the face hit.
+    """
+    P, Dv = (P0, P1, P2, P3), (D0, D1, D2, D3)
+    hitf = same & ~miss
+    sides = side_planes(P, Dv)
+    centre = (P0 + P1 + P2 + P3) * 0.25
+    ahead = (D0 + D1 + D2 + D3) * 0.25
+    n0 = dr.select(dr.dot(n_src, ahead) > 0, -n_src, n_src)
+    near = (n0, dr.dot(n0, centre))
+    n_face, d_face = plane_of(grid, tgt, tfc, hitf)
+    axis = dr.normalize(D0 + D1 + D2 + D3)
+    bound = Float(-dr.inf)
+    for x in (lo[0], hi[0]):
+        for y in (lo[1], hi[1]):
+            for z in (lo[2], hi[2]):
+                bound = dr.maximum(bound, dr.dot(axis, Array3f(x, y, z)))
+    n_f = dr.select(hitf, n_face, axis)
+    d_f = dr.select(hitf, d_face, bound + 0.01 * size)
+    n_f, d_f = _oriented_plane(n_f, d_f, centre)
+    F, ok_f = far_quad(P, Dv, sides, n_f, d_f)
+    ok = same & ok_f
+    planes = [near, (n_f, d_f)] + sides
+    for v in list(P) + F:
+        for n_p, d_p in planes:
+            ok &= dr.dot(n_p, v) - d_p <= 10 * tol + 1e-5 * dr.norm(v - centre)
+    # The far quad inside the face hit (so no ray slips past its edges).
+    for v in F:
+        ok &= inside_object(grid, tgt, v, tol, hitf) | miss
+    # Objects in the beam (in air; nothing else can be inside a glass block).
+    test = ok & ~in_glass
+    blocked, tests, _ = _frustum_walk(beam_grid, Frustum(P, F, planes), src, tgt, eps, face_normals, test)
+    ok &= in_glass | ~blocked
+    return ok, tests, F, n_face, d_face
+
+
 # ----------------------------------------------------------- classification
 REFLECTION, REFRACTION = 1, 2   # branch of a node (its number's parity)
 
@@ -493,39 +561,11 @@ def classify(tr, lat, ids, dirs, obj: UInt32, face: UInt32, active: Bool):
         tfc = dr.select(same & ~miss, code % FACE_CODES, NONE)
         hitf = same & ~miss
         in_glass = inside != NONE
-        # ---------------------------------------- the beam's planes
-        sides = side_planes(P, Dv)
-        centre = (P[0] + P[1] + P[2] + P[3]) * 0.25
-        ahead = centre + (Dv[0] + Dv[1] + Dv[2] + Dv[3]) * (0.25 * size)
-        n_src = L["n_src"]
-        n0 = dr.select(dr.dot(n_src, ahead - centre) > 0, -n_src, n_src)
-        near = (n0, dr.dot(n0, centre))
-        n_face, d_face = plane_of(grid, tgt, tfc, hitf)   # outward: for the shadow beams
-        axis = dr.normalize(Dv[0] + Dv[1] + Dv[2] + Dv[3])
-        lo, hi = np.array(grid.lo), np.array(grid.hi)
-        bound = Float(-dr.inf)
-        for x in (lo[0], hi[0]):
-            for y in (lo[1], hi[1]):
-                for z in (lo[2], hi[2]):
-                    bound = dr.maximum(bound, dr.dot(axis, Array3f(float(x), float(y), float(z))))
-        n_f = dr.select(hitf, n_face, axis)
-        d_f = dr.select(hitf, d_face, bound + 0.01 * size)
-        n_f, d_f = _oriented_plane(n_f, d_f, centre)
-        far = (n_f, d_f)
-        F, ok_f = far_quad(P, Dv, sides, n_f, d_f)
-        ok = same & ok_f
-        planes = [near, far] + sides
-        for v in list(P) + F:
-            for n_p, d_p in planes:
-                ok &= dr.dot(n_p, v) - d_p <= 10 * tol + 1e-5 * dr.norm(v - centre)
-        # The far quad inside the face hit (so no ray slips past its edges).
-        for v in F:
-            ok &= inside_object(grid, tgt, v, tol, hitf) | miss
-        # ---------------------------------------- objects in the beam (air)
-        test = ok & ~in_glass
-        blocked, tests, _ = frustum_blocked(tr.beam_grid, P, F, planes, L["src"], tgt, eps, s.face_normals, test)
+        # ---------------------------------------- the beam, and objects in it
+        ok, tests, F, n_face, d_face = _node_beam(
+            grid, tr.beam_grid, *P, *Dv, L["n_src"], L["src"], tgt, tfc, same, miss, in_glass,
+            tuple(float(x) for x in grid.lo), tuple(float(x) for x in grid.hi), size, tol, eps, s.face_normals)
         tr.stats.object_tests += _total(tests)
-        ok &= in_glass | ~blocked
         n_refl = _count(same & ((node & 1) == 1))
         tr.stats.beams["reflection"] += n_refl
         tr.stats.beams["refraction"] += _count(same) - n_refl

@@ -1,0 +1,196 @@
+"""Reflection and refraction beams (paper §2.1.2, Figs. 7–8; DESIGN §5.4; ``beamtracer/specular.py``)."""
+
+import dataclasses
+
+import drjit as dr
+import numpy as np
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from beamtracer import beamtracer as bt
+from beamtracer import grid as grid_mod
+from beamtracer import polyhedra as ph
+from beamtracer import specular
+from beamtracer.backend import Array2f, Array3f, Float, UInt32
+from beamtracer.camera import Frame, generate_rays
+from beamtracer.scene import Material, Object, Scene
+from beamtracer.shading import DIFFUSE, ShadingContext
+from beamtracer.trace import NONE, hit, occluded, plane_of
+from test_beamtracer import CAM, FLOOR, LIGHTS, RED, _corner_mean
+
+MIRROR = Material("mirror", "mirror", reflectance=(0.9, 0.9, 0.9))
+GLASS = Material("glass", "dielectric", ior=1.5)
+
+
+def _random_scene(rng, max_depth: int = 5) -> Scene:
+    """A floor, a corner post (fixing the bounds), one or two mirrors, one or two glass blocks, diffuse boxes."""
+    objs = [Object(ph.box([-3, -0.2, -3], [3, 0, 3]), 0), Object(ph.box([2.9, 0, 2.9], [3, 3, 3]), 0)]
+    placed = []
+    wanted = [2] * int(rng.integers(1, 3)) + [3] * int(rng.integers(1, 3)) + [1] * int(rng.integers(1, 5))
+    for mat in wanted:
+        for _try in range(30):
+            if mat == 2:    # a mirror: a thin slab, upright or tilted
+                half = np.array([rng.uniform(0.3, 1.0), rng.uniform(0.3, 0.8), 0.02])
+            else:
+                half = rng.uniform([0.05, 0.05, 0.05], [0.6, 0.5, 0.6])
+            c = np.array([rng.uniform(-2.2, 2.2), 0.0, rng.uniform(-2.2, 2.2)])
+            c[1] = half[1] + rng.uniform(0.0, 1.2) * (rng.random() < 0.5)
+            rot = ph.rotation([0, 1, 0], rng.uniform(0, np.pi)) if rng.random() < 0.6 else \
+                ph.rotation(rng.normal(size=3), rng.uniform(0, np.pi))
+            box = ph.oriented_box(c, half, rot)
+            lo, hi = box.bounds
+            if lo[1] < 0.001 or hi[1] > 2.9 or np.any(np.abs(lo[[0, 2]]) > 2.85) or np.any(np.abs(hi[[0, 2]]) > 2.85):
+                continue
+            if any(ph.penetration(box, p) > -1e-6 for p in placed):
+                continue
+            placed.append(box)
+            objs.append(Object(box, mat))
+            break
+    return Scene("random-specular", CAM, (FLOOR, RED, MIRROR, GLASS), LIGHTS, tuple(objs), (0.05, 0.05, 0.05),
+                 (0.1, 0.1, 0.2), max_depth=max_depth)
+
+
+def _violations(scene, settings, rays_per_side=16):
+    """Rays inside regions called uniform whose whole ray tree disagrees with the region's.
+
+    Diffuse first hits: object, face and per-light shadow state (as in
+    ``test_beamtracer``). Mirror and glass first hits: at every node of the
+    ray tree (heap order) the object and face hit, or the miss, or the
+    absence of the branch; at diffuse nodes the shadow state per point light.
+    """
+    r = bt.render(scene, settings, progress=False)
+    g = grid_mod.build(scene, settings.grid)
+    ctx = ShadingContext.build(scene, g, settings.max_depth)
+    fr = Frame.of(scene.camera)
+    N = settings.subdiv
+    kinds = np.array([ctx.scene.materials[o.material].type != "diffuse" for o in scene.objects])
+    lights = tuple(tuple(float(x) for x in l.position) for l in scene.lights)
+    # All the regions' rays at once: 16×16 per region.
+    m = rays_per_side ** 2
+    q = (np.arange(rays_per_side) + 0.5) / rays_per_side
+    oy, ox = np.meshgrid(q, q, indexing="ij")
+    cat = {key: np.concatenate([np.broadcast_to(np.asarray(reg[key]), np.shape(reg["X0"])) for reg in r.regions])
+           for key in ("X0", "Y0", "S", "obj", "face")}
+    if len(cat["X0"]) == 0:
+        return 0, 0, 0, r
+    states = [np.concatenate([reg["states"][k] for reg in r.regions]) for k in range(len(scene.lights))]
+    tree = np.concatenate([reg["tree"] for reg in r.regions])
+    tree_states = [np.concatenate([reg["tree_states"][k] for reg in r.regions]) for k in range(len(scene.lights))]
+    X = (cat["X0"][:, None] + ox.ravel()[None] * cat["S"][:, None]) / N
+    Y = (cat["Y0"][:, None] + oy.ravel()[None] * cat["S"][:, None]) / N
+    o, d = generate_rays(fr, Array2f(Float(X.ravel()), Float(Y.ravel())))
+    t, obj, face = hit(g, o, d, tmin=ctx.tmin)
+    want_obj = np.repeat(cat["obj"], m)
+    want_face = np.repeat(cat["face"], m)
+    o_np, f_np = np.array(obj), np.array(face)
+    ok = o_np == want_obj
+    ok &= (want_obj == NONE) | (f_np == want_face)
+    spec = (want_obj != NONE) & kinds[np.minimum(want_obj, len(kinds) - 1)]
+    # ---- diffuse first hits: the shadow state at the hit ----
+    found = obj != NONE
+    p = o + d * t
+    n_f, _ = plane_of(g, obj, face, found)
+    for k, light in enumerate(scene.lights):
+        to_l = Array3f(*light.position) - p
+        dist = dr.norm(to_l)
+        front = found & (dr.dot(n_f, to_l) > 0)
+        b = occluded(g, p, to_l / dist, dist, tmin=ctx.tmin, exclude=obj, active=front)
+        lit = np.array(front & (b == NONE))
+        want_lit = np.repeat(states[k] == bt.LIT, m)
+        ok &= (want_obj == NONE) | spec | (lit == want_lit)
+    # ---- mirror and glass first hits: the whole ray tree ----
+    idx = np.flatnonzero(spec & ok)
+    if len(idx):
+        K = tree.shape[1]
+        sel = UInt32(idx.astype(np.uint32))
+        code, blk, beyond = specular.trace_tree(ctx, dr.gather(Array3f, o, sel), dr.gather(Array3f, d, sel),
+                                                dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel), lights)
+        code = np.array(code).reshape(-1, K)
+        region = idx // m
+        tree_ok = np.all(code == tree[region], axis=1) & (np.array(beyond) == 0)
+        # Shadow state at diffuse nodes: lit = front-facing and unblocked.
+        hitn = (code != specular.NO_NODE) & (code != specular.MISS)
+        n_obj = np.where(hitn, code // specular.FACE_CODES, 0)
+        n_face = np.where(hitn, code % specular.FACE_CODES, 0)
+        diffuse = hitn & ~kinds[n_obj]
+        nrm, off = _face_planes(scene, n_obj, n_face)
+        for k, pos in enumerate(lights):
+            attached = np.einsum("...i,i->...", nrm, np.array(pos)) - off <= 0
+            lit = (np.array(blk[k]).reshape(-1, K) == NONE) & ~attached
+            want_lit = tree_states[k][region] == bt.LIT
+            tree_ok &= np.all(~diffuse | (lit == want_lit), axis=1)
+        ok[idx] &= tree_ok
+    return int((~ok).sum()), ok.size, len(idx), r
+
+
+def _face_planes(scene, obj, face):
+    """Outward plane ``(n, d)`` of face ``face`` of object ``obj`` (numpy, elementwise)."""
+    planes = [o.polyhedron.planes for o in scene.objects]
+    flat = np.vstack(planes)
+    first = np.cumsum([0] + [len(p) for p in planes])[:-1]
+    pl = flat[first[obj] + face]
+    return pl[..., :3], pl[..., 3]
+
+
+SETTINGS = bt.BTSettings(grid=12, subdiv=1, tile=8, chunk=24, classify_limit=True, min_beam_cells=1,
+                         record_regions=True)
+#: Sub-pixel regions too (slower: checked on fewer scenes).
+SETTINGS_SUB = dataclasses.replace(SETTINGS, subdiv=2)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@given(seed=st.integers(0, 2 ** 31 - 1))
+def test_uniform_regions_have_uniform_ray_trees(seed):
+    """For every region called uniform, 16×16 traced rays agree with it on the whole ray tree."""
+    scene = _random_scene(np.random.default_rng(seed))
+    bad, checked, _, r = _violations(scene, SETTINGS)
+    assert checked > 0
+    assert bad == 0, f"seed {seed}: {bad} of {checked} rays disagree with their uniform region"
+
+
+def test_specular_regions_are_uniform_and_checked():
+    """At --subdiv 2 too, no violation; uniform regions on mirrors and glass exist and their trees are checked."""
+    spec = refl = refr = 0
+    for seed in range(8):
+        bad, checked, n, r = _violations(_random_scene(np.random.default_rng(seed)), SETTINGS_SUB)
+        assert bad == 0, f"seed {seed}: {bad} of {checked} rays disagree with their uniform region"
+        spec += n
+        refl += r.stats["beams"]["reflection"]
+        refr += r.stats["beams"]["refraction"]
+    assert spec > 1000 and refl > 0 and refr > 0
+
+
+def test_weakened_separation_is_caught():
+    """Calling objects 'outside' when they are 5 cm inside the beam breaks the property: the test can fail."""
+    weak = dataclasses.replace(SETTINGS, weaken_for_testing=0.05)
+    total_bad = 0
+    for seed in range(12):
+        bad, _, _, _ = _violations(_random_scene(np.random.default_rng(seed)), weak)
+        total_bad += bad
+    assert total_bad > 0
+
+
+def _glass_scene(load_scene):
+    """``tiny_effects`` (mirror, glass block, checkerboard floor) under its point light only."""
+    s = load_scene("tiny_effects")
+    return dataclasses.replace(s, lights=tuple(l for l in s.lights if l.type == "point"))
+
+
+def test_refraction_is_exact(load_scene):
+    """bt --subdiv 1 through the glass block equals the mean of the ray tracer's four pixel-corner rays (1e-5)."""
+    s = _glass_scene(load_scene)
+    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=8, chunk=32, min_beam_cells=2), progress=False)
+    np.testing.assert_allclose(r.image, _corner_mean(s, 16), atol=1e-5, rtol=0)
+    # Regions on the glass were uniform and their refraction beams tested.
+    assert r.stats["beams"]["refraction"] > 0
+    assert sum(l["uniform"] for l in r.stats["regions_per_level"]) > 0
+
+
+def test_specular_beams_make_mirror_and_glass_uniform(load_scene):
+    """With the beams, fewer regions are ambiguous; the image does not change."""
+    s = _glass_scene(load_scene)
+    on = bt.render(s, bt.BTSettings(grid=16, subdiv=4, tile=8, chunk=32), progress=False)
+    off = bt.render(s, bt.BTSettings(grid=16, subdiv=4, tile=8, chunk=32, specular_beams=False), progress=False)
+    spec_off = sum(l["ambiguous-specular"] for l in off.stats["regions_per_level"])
+    assert spec_off > 0 and sum(l["ambiguous-specular"] for l in on.stats["regions_per_level"]) == 0
+    assert on.stats["rays"]["traced"] < off.stats["rays"]["traced"]
+    assert np.abs(on.image - off.image).mean() < 2e-3
