@@ -69,6 +69,8 @@ def _parser() -> argparse.ArgumentParser:
                     "the image size reproduces the paper's single root)")
     rd.add_argument("--paper-planes", action="store_true",
                     help="bt: the paper's separating planes only (without the polyhedra's face planes)")
+    rd.add_argument("--no-specular-beams", action="store_true",
+                    help="bt: no reflection and refraction beams (regions on mirrors and glass subdivide to the limit)")
     rd.add_argument("--seed", type=int, default=0)
     rd.add_argument("--max-depth", type=int, default=None, help="ray-tree depth (default: the scene's)")
     rd.add_argument("--no-progress", action="store_true")
@@ -115,7 +117,8 @@ def _cmd_render(args) -> int:
     else:
         from . import beamtracer as bt
         settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
-                                 face_normals=not args.paper_planes, max_depth=args.max_depth).validate()
+                                 face_normals=not args.paper_planes, max_depth=args.max_depth,
+                                 specular_beams=not args.no_specular_beams).validate()
         r = bt.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
     paths = film.write_render(args.output, r.image, stats, r.layers)
