@@ -1,25 +1,28 @@
-"""Beams as bounding volumes: is any object inside a pyramid? (paper §2.1.1, Figs. 3–4; DESIGN §5.2)
+"""Beams as bounding volumes: is any object inside a beam? (paper §2.1.1, §2.1.2, §3; Figs. 3–4; DESIGN §5.2)
 
-A beam here is the pyramid with apex ``E`` (the eye, a light, a virtual eye)
-over a planar quad ``ABCD`` (where its four edge rays meet a face, or the
-virtual background plane). :func:`pyramid_blocked` answers, one Dr.Jit lane
-per beam, whether any object other than the excluded ones may intersect it:
+A beam is a convex body between a near quad and a far quad. The paper's
+vision and shadow beams are pyramids with apex ``E`` (the eye, a light, a
+virtual eye) over a planar quad ``ABCD`` (where the four edge rays meet a
+face, or the virtual background plane); reflection, refraction and
+soft-shadow beams start at a face quad instead (:meth:`Beam.frustum`). This
+module answers, one Dr.Jit lane per beam, whether any object other than the
+excluded ones may intersect it:
 
-1. **Voxels** (Fig. 3): the pyramid is walked in slabs perpendicular to the
+1. **Voxels** (Fig. 3): the beam is walked in slabs perpendicular to the
    major axis of its central direction; each slab is bounded by the box of
-   the pyramid's cross-sections at its two faces (the intersections of the
-   pyramid's eight edges with the slab planes, and the vertices inside the
-   slab). A convex body lies in the hull of those points, so no voxel it
-   touches is missed.
+   the beam's cross-sections at its two faces (the intersections of the
+   beam's edges with the slab planes, and the vertices inside the slab). A
+   convex body lies in the hull of those points, so no voxel it touches is
+   missed.
 2. **Objects** listed in those voxels are tested by separating planes: the
-   paper's (Fig. 4) the apex plane (normal along the beam axis), the far cap
-   (the plane of ABCD), the four side planes, and the planes that contain a
-   lateral beam edge ``e`` with normal ``e × E`` for each edge direction ``E``
-   of the polyhedron; with ``face_normals`` also the polyhedron's own face
-   planes. The beam's own planes are tried first against the object's
-   bounding sphere (one dot product each), then against its vertices. Each plane is
-   exact for itself, so any subset is conservative: a missed separation
-   costs a needless split, never quality.
+   paper's (Fig. 4) the near plane (for a pyramid the apex plane, normal
+   along the beam axis), the far cap, the four side planes, and the planes
+   that contain a lateral beam edge ``e`` with normal ``e × E`` for each edge
+   direction ``E`` of the polyhedron; with ``face_normals`` also the
+   polyhedron's own face planes. The beam's own planes are tried first
+   against the object's bounding sphere (one dot product each), then against
+   its vertices. Each plane is exact for itself, so any subset is
+   conservative: a missed separation costs a needless split, never quality.
 
 .. note::
    A separation must clear a margin ``eps`` (about 1e-6 of the scene size):
@@ -41,34 +44,66 @@ def _sel3(v: Array3f, a: Int32) -> Float:
     return dr.select(a == 0, v.x, dr.select(a == 1, v.y, v.z))
 
 
-def _plane_through(apex: Array3f, p: Array3f, q: Array3f, inner: Array3f) -> tuple[Array3f, Float]:
-    """Plane through apex, p, q, normal pointing away from ``inner``."""
-    n = dr.normalize(dr.cross(p - apex, q - apex))
-    flip = dr.dot(n, inner - apex) > 0
-    n = dr.select(flip, -n, n)
-    return n, dr.dot(n, apex)
+def _oriented(n: Array3f, d: Float, inner: Array3f) -> tuple[Array3f, Float]:
+    """The plane ``n · x = d`` with its normal turned away from the point ``inner``."""
+    flip = dr.dot(n, inner) - d > 0
+    return dr.select(flip, -n, n), dr.select(flip, -d, d)
 
 
 class Beam:
-    """The pyramid apex–ABCD and its bounding planes (outward normals)."""
+    """A beam: the convex body between a near quad and a far quad (outward planes, vertices, edges).
 
-    def __init__(self, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
-                 cap_n: Array3f, cap_d: Float):
-        self.apex, self.corners = apex, (A, B, C, D)
-        centre = (A + B + C + D) * 0.25
-        axis = dr.normalize(centre - apex)
-        self.axis = axis
-        # Apex plane: every beam point p has axis · (p − apex) ≥ 0.
-        planes = [(-axis, -dr.dot(axis, apex))]
-        # Far cap, oriented away from the apex.
-        flip = dr.dot(cap_n, apex) - cap_d > 0
-        planes.append((dr.select(flip, -cap_n, cap_n), dr.select(flip, -cap_d, cap_d)))
-        # Four side planes.
-        for p, q in ((A, B), (B, C), (C, D), (D, A)):
-            planes.append(_plane_through(apex, p, q, centre))
+    Corners run in the same order (A, B, C, D) on both quads, and side ``i``
+    (through near edge ``i → i+1`` and far edge ``i → i+1``) must be planar:
+    that holds for every beam the tracer builds, whose far corners are where
+    adjacent side planes meet the far cap. :meth:`pyramid` is the special case
+    of the paper's vision and shadow beams (all four near corners at the
+    apex); :meth:`frustum` is the general one (a reflection beam from the
+    mirror face, a refracted pseudo semi-pyramid, a soft-shadow beam between a
+    receiver quad and the light's tangent plane).
+
+    Each side plane's offset is the largest over its four corners, so round-off
+    in a caller's corners can only make the beam larger: conservative.
+    """
+
+    def __init__(self, near, far, near_plane, far_plane, apex: Array3f | None = None):
+        self.apex = apex                    # set for a pyramid (Python-level: selects the code path)
+        self.near, self.far = tuple(near), tuple(far)
+        self.corners = self.far
+        near_c = (near[0] + near[1] + near[2] + near[3]) * 0.25
+        far_c = (far[0] + far[1] + far[2] + far[3]) * 0.25
+        inner = (near_c + far_c) * 0.5
+        self.axis = dr.normalize(far_c - near_c)
+        planes = [_oriented(*near_plane, inner), _oriented(*far_plane, inner)]
+        for i in range(4):
+            p, q, p2, q2 = near[i], near[(i + 1) % 4], far[i], far[(i + 1) % 4]
+            # The diagonals of the planar side p q q2 p2: non-zero even where p = q (an apex).
+            n = dr.normalize(dr.cross(q2 - p, p2 - q))
+            n, _ = _oriented(n, dr.dot(n, p), inner)
+            d = dr.maximum(dr.maximum(dr.dot(n, p), dr.dot(n, q)), dr.maximum(dr.dot(n, p2), dr.dot(n, q2)))
+            planes.append((n, d))
         self.planes = planes
-        self.verts = (apex, A, B, C, D)
-        self.edges = [(apex, A), (apex, B), (apex, C), (apex, D), (A, B), (B, C), (C, D), (D, A)]
+        ring = [(far[i], far[(i + 1) % 4]) for i in range(4)]
+        self.lateral = [(near[i], far[i]) for i in range(4)]
+        if apex is not None:
+            self.verts = (apex, *far)
+            self.edges = [*self.lateral, *ring]
+        else:
+            self.verts = (*near, *far)
+            self.edges = [*self.lateral, *ring, *[(near[i], near[(i + 1) % 4]) for i in range(4)]]
+
+    @classmethod
+    def pyramid(cls, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
+                cap_n: Array3f, cap_d: Float) -> "Beam":
+        """The pyramid apex–ABCD truncated at the cap plane (through ABCD): the apex
+        plane has its normal along the beam axis."""
+        axis = dr.normalize((A + B + C + D) * 0.25 - apex)
+        return cls((apex,) * 4, (A, B, C, D), (-axis, -dr.dot(axis, apex)), (cap_n, cap_d), apex=apex)
+
+    @classmethod
+    def frustum(cls, near, far, near_plane, far_plane) -> "Beam":
+        """The beam between the near quad (on ``near_plane``) and the far quad (on ``far_plane``)."""
+        return cls(near, far, near_plane, far_plane)
 
 
 @dr.syntax
@@ -114,8 +149,8 @@ def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bo
         q_end = dr.gather(UInt32, grid.first_edge_dir, obj + 1, active)
         while active & (q < q_end) & ~sep:
             E = dr.gather(Array3f, grid.edge_dirs, q)
-            for c in beam.corners:
-                axis = dr.cross(c - beam.apex, E)
+            for p, c in beam.lateral:
+                axis = dr.cross(c - p, E)
                 ln = dr.norm(axis)
                 axis = axis / dr.maximum(ln, 1e-30)
                 b_lo, b_hi = Float(INF), Float(-INF)
@@ -142,11 +177,10 @@ def _project(grid: Grid, obj: UInt32, axis: Array3f, active: Bool) -> tuple[Floa
     return lo, hi
 
 
-def _lateral_box(vabc, s0: Float, s1: Float):
-    """Box in (b, c) of the four lateral edges (apex → corner, clamped) between planes a = s0, s1."""
-    (pa, pb, pc) = vabc[0]
+def _lateral_box(lateral, s0: Float, s1: Float):
+    """Box in (b, c) of the four lateral edges (clamped to their ends) between planes a = s0, s1."""
     b_lo, b_hi, c_lo, c_hi = Float(INF), Float(-INF), Float(INF), Float(-INF)
-    for qa, qb, qc in vabc[1:]:
+    for (pa, pb, pc), (qa, qb, qc) in lateral:
         inv = dr.rcp(qa - pa)
         for s in (s0, s1):
             t = dr.clip((s - pa) * inv, 0.0, 1.0)
@@ -186,15 +220,16 @@ class _SlabWalk:
     """The voxels of one slab's box and the objects they list (loop constants held here)."""
 
     def __init__(self, grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
-                 beam, exclude, eps, face_normals):
-        self.grid, self.beam, self.exclude, self.eps, self.face_normals = grid, beam, exclude, eps, face_normals
+                 beam, exclude, exclude2, eps, face_normals):
+        self.grid, self.beam, self.eps, self.face_normals = grid, beam, eps, face_normals
+        self.exclude, self.exclude2 = exclude, exclude2
         self.st_a, self.st_b, self.st_c = st_a, st_b, st_c
         self.lo_b, self.lo_c, self.cell_b, self.cell_c, self.res_b, self.res_c = lo_b, lo_c, cell_b, cell_c, res_b, res_c
 
     @dr.syntax
     def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32,
              blocker: UInt32):
-        grid, beam, exclude = self.grid, self.beam, self.exclude
+        grid, beam, exclude, exclude2 = self.grid, self.beam, self.exclude, self.exclude2
         u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
         u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
         w0 = Int32(dr.clip(dr.floor((c_lo - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
@@ -209,7 +244,7 @@ class _SlabWalk:
                 i, end = UInt32(rng.x), UInt32(rng.y)
                 while (i < end) & ~blocked:
                     obj = dr.gather(UInt32, grid.indices, i)
-                    if (obj != exclude) & (obj != last):
+                    if (obj != exclude) & (obj != exclude2) & (obj != last):
                         tests += 1
                         blocked = ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
                         blocker = dr.select(blocked, obj, blocker)
@@ -221,21 +256,26 @@ class _SlabWalk:
 
 
 def _permuted(beam: Beam, a: Int32, b: Int32, c: Int32):
-    """The beam's vertices and edges in (a, b, c) coordinates (loop invariants), and its a-range."""
+    """The beam's vertices, edges and lateral edges in (a, b, c) coordinates (loop invariants)."""
     vabc = [(_sel3(v, a), _sel3(v, b), _sel3(v, c)) for v in beam.verts]
     index = {id(v): i for i, v in enumerate(beam.verts)}
     edges = [(vabc[index[id(p)]], vabc[index[id(q)]]) for p, q in beam.edges]
-    min_a = max_a = vabc[0][0]
-    for x, _, _ in vabc[1:]:
-        min_a = dr.minimum(min_a, x)
-        max_a = dr.maximum(max_a, x)
-    return vabc, edges, min_a, max_a
+    lateral = [(vabc[index[id(p)]], vabc[index[id(q)]]) for p, q in beam.lateral]
+    return vabc, edges, lateral
+
+
+def _a_range(vabc, first: int, last: int):
+    lo = hi = vabc[first][0]
+    for x, _, _ in vabc[first + 1:last]:
+        lo = dr.minimum(lo, x)
+        hi = dr.maximum(hi, x)
+    return lo, hi
 
 
 @dr.syntax
-def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_normals: bool = True,
-                    active: Bool = True) -> tuple[Bool, UInt32]:
-    """Whether any object but ``exclude`` may intersect the beam (one lane per beam).
+def beam_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_normals: bool = True,
+                 active: Bool = True, exclude2: UInt32 = NONE) -> tuple[Bool, UInt32, UInt32]:
+    """Whether any object but ``exclude`` (and ``exclude2``) may intersect the beam (one lane per beam).
 
     Returns:
         ``(blocked, tests, blocker)``: ``blocked`` is conservative (true
@@ -244,6 +284,7 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
         object that no plane separated (``NONE`` when not blocked).
     """
     active = Bool(active)
+    exclude2 = UInt32(exclude2)
     lo_g = Array3f(*[float(x) for x in grid.lo])
     cell = Array3f(*[float(x) for x in grid.cell])
     res = Array3i(*[int(r) for r in grid.res])
@@ -258,19 +299,21 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     stride = Array3i(1, res.x, res.x * res.y)
     st_a, st_b, st_c = (Int32(_sel3(Array3f(stride), k)) for k in (a, b, c))
 
-    vabc, edges, min_a, max_a = _permuted(beam, a, b, c)
+    vabc, edges, lateral = _permuted(beam, a, b, c)
+    min_a, max_a = _a_range(vabc, 0, len(vabc))
     k0 = Int32(dr.clip(dr.floor((min_a - lo_a) / cell_a), 0, Float(res_a - 1)))
     k1 = Int32(dr.clip(dr.floor((max_a - lo_a) / cell_a), 0, Float(res_a - 1)))
 
-    # Slabs away from the far cap are bounded by the four lateral edges alone
-    # (clamped at the apex): a cheap box, linear in the slab's position. Only
-    # the few slabs that the cap crosses need all eight edges.
-    cap_lo, cap_hi = vabc[1][0], vabc[1][0]
-    for x, _, _ in vabc[2:]:
-        cap_lo = dr.minimum(cap_lo, x)
-        cap_hi = dr.maximum(cap_hi, x)
+    # Slabs that neither cap crosses are bounded by the four lateral edges
+    # alone (clamped at an apex): a cheap box, linear in the slab's position.
+    # Only the few slabs a cap crosses need every edge and vertex.
+    n_near = 1 if beam.apex is not None else 4
+    near_lo, near_hi = _a_range(vabc, 0, n_near)
+    cap_lo, cap_hi = _a_range(vabc, n_near, len(vabc))
+    if beam.apex is not None:  # the clamped lateral edges already hold the apex
+        near_lo, near_hi = Float(INF), Float(-INF)
     walk = _SlabWalk(grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
-                     beam, exclude, eps, face_normals)
+                     beam, exclude, exclude2, eps, face_normals)
     blocked = Bool(False)
     tests = UInt32(0)
     blocker = UInt32(NONE)
@@ -278,9 +321,9 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     while active & (k <= k1) & ~blocked:
         s0 = dr.maximum(lo_a + Float(k) * cell_a, min_a)
         s1 = dr.minimum(lo_a + Float(k + 1) * cell_a, max_a)
-        cheap = (s1 < cap_lo) | (s0 > cap_hi)
+        cheap = ((s1 < cap_lo) | (s0 > cap_hi)) & ((s1 < near_lo) | (s0 > near_hi))
         if cheap:
-            b_lo, b_hi, c_lo, c_hi = _lateral_box(vabc, s0, s1)
+            b_lo, b_hi, c_lo, c_hi = _lateral_box(lateral, s0, s1)
         else:
             b_lo, b_hi, c_lo, c_hi = _full_box(vabc, edges, s0, s1)
         blocked, tests, blocker = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests, blocker)
@@ -292,29 +335,65 @@ def pyramid_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
 def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                     cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                     active: Bool):
-    beam = Beam(apex, A, B, C, D, cap_n, cap_d)
-    return pyramid_blocked(grid, beam, exclude, eps, face_normals, active)
+    beam = Beam.pyramid(apex, A, B, C, D, cap_n, cap_d)
+    return beam_blocked(grid, beam, exclude, eps, face_normals, active)
+
+
+@dr.freeze
+def _frustum_blocked_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
+                            far_d: Float, exclude: UInt32, exclude2: UInt32, eps: float, face_normals: bool,
+                            active: Bool):
+    beam = Beam.frustum(near, far, (near_n, near_d), (far_n, far_d))
+    return beam_blocked(grid, beam, exclude, eps, face_normals, active, exclude2)
+
+
+def _broadcast(n: int):
+    def full(v, t):
+        v = t(v) if not isinstance(v, t) else v
+        return v if dr.width(v) == n else dr.zeros(t, n) + v
+    return full
 
 
 def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float,
             face_normals: bool, active: Bool) -> tuple[Bool, UInt32, UInt32]:
-    """:func:`pyramid_blocked` for the beam apex–ABCD, as a frozen function.
+    """:func:`beam_blocked` for the pyramid apex–ABCD, as a frozen function.
 
     Tracing the nested loops of the beam test in Python costs more than running
     them; ``dr.freeze`` records the kernels once and replays them for every
     level and chunk. All arguments are broadcast to the width of ``active``.
     """
-    n = dr.width(active)
-
-    def full(v, t):
-        return v if dr.width(v) == n else dr.zeros(t, n) + v
+    full = _broadcast(dr.width(active))
     A, B, C, D = (full(c, Array3f) for c in corners)
     return _blocked_frozen(grid, full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float),
-                           full(UInt32(exclude), UInt32), float(eps), bool(face_normals), full(Bool(active), Bool))
+                           full(exclude, UInt32), float(eps), bool(face_normals), full(active, Bool))
+
+
+def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt32, eps: float,
+                    face_normals: bool, active: Bool, exclude2: UInt32 = NONE) -> tuple[Bool, UInt32, UInt32]:
+    """:func:`beam_blocked` for the beam between the quads ``near`` and ``far`` (frozen).
+
+    ``near_plane``/``far_plane`` are ``(n, d)`` with ``n · x = d``; side ``i``
+    runs through ``near[i] near[i+1] far[i+1] far[i]`` and must be planar (see
+    :class:`Beam`). Objects ``exclude`` and ``exclude2`` are not tested (the
+    receiver, and the mirror or glass the beam leaves). Arguments are broadcast
+    to the width of ``active``.
+    """
+    full = _broadcast(dr.width(active))
+    near = tuple(full(c, Array3f) for c in near)
+    far = tuple(full(c, Array3f) for c in far)
+    return _frustum_blocked_frozen(grid, near, far, full(near_plane[0], Array3f), full(near_plane[1], Float),
+                                   full(far_plane[0], Array3f), full(far_plane[1], Float), full(exclude, UInt32),
+                                   full(exclude2, UInt32), float(eps), bool(face_normals), full(active, Bool))
 
 
 def exact_intersects(apex, corners, poly) -> bool:
-    """Exact test (numpy, float64): does the pyramid apex–ABCD intersect polyhedron ``poly``?
+    """Exact test (numpy, float64): does the pyramid apex–ABCD intersect polyhedron ``poly``?"""
+    import numpy as np
+    return hull_intersects(np.vstack([np.asarray(apex, np.float64)[None], np.asarray(corners, np.float64)]), poly)
+
+
+def hull_intersects(points, poly) -> bool:
+    """Exact test (numpy, float64): does the convex hull of ``points`` (a beam's vertices) intersect ``poly``?
 
     The separating-axis theorem with every candidate axis of two convex
     polyhedra (both sets of face normals and all edge-pair cross products):
@@ -323,9 +402,8 @@ def exact_intersects(apex, corners, poly) -> bool:
     import numpy as np
 
     from .polyhedra import PolyhedronError, convex_hull, penetration
-    pts = np.vstack([np.asarray(apex, np.float64)[None], np.asarray(corners, np.float64)])
     try:
-        beam = convex_hull(pts)
+        beam = convex_hull(np.asarray(points, np.float64))
     except PolyhedronError:
         return True  # degenerate (flat) beam: count as intersecting, the conservative side
     return penetration(beam, poly) > 0
