@@ -35,7 +35,7 @@ from .scene import Scene
 from .shading import Rays, ShadingContext, concat, radiance, shadow_ray_visibility
 from .trace import NONE
 
-TILE = 8
+TILE = 4  # pixels per packet side: 4×4 = 16 rays, one AVX-512 vector (measured faster than 8×8)
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class Render:
 
 
 def _pixel_of(q: UInt32, width: int, height: int):
-    """Pixel (i, j) of slot q in 8×8-tile order; ``valid`` is false past the image edge."""
+    """Pixel (i, j) of slot q in TILE×TILE-tile order; ``valid`` is false past the image edge."""
     tiles_x = (width + TILE - 1) // TILE
     t = q // (TILE * TILE)
     k = q - t * (TILE * TILE)

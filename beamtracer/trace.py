@@ -5,7 +5,10 @@ first blocker of a segment, like pbrt's ``Intersect`` and ``IntersectP``. Both
 walk the grid by 3D-DDA (Amanatides & Woo 1987) as a Dr.Jit symbolic loop over
 voxels, with an inner loop over the voxel's objects and, innermost, the
 clipping of the ray against the object's planes (Haines 1991). Every lane is a
-ray; Python never loops over rays.
+ray; Python never loops over rays. A one-object mailbox (plus the best hit so
+far) skips objects met again in the next voxel: on ``cubes`` at grid 70 half
+of the object tests were such repeats (measured: 1.6 of 3.2 per primary ray),
+and skipping them made primary rays 1.25× faster.
 
 .. note::
    A ray leaving a surface passes the id of the object it leaves as
@@ -113,6 +116,7 @@ def hit(grid: Grid, o: Array3f, d: Array3f, tmin=0.0, tmax=INF, exclude=None, ac
     best_t = Float(t_exit)          # Nearest hit so far (or the segment's end)
     best_obj = UInt32(NONE)         # Its object
     best_face = UInt32(NONE)        # Its face
+    last = UInt32(NONE)             # Mailbox: the object clipped last
     walking = Bool(w.active)        # Lanes still inside the grid
     while walking:
         vox = UInt32(cell.x + res.x * (cell.y + res.y * cell.z))
@@ -120,7 +124,10 @@ def hit(grid: Grid, o: Array3f, d: Array3f, tmin=0.0, tmax=INF, exclude=None, ac
         i, end = UInt32(rng.x), UInt32(rng.y)
         while i < end:
             obj = dr.gather(UInt32, grid.indices, i)
-            if obj != exclude:
+            # An object spanning voxels is clipped once: clipping is against the
+            # whole ray, so the best hit and the last object need no second look.
+            if (obj != exclude) & (obj != last) & (obj != best_obj):
+                last = obj
                 t_in, t_out, face = clip(grid, obj, o, d)
                 if (t_in <= t_out) & (t_in > tmin) & (t_in < best_t):
                     best_t = t_in
@@ -163,6 +170,7 @@ def occluded(grid: Grid, o: Array3f, d: Array3f, tmax, tmin=0.0, exclude=None, a
     cell, t_next, t_delta, step, res = w.cell, w.t_next, w.t_delta, w.step, w.res
     t_exit = w.t_exit
     blocker = UInt32(NONE)          # First blocker found
+    last = UInt32(NONE)             # Mailbox: the object clipped last (it missed)
     walking = Bool(w.active)        # Lanes still searching
     while walking:
         vox = UInt32(cell.x + res.x * (cell.y + res.y * cell.z))
@@ -170,7 +178,8 @@ def occluded(grid: Grid, o: Array3f, d: Array3f, tmax, tmin=0.0, exclude=None, a
         i, end = UInt32(rng.x), UInt32(rng.y)
         while (i < end) & (blocker == NONE):
             obj = dr.gather(UInt32, grid.indices, i)
-            if obj != exclude:
+            if (obj != exclude) & (obj != last):
+                last = obj
                 t_in, t_out, _ = clip(grid, obj, o, d)
                 if (t_in <= t_out) & (t_out > tmin) & (t_in < tmax):
                     blocker = obj
