@@ -18,9 +18,13 @@ visibility (:class:`Visibility`): the ray tracer traces shadow rays, the beam
 tracer knows the shadow state of uniform regions.
 
 .. note::
-   Texture filtering uses a ray cone: each ray carries the width of its
-   footprint at its origin and its spread (radians); at a hit the footprint
-   area is ``width² / |cos θ|`` (the paper's texture compression, §2.2.2).
+   Texture filtering (§2.2.2, Fig. 9): at a camera ray's first hit the
+   footprint is the sample's quad ABCD (its pixel, or its sub-pixel region, a
+   square of side ``spread`` on the image plane) cut from the hit face's plane:
+   the texture compression is its exact area in texture space
+   (:func:`pixel_quad_area`). Secondary rays use a ray cone: each carries the
+   width of its footprint at its origin and its spread (radians); at a hit the
+   footprint area is ``width² / |cos θ|``.
 """
 
 from __future__ import annotations
@@ -88,6 +92,7 @@ class ShadingContext:
     background: tuple
     max_depth: int
     tmin: float
+    camera: tuple = ()            # eye, right, up (world): the image plane of the camera rays
     seen: UInt32 = None           # per object: 1 once a camera sample's first hit is on it
     seen_blocker: UInt32 = None   # per object: 1 once it blocked a shadow ray of a sample
 
@@ -114,6 +119,7 @@ class ShadingContext:
             background=tuple(scene.background),
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),
             tmin=1e-6 * size,
+            camera=_camera_axes(scene),
             seen=dr.zeros(UInt32, len(scene.objects)), seen_blocker=dr.zeros(UInt32, len(scene.objects)))
         return ctx
 
@@ -151,6 +157,37 @@ class ShadingContext:
         area_uv = area_world / dr.maximum(dr.abs(cos_t), 1e-4) * dr.norm(dr.cross(U, V))
         c = texture_mod.lookup(self.textures, t, uv, area_uv, textured)
         return dr.select(textured, a * c, a)
+
+
+def _camera_axes(scene: Scene) -> tuple:
+    from .camera import Frame
+    f = Frame.of(scene.camera)
+    return tuple(tuple(float(x) for x in v) for v in (f.eye, f.right, f.up))
+
+
+def pixel_quad_area(ctx: ShadingContext, d: Array3f, side: Float, n: Array3f, plane_d: Float,
+                    active: Bool) -> Float:
+    """Area of a camera sample's quad ABCD on its hit plane (the paper's texture compression, Fig. 9).
+
+    The sample's region is the square of side ``side`` (its ray spread: pixel
+    size × region size on the image plane at unit focal distance) centred on
+    the ray ``d`` from the eye; its corners' rays meet the plane
+    ``n · x = plane_d`` at A, B, C, D. A corner beyond the horizon makes the
+    quad unbounded: the area is then infinite (the coarsest mip level).
+    """
+    eye, right, up = (Array3f(*v) for v in ctx.camera)
+    fwd = dr.cross(up, right)
+    q = d / dr.dot(d, fwd)             # the ray's point on the image plane at unit distance
+    h = side * 0.5
+    dist = plane_d - dr.dot(n, eye)
+    pts, ok = [], Bool(active)
+    for sx, sy in ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)):
+        dc = q + right * (sx * h) + up * (sy * h)
+        t = dist / dr.dot(n, dc)
+        ok &= (t > 0) & dr.isfinite(t)
+        pts.append(eye + dc * t)
+    area = 0.5 * dr.norm(dr.cross(pts[2] - pts[0], pts[3] - pts[1]))
+    return dr.select(ok, area, INF)
 
 
 #: Visibility of light ``k`` from shading points: ``fn(ctx, k, p, n, obj, key, active) -> Float``
@@ -361,13 +398,18 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * bg, rays.sample, ~found)
         # ---------------------------------------------------------- shade
         p = rays.o + rays.d * t
-        n_out, _ = trace.plane_of(ctx.grid, obj, face, found)
+        n_out, d_out = trace.plane_of(ctx.grid, obj, face, found)
         mat = ctx.material(obj, found)
         kind = ctx.kind(mat, found)
         cos_i = -dr.dot(rays.d, n_out)  # > 0 arriving from outside
         width = rays.cone_w + rays.spread * t
         diffuse = found & (kind == DIFFUSE)
-        alb = ctx.albedo(obj, face, mat, p, width * width, cos_i, diffuse)
+        if depth == 1:
+            # Camera rays: the exact quad ABCD on the face (albedo() divides by |cos θ|).
+            footprint = pixel_quad_area(ctx, rays.d, rays.spread, n_out, d_out, diffuse) * dr.maximum(dr.abs(cos_i), 1e-4)
+        else:
+            footprint = width * width
+        alb = ctx.albedo(obj, face, mat, p, footprint, cos_i, diffuse)
         vis = visibility
         if depth == 1 and first_visibility is not None:
             def vis(ctx_, k, *args):

@@ -120,3 +120,33 @@ def test_texture_lookup_levels(load_scene):
         assert np.mean(np.all(np.abs(got - want) < 1e-6, axis=1)) > 0.99
     c = texture.lookup(tex, UInt32(0), Array2f(0.3, 0.7), Float(1e6), Bool(True))
     np.testing.assert_allclose(np.array(c).ravel(), (np.array(t.color0) + t.color1) / 2, rtol=1e-5)
+
+
+def test_pixel_quad_area_is_the_pixel_footprint_on_the_face(load_scene):
+    """The texture compression (§2.2.2, Fig. 9): the quad ABCD of a pixel on its face, against numpy
+    (the four pixel-corner rays of :meth:`Frame.rays_np` cut with the plane, float64)."""
+    import drjit as dr
+
+    from beamtracer import grid as grid_mod
+    from beamtracer.backend import Array2f, Array3f, Bool, Float
+    from beamtracer.camera import generate_rays
+    from beamtracer.shading import ShadingContext, pixel_quad_area
+    s = load_scene("tiny_plane")
+    ctx = ShadingContext.build(s, grid_mod.build(s, 4))
+    fr = Frame.of(s.camera)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(2, s.camera.width - 2, 64)
+    y = rng.uniform(2, s.camera.height - 2, 64)
+    side = rng.choice([1.0, 0.25, 4.0], 64)        # a pixel, a sub-pixel region, a 4×4-pixel region
+    n = np.array([0.3, 0.9, -0.2])
+    n /= np.linalg.norm(n)
+    pd = -0.5
+    _, d = generate_rays(fr, Array2f(Float(x), Float(y)))
+    area = np.array(pixel_quad_area(ctx, d, Float(side * 2 * fr.tan_half / fr.height),
+                                    Array3f(*map(float, n)), Float(pd), Bool(True)))
+    corners = []
+    for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+        o, dc = fr.rays_np(x + sx * side / 2, y + sy * side / 2)
+        corners.append(o + dc * ((pd - o @ n) / (dc @ n))[:, None])
+    want = 0.5 * np.linalg.norm(np.cross(corners[2] - corners[0], corners[3] - corners[1]), axis=1)
+    np.testing.assert_allclose(area, want, rtol=2e-4)
