@@ -34,8 +34,8 @@ corner hits on the parent's face, with the four secondary corner rays
   cut the far quad from the cap, and all eight vertices must satisfy all six
   planes (else ambiguous).
 - In air the beam must hold no object but the two it joins (test:
-  :func:`frustum_blocked`, the separating planes of :mod:`.beams` with six
-  bounding planes); inside a glass block (after a refraction, or a total or
+  :meth:`.beams.Beam.frustum` and :func:`.beams.beam_blocked`, the separating
+  planes of the vision beams); inside a glass block (after a refraction, or a total or
   Fresnel internal reflection) no other object can be inside, and the rays
   leave through one face if the far quad lies in that face (the pass through
   the convex polyhedron, Fig. 8.d–e).
@@ -62,9 +62,9 @@ import drjit as dr
 import numpy as np
 
 from . import beams
-from .backend import Array2u, Array3f, Array3i, Bool, Float, Int32, UInt32
+from .backend import Array3f, Bool, Float, UInt32
 from .grid import Grid
-from .shading import DIELECTRIC, DIFFUSE, MIRROR, concat, fresnel, reflect, refract
+from .shading import DIELECTRIC, DIFFUSE, concat, fresnel, reflect, refract
 from .trace import NONE, exit_point, hit, occluded, plane_of
 
 #: Deepest ray-tree level recorded (31 nodes); deeper trees make a region ambiguous.
@@ -235,110 +235,6 @@ def record_corners(tr, lat, todo: UInt32, o: Array3f, d: Array3f, obj: UInt32, f
     tr.stats.tree_rays += int(np.count_nonzero(np.array(code) != NO_NODE)) - dr.width(sel)
 
 
-# ------------------------------------------------------------ frustum test
-class Frustum:
-    """A convex beam: near quad ``P``, far quad ``F`` and their six planes (the
-    interface of :class:`.beams.Beam` that the voxel walk and the separating
-    planes read)."""
-
-    def __init__(self, P, F, planes):
-        self.corners = tuple(F)
-        self.apex = (P[0] + P[1] + P[2] + P[3]) * 0.25   # any point: only the edge-plane axes use it
-        self.axis = dr.normalize((F[0] + F[1] + F[2] + F[3]) * 0.25 - self.apex)
-        self.planes = planes
-        self.verts = tuple(P) + tuple(F)
-        self.edges = ([(P[i], P[(i + 1) % 4]) for i in range(4)] + [(F[i], F[(i + 1) % 4]) for i in range(4)] +
-                      [(P[i], F[i]) for i in range(4)])
-
-
-class _SlabWalk2(beams._SlabWalk):
-    """:class:`.beams._SlabWalk` with two excluded objects (the two faces a beam joins)."""
-
-    @dr.syntax
-    def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32,
-             blocker: UInt32):
-        grid, beam, (ex1, ex2) = self.grid, self.beam, self.exclude
-        u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
-        u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
-        w0 = Int32(dr.clip(dr.floor((c_lo - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
-        w1 = Int32(dr.clip(dr.floor((c_hi - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
-        u = Int32(u0)
-        while (u <= u1) & ~blocked & (b_lo <= b_hi):
-            w = Int32(w0)
-            last = UInt32(NONE)
-            while (w <= w1) & ~blocked:
-                vox = UInt32(k * self.st_a + u * self.st_b + w * self.st_c)
-                rng = dr.gather(Array2u, grid.ranges, vox)
-                i, end = UInt32(rng.x), UInt32(rng.y)
-                while (i < end) & ~blocked:
-                    obj = dr.gather(UInt32, grid.indices, i)
-                    if (obj != ex1) & (obj != ex2) & (obj != last):
-                        tests += 1
-                        blocked = ~beams._separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
-                        blocker = dr.select(blocked, obj, blocker)
-                        last = obj
-                    i += 1
-                w += 1
-            u += 1
-        return blocked, tests, blocker
-
-
-@dr.syntax
-def _frustum_walk(grid: Grid, beam: Frustum, ex1: UInt32, ex2: UInt32, eps: float, face_normals: bool,
-                  active: Bool):
-    """:func:`.beams.pyramid_blocked` for a :class:`Frustum` (every slab box from all twelve edges)."""
-    lo_g = Array3f(*[float(x) for x in grid.lo])
-    cell = Array3f(*[float(x) for x in grid.cell])
-    res = Array3i(*[int(r) for r in grid.res])
-    ax = dr.abs(beam.axis)
-    a = Int32(dr.select((ax.x >= ax.y) & (ax.x >= ax.z), 0, dr.select(ax.y >= ax.z, 1, 2)))
-    b = (a + 1) % 3
-    c = (a + 2) % 3
-    res_a, res_b, res_c = (Int32(beams._sel3(Array3f(res), q)) for q in (a, b, c))
-    lo_a, lo_b, lo_c = (beams._sel3(lo_g, q) for q in (a, b, c))
-    cell_a, cell_b, cell_c = (beams._sel3(cell, q) for q in (a, b, c))
-    stride = Array3i(1, res.x, res.x * res.y)
-    st_a, st_b, st_c = (Int32(beams._sel3(Array3f(stride), q)) for q in (a, b, c))
-    vabc, edges, min_a, max_a = beams._permuted(beam, a, b, c)
-    k0 = Int32(dr.clip(dr.floor((min_a - lo_a) / cell_a), 0, Float(res_a - 1)))
-    k1 = Int32(dr.clip(dr.floor((max_a - lo_a) / cell_a), 0, Float(res_a - 1)))
-    walk = _SlabWalk2(grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
-                      beam, (ex1, ex2), eps, face_normals)
-    blocked = Bool(False)
-    tests = UInt32(0)
-    blocker = UInt32(NONE)
-    k = Int32(k0)
-    while active & (k <= k1) & ~blocked:
-        s0 = dr.maximum(lo_a + Float(k) * cell_a, min_a)
-        s1 = dr.minimum(lo_a + Float(k + 1) * cell_a, max_a)
-        b_lo, b_hi, c_lo, c_hi = beams._full_box(vabc, edges, s0, s1)
-        blocked, tests, blocker = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests, blocker)
-        k += 1
-    return blocked, tests, blocker
-
-
-@dr.freeze
-def _frustum_frozen(grid, P0, P1, P2, P3, F0, F1, F2, F3, n0, d0, n1, d1, n2, d2, n3, d3, n4, d4, n5, d5,
-                    ex1, ex2, eps, face_normals, active):
-    beam = Frustum((P0, P1, P2, P3), (F0, F1, F2, F3),
-                   [(n0, d0), (n1, d1), (n2, d2), (n3, d3), (n4, d4), (n5, d5)])
-    return _frustum_walk(grid, beam, ex1, ex2, eps, face_normals, active)
-
-
-def frustum_blocked(grid: Grid, P, F, planes, ex1: UInt32, ex2: UInt32, eps: float, face_normals: bool,
-                    active: Bool):
-    """Whether any object but ``ex1``, ``ex2`` may intersect the convex beam ``P``–``F`` (conservative).
-
-    ``planes``: six ``(n, d)`` with outward normals, near and far first (the
-    order :func:`.beams._separated` expects: the first plane ahead of the rest).
-    """
-    flat = []
-    for n, d in planes:
-        flat += [n, d]
-    return _frustum_frozen(grid, *P, *F, *flat, UInt32(ex1), UInt32(ex2), float(eps), bool(face_normals),
-                           Bool(active))
-
-
 # ----------------------------------------------------------------- geometry
 def _oriented(n: Array3f, p: Array3f, inner: Array3f):
     """Plane ``(n, n · p)`` through ``p`` with ``inner`` on its negative side."""
@@ -440,7 +336,8 @@ def _node_beam(grid, beam_grid, P0, P1, P2, P3, D0, D1, D2, D3, n_src, src, tgt,
         ok &= inside_object(grid, tgt, v, tol, hitf) | miss
     # Objects in the beam (in air; nothing else can be inside a glass block).
     test = ok & ~in_glass
-    blocked, tests, _ = _frustum_walk(beam_grid, Frustum(P, F, planes), src, tgt, eps, face_normals, test)
+    beam = beams.Beam.frustum(P, F, near, (n_f, d_f))
+    blocked, tests, _ = beams.beam_blocked(beam_grid, beam, src, eps, face_normals, test, tgt)
     ok &= in_glass | ~blocked
     return ok, tests, F, n_face, d_face
 

@@ -13,7 +13,7 @@ from beamtracer import specular
 from beamtracer.backend import Array2f, Array3f, Float, UInt32
 from beamtracer.camera import Frame, generate_rays
 from beamtracer.scene import Material, Object, Scene
-from beamtracer.shading import DIFFUSE, ShadingContext
+from beamtracer.shading import ShadingContext
 from beamtracer.trace import NONE, hit, occluded, plane_of
 from test_beamtracer import CAM, FLOOR, LIGHTS, RED, _corner_mean
 
