@@ -27,13 +27,18 @@ regions at once:
   shadow (a convex blocker meeting all four edges blocks the whole pyramid).
   Otherwise ambiguous.
 - A region is uniform only if its vision beam and every shadow beam are.
-  Regions on mirrors and glass, and under sphere lights, are ambiguous here
-  (their beams are issue 6) and so subdivide to the limit: correct, not fast.
+- On a mirror or glass face (§2.1.2, Figs. 7–8): the vision beam as in case
+  3, then the reflection and refraction beams of the whole ray tree, from the
+  corners' ray-tree records (:mod:`.specular`). Regions under sphere lights
+  are ambiguous here (their beams are issue 6) and so subdivide to the
+  limit: correct, not fast.
 
 **Rendering** (§2.2.1; DESIGN §5.5). A region of a pixel or more colours each
 of its pixels by the mean of the pixel's four corner rays, whose object, face
 and shadow state are known (uniform) or were traced (ambiguous at the
 ``--subdiv 1`` limit): a ray–plane intersection, no traversal, no shadow rays.
+On mirrors and glass the first hit is known the same way and the secondary
+rays are traced, so colours come from the rays (refraction exact).
 A region smaller than a pixel contributes one ray through its middle (known
 object where uniform, fully traced where ambiguous at the limit), weighted by
 its area, to the pixel that holds it (box filter).
