@@ -194,3 +194,73 @@ def test_specular_beams_make_mirror_and_glass_uniform(load_scene):
     assert spec_off > 0 and sum(l["ambiguous-specular"] for l in on.stats["regions_per_level"]) == 0
     assert on.stats["rays"]["traced"] < off.stats["rays"]["traced"]
     assert np.abs(on.image - off.image).mean() < 2e-3
+
+
+def _numpy_tree(scene, o, d, max_depth):
+    """Ray trees by brute force in float64 (``oracle.first_hit``, exits by the glass's planes), heap order."""
+    from oracle import first_hit
+    K = 2 ** max_depth - 1
+    code = np.full((len(o), K), specular.NO_NODE, np.int64)
+    planes = [ob.polyhedron.planes for ob in scene.objects]
+    mats = [scene.materials[ob.material] for ob in scene.objects]
+    size = float(np.max(scene.bounds[1] - scene.bounds[0]))
+    rays = [(np.arange(len(o)), np.zeros(len(o), int), o, d, np.full(len(o), -1))]  # rows, node, o, d, inside
+    for depth in range(1, max_depth + 1):
+        nxt = []
+        for rows, node, ro, rd, inside in rays:
+            t, obj, face = first_hit(scene, ro, rd, tmin=1e-6 * size)
+            for i in np.flatnonzero(inside >= 0):  # inside a glass block: its exit face
+                pl = planes[inside[i]]
+                dn = pl[:, :3] @ rd[i]
+                tt = np.where(dn > 0, (pl[:, 3] - pl[:, :3] @ ro[i]) / np.where(dn > 0, dn, 1), np.inf)
+                t[i], obj[i], face[i] = tt.min(), inside[i], tt.argmin()
+            code[rows, node] = np.where(obj < 0, specular.MISS, obj * specular.FACE_CODES + face)
+            if depth == max_depth:
+                continue
+            for j in np.flatnonzero(obj >= 0):
+                m = mats[obj[j]]
+                if m.type == "diffuse":
+                    continue
+                p = ro[j] + rd[j] * t[j]
+                n = planes[obj[j]][face[j], :3]
+                n_in = -n if inside[j] >= 0 else n
+                r_d = rd[j] - 2 * (rd[j] @ n_in) * n_in
+                nxt.append(([rows[j]], [2 * node[j] + 1], p[None], r_d[None], [inside[j]]))
+                if m.type == "dielectric":
+                    eta = 1 / m.ior if inside[j] >= 0 else m.ior
+                    ci = abs(rd[j] @ n)
+                    s2 = (1 - ci * ci) / eta ** 2
+                    if s2 < 1:
+                        t_d = rd[j] / eta + (ci / eta - np.sqrt(1 - s2)) * n_in
+                        nxt.append(([rows[j]], [2 * node[j] + 2], p[None], (t_d / np.linalg.norm(t_d))[None],
+                                    [-1 if inside[j] >= 0 else obj[j]]))
+        if not nxt:
+            break
+        rays = [tuple(np.concatenate([np.asarray(x[k]) for x in nxt]) for k in range(5))]
+    return code
+
+
+def test_ray_tree_records_match_brute_force(load_scene):
+    """``specular.trace_tree`` (grid, float32) against a brute-force float64 tree on tiny_effects' mirror and glass."""
+    s = _glass_scene(load_scene)
+    g = grid_mod.build(s, 16)
+    ctx = ShadingContext.build(s, g)
+    fr = Frame.of(s.camera)
+    j, i = np.mgrid[0:64, 0:64] + 0.5
+    o, d = generate_rays(fr, Array2f(Float(i.ravel()), Float(j.ravel())))
+    _, obj, face = hit(g, o, d, tmin=ctx.tmin)
+    kinds = np.array([s.materials[ob.material].type != "diffuse" for ob in s.objects] + [False])
+    ob = np.array(obj).astype(np.int64)
+    sel = np.flatnonzero(kinds[np.where(ob == NONE, -1, ob)])
+    assert len(sel) > 200
+    idx = UInt32(sel.astype(np.uint32))
+    code, _, _ = specular.trace_tree(ctx, dr.gather(Array3f, o, idx), dr.gather(Array3f, d, idx),
+                                     dr.gather(UInt32, obj, idx), dr.gather(UInt32, face, idx), ())
+    K = specular.tree_nodes(s.max_depth)
+    got = np.array(code).reshape(-1, K).astype(np.int64)
+    o64 = np.stack([np.array(o[k]) for k in range(3)], -1).astype(np.float64)[sel]
+    d64 = np.stack([np.array(d[k]) for k in range(3)], -1).astype(np.float64)[sel]
+    want = _numpy_tree(s, o64, d64 / np.linalg.norm(d64, axis=1, keepdims=True), specular.tree_depth(s.max_depth))
+    agree = np.all(got == want, axis=1).mean()
+    assert agree > 0.99, f"only {agree:.4f} of the ray trees agree"  # float32 vs float64 at face edges
+    assert (want[:, 2] != specular.NO_NODE).sum() > 50  # refracted branches are there
