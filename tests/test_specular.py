@@ -193,7 +193,10 @@ def test_specular_beams_make_mirror_and_glass_uniform(load_scene):
     spec_off = sum(l["ambiguous-specular"] for l in off.stats["regions_per_level"])
     assert spec_off > 0 and sum(l["ambiguous-specular"] for l in on.stats["regions_per_level"]) == 0
     assert on.stats["rays"]["traced"] < off.stats["rays"]["traced"]
-    assert np.abs(on.image - off.image).mean() < 2e-3
+    # Uniform mirror and glass regions are now the mean of their pixel corners instead of 16 sub-pixel
+    # samples: the same approximation as diffuse uniform regions (measured: mean 1.0e-4, max 0.037, at
+    # checker edges seen in the mirror), so not equal, but close on average.
+    assert np.abs(on.image - off.image).mean() < 1e-3
 
 
 def _numpy_tree(scene, o, d, max_depth):
