@@ -177,12 +177,14 @@ def _glass_scene(load_scene):
 
 def test_refraction_is_exact(load_scene):
     """bt --subdiv 1 through the glass block equals the mean of the ray tracer's four pixel-corner rays (1e-5)."""
-    s = _glass_scene(load_scene)
-    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=8, chunk=32, min_beam_cells=2), progress=False)
+    s = _glass_scene(load_scene).with_resolution(128, 128)
+    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=8, chunk=64, min_beam_cells=2), progress=False)
     np.testing.assert_allclose(r.image, _corner_mean(s, 16), atol=1e-5, rtol=0)
-    # Regions on the glass were uniform and their refraction beams tested.
+    # Pixels seen through the glass lie in uniform regions (measured: 96 of 770), so the test covers them.
+    glass = [k for k, o in enumerate(s.objects) if s.materials[o.material].type == "dielectric"]
+    on_glass = np.isin(r.layers["object"], glass)
+    assert (on_glass & (r.layers["class"] == bt.UNIFORM)).sum() > 50
     assert r.stats["beams"]["refraction"] > 0
-    assert sum(l["uniform"] for l in r.stats["regions_per_level"]) > 0
 
 
 def test_specular_beams_make_mirror_and_glass_uniform(load_scene):
