@@ -1,0 +1,277 @@
+"""Soft shadows from sphere lights: soft-shadow beams and the received light fraction (paper §3, Figs. 10–13; DESIGN §5.6).
+
+Two parts, both one Dr.Jit wavefront per step (Python loops over split levels,
+never over samples or regions):
+
+**Soft-shadow beam of a region** (§3.2, Figs. 10–11; :func:`soft_shadow_beam`).
+For the quad ABCD of a uniform region on a diffuse face and a sphere light
+(centre ``C``, radius ``ρ``): four side planes, each through an edge of ABCD and
+tangent to the sphere with the sphere and the quad on its inner side; the top
+plane ``P`` tangent to the sphere on its far side, normal toward the centre
+``e`` of ABCD (Fig. 11: ``e`` is where the lines joining opposite edge midpoints
+meet; the midpoints form a parallelogram whose diagonals bisect each other, so
+``e`` is the mean of A, B, C, D); ``P′`` the quad the side planes cut from ``P``.
+The beam is the convex body with the eight vertices ABCD, P′: not a pyramid.
+It contains every segment from the region to the light (the convex hull of
+ABCD and the sphere). Configurations where the six planes do not bound that
+body (a corner line leaving through another side plane, a base corner beyond
+the sphere's near tangent plane) are *invalid* and the region is called
+ambiguous: conservative.
+
+Classification (:func:`classify_regions`): sphere entirely behind the face
+plane: attached shadow (dark); partly behind: penumbra; no object but the
+receiver in the beam: lit (shaded as a point light of the same intensity at
+``C``); all **32** segments from the corners of ABCD to the corners of ``P′``
+*and* of ``Q′`` (the section of the beam by ``Q``, the plane parallel to ``P``
+tangent to the sphere's near side) blocked by one object: umbra; otherwise
+penumbra (ambiguous, subdivide). The paper names the 16 segments to ``P′``;
+the 16 to ``Q′`` make the rule exact: for a fixed base point the blocked
+points form a convex set (the shadow volume of a convex blocker), so the eight
+corners of ``P′`` and ``Q′`` make it contain ``conv(P′ ∪ Q′)``, which holds
+the sphere; and for a fixed light point the blocked base points are convex,
+so the four corners of ABCD decide. ``P′`` alone does not hold the sphere's
+rim (a light point near a side plane's tangent point projects outside
+``P′`` from an interior base point).
+
+**Received light fraction at a point** (§3.3, Figs. 12–13;
+:func:`point_fraction`), for the samples that stay in penumbra at the
+subdivision limit. The fraction is the **solid-angle** fraction of the sphere
+visible from the point (as in the ray tracer's stratified samples and the
+Mitsuba reference's cone sampling; the receiver itself never blocks). The
+beam from a point ``p`` is the pyramid ``p``–``P′``, ``P′`` the square
+circumscribing the circle the sphere's cone cuts from ``P`` (``P ⊥ p→C``).
+``P′`` is split recursively into four quads of equal area through its centre
+(Fig. 12) down to ``K×K`` cells (``K = --light-subdiv``); per level, each cell's
+pyramid is tested (:func:`beams.blocked`): no object → the cell is lit; its
+four edge segments (to the cell's corners on ``Q``) blocked by one object →
+dark; otherwise split. Cells still ambiguous at the limit are decided by one
+shadow ray through their centre. The fraction is the sum of the lit cells'
+weights, each cell's weight the solid angle of the sphere's cone inside the
+cell's pyramid over the cone's (a table over ``sin α = ρ/|C − p|``,
+:func:`cell_weights`): the lit *area* of ``P′`` measured in solid angle, which
+is what "the lit area of P′" must mean for the fraction to be the light
+received. At the limit the pyramid test is skipped: its verdict (lit:
+the centre ray is free; dark: it is blocked) never differs from the centre
+ray's.
+
+The paper splits the region's base together with ``P′`` (Fig. 12). Here a
+penumbra sample's base is the sample point itself (a pixel corner at
+``--subdiv 1``, a sub-pixel centre otherwise), so the sub-beams are pyramids and
+only ``P′`` is split; the base is covered by the image subdivision
+(``--subdiv``). Within a cell the light is shaded as a point light at the
+sphere's centre, the shading model's convention (``E = I cos θ / r²`` times the
+visible fraction, DESIGN §2).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import drjit as dr
+import numpy as np
+
+from . import beams, trace
+from .backend import Array3f, Bool, Float, UInt32
+from .errors import SettingsError
+from .shading import _frame
+from .trace import NONE
+
+#: Light state of a region or record per sphere light: dark, lit, or still to
+#: be computed (penumbra at the limit: the fraction of :func:`point_fraction`).
+SHADOW, LIT, UNKNOWN = 0, 1, 2
+#: Rows of the cell-weight table, uniform in ``sin α`` over [0, SIN_MAX].
+WEIGHT_ROWS = 129
+SIN_MAX = 0.995
+#: Largest ``--light-subdiv``.
+MAX_LIGHT_SUBDIV = 64
+
+
+def validate_light_subdiv(n) -> int:
+    """``--light-subdiv``: a power of two from 1 to :data:`MAX_LIGHT_SUBDIV`."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or n & (n - 1) or \
+            n > MAX_LIGHT_SUBDIV:
+        raise SettingsError(f"--light-subdiv must be a power of two from 1 to {MAX_LIGHT_SUBDIV}, got {n}")
+    return int(n)
+
+
+# ------------------------------------------------------------ cell weights
+@lru_cache(maxsize=8)
+def cell_weights(K: int, fine: int = 0) -> list[np.ndarray]:
+    """Solid-angle weights of the cells of ``P′`` split into ``2^ℓ × 2^ℓ``, for every level ℓ ≤ log2 K.
+
+    ``P′`` is the square ``[−1, 1]²`` in units of the radius ``R`` of the circle
+    the cone of half-angle α cuts from ``P``; a point ``(a, b)`` of ``P`` is the
+    direction at angle ``atan(tan α · |(a, b)|)`` from the axis, and the solid
+    angle per unit area of ``P`` is ``∝ (1 + tan²α |(a, b)|²)^(−3/2)``. Each
+    weight is that density integrated over the cell ∩ the circle (midpoint rule
+    on a ``fine × fine`` grid, 16 points per finest cell a side by default),
+    normalised to sum 1.
+
+    Returns:
+        Per level ℓ, an array ``(WEIGHT_ROWS, 4^ℓ)`` float32; row ``i`` is for
+        ``sin α = i / (WEIGHT_ROWS − 1) · SIN_MAX``; cell ``(i, j)`` (column ``i``
+        along the frame's first axis) at index ``i + 2^ℓ j``.
+    """
+    L = int(round(math.log2(K)))
+    fine = fine or max(16 * K, 256)
+    q = (np.arange(fine) + 0.5) / fine * 2.0 - 1.0
+    a, b = np.meshgrid(q, q, indexing="xy")       # a along columns (first axis), b along rows
+    r2 = (a * a + b * b).ravel()
+    inside = r2 <= 1.0
+    s = np.linspace(0.0, SIN_MAX, WEIGHT_ROWS)
+    tan2 = (s / np.sqrt(1.0 - s * s)) ** 2
+    # Finest cells: index of each fine point.
+    f = fine // K
+    ci = (np.arange(fine) // f)
+    cell = (ci[None, :] + K * ci[:, None]).ravel()
+    finest = np.zeros((WEIGHT_ROWS, K * K))
+    for row, t2 in enumerate(tan2):
+        dens = np.where(inside, (1.0 + t2 * r2) ** -1.5, 0.0)
+        finest[row] = np.bincount(cell, dens, K * K)
+    finest /= finest.sum(axis=1, keepdims=True)
+    out = []
+    grid = finest.reshape(WEIGHT_ROWS, K, K)      # [row, j, i]
+    for lvl in range(L + 1):
+        m = 2 ** lvl
+        g = grid.reshape(WEIGHT_ROWS, m, K // m, m, K // m).sum(axis=(2, 4))
+        out.append(g.reshape(WEIGHT_ROWS, m * m).astype(np.float32))
+    return out
+
+
+def _weight(table: Float, cells: int, sin_a: Float, cell: UInt32, active: Bool) -> Float:
+    """Cell weight at ``sin α``, linear between table rows."""
+    x = dr.clip(sin_a, 0.0, SIN_MAX) * ((WEIGHT_ROWS - 1) / SIN_MAX)
+    i0 = UInt32(dr.minimum(dr.floor(x), WEIGHT_ROWS - 2))
+    f = x - Float(i0)
+    w0 = dr.gather(Float, table, i0 * cells + cell, active)
+    w1 = dr.gather(Float, table, (i0 + 1) * cells + cell, active)
+    return dr.fma(f, w1 - w0, w0)
+
+
+# ------------------------------------------------------ the point's beam
+class PointBeams:
+    """The fraction of :func:`point_fraction` with its constants (grid, tables, counters)."""
+
+    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float):
+        self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
+            eps, face_normals, tmin
+        self.levels = int(round(math.log2(self.K)))
+        self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
+        self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0}
+
+    def fraction(self, light, p: Array3f, obj: UInt32, active) -> Float:
+        return point_fraction(self, light, p, obj, active)
+
+
+def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
+    """Distance along unit ``d`` from ``p`` to the sphere (nearest hit), or to the point nearest ``C`` on a miss."""
+    to_c = c - p
+    bq = dr.dot(d, to_c)
+    disc = bq * bq - (dr.squared_norm(to_c) - rho * rho)
+    return dr.select(disc > 0, bq - dr.safe_sqrt(disc), bq)
+
+
+def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Float:
+    """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded).
+
+    The recursive four-way split of ``P′`` (Fig. 12), one wavefront per level;
+    see the module docstring.
+    """
+    n = dr.width(p)
+    out = dr.zeros(Float, n)
+    act = Bool(active) | Bool(False)
+    if dr.width(act) < n:
+        act = dr.full(Bool, True, n) & act
+    sel = dr.compress(act)
+    m = dr.width(sel)
+    if m == 0:
+        return out
+    pb.stats["points"] += m
+    c = Array3f(*map(float, light.position))
+    rho = float(light.radius)
+    P0 = dr.gather(Array3f, p, sel)
+    O0 = dr.gather(UInt32, obj, sel)
+    to_c = c - P0
+    dist = dr.maximum(dr.norm(to_c), rho * 1.0001)
+    u = to_c / dist
+    sin_a = rho / dist
+    tan_a = sin_a / dr.safe_sqrt(1.0 - sin_a * sin_a)
+    s_ax, t_ax = _frame(u)
+    dr.eval(P0, O0, u, sin_a, tan_a, s_ax, t_ax, dist)
+    frac = dr.zeros(Float, m)
+    # Cells of the current level: (sample, i, j); level 0 is the whole P′.
+    smp = dr.arange(UInt32, m)
+    ci = dr.zeros(UInt32, m)
+    cj = dr.zeros(UInt32, m)
+    for lvl in range(pb.levels + 1):
+        k = dr.width(smp)
+        if k == 0:
+            break
+        side = 2 ** lvl
+        pp = dr.gather(Array3f, P0, smp)
+        ob = dr.gather(UInt32, O0, smp)
+        uu = dr.gather(Array3f, u, smp)
+        ss = dr.gather(Array3f, s_ax, smp)
+        tt = dr.gather(Array3f, t_ax, smp)
+        dd = dr.gather(Float, dist, smp)
+        ta = dr.gather(Float, tan_a, smp)
+        w = _weight(pb.tables[lvl], side * side, dr.gather(Float, sin_a, smp), ci + side * cj, Bool(True))
+        a0 = Float(ci) * (2.0 / side) - 1.0
+        b0 = Float(cj) * (2.0 / side) - 1.0
+        a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
+        far = dd + rho
+        R_P = far * ta
+
+        def on_P(a, b):
+            return pp + uu * far + (ss * a + tt * b) * R_P
+        if lvl == pb.levels:
+            # ---- at the limit: one shadow ray through the cell's centre ----
+            target = on_P(0.5 * (a0 + a1), 0.5 * (b0 + b1))
+            d = dr.normalize(target - pp)
+            blk = trace.occluded(pb.grid, pp, d, _sphere_length(pp, d, c, rho), tmin=pb.tmin, exclude=ob,
+                                 active=w > 0)
+            pb.stats["leaf_rays"] += k
+            dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(blk == NONE, w, 0.0), smp, w > 0)
+            dr.eval(frac)
+            break
+        # ---- the cell's pyramid p–(cell of P′), capped by P ----
+        corners = [on_P(a0, b0), on_P(a1, b0), on_P(a1, b1), on_P(a0, b1)]
+        cap_d = dr.dot(uu, pp) + far
+        blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
+                                              Bool(True))
+        pb.stats["cell_beams"] += k
+        lit = ~blocked
+        dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
+        # ---- umbra: the four edge segments to the cell's corners on Q, one blocker ----
+        near = (dd - rho) / far
+        first = UInt32(NONE)
+        dark = Bool(blocked)
+        for j, q in enumerate(corners):
+            qn = pp + (q - pp) * near
+            to_q = qn - pp
+            lq = dr.norm(to_q)
+            b = trace.occluded(pb.grid, pp, to_q / lq, lq, tmin=pb.tmin, exclude=ob, active=blocked)
+            first = b if j == 0 else first
+            dark &= (b != NONE) & (b == first)
+        pb.stats["umbra_segments"] += 4 * _count(blocked)
+        split = blocked & ~dark & (w > 0)
+        dr.eval(frac, split)
+        # ---- children of the ambiguous cells ----
+        idx = dr.compress(split)
+        nk = dr.width(idx)
+        if nk == 0:
+            break
+        kk = dr.arange(UInt32, 4 * nk)
+        r = dr.gather(UInt32, idx, kk // 4)
+        qd = kk & 3
+        smp = dr.gather(UInt32, smp, r)
+        ci = dr.gather(UInt32, ci, r) * 2 + (qd & 1)
+        cj = dr.gather(UInt32, cj, r) * 2 + (qd >> 1)
+        dr.eval(smp, ci, cj)
+    dr.scatter(out, frac, sel)
+    return out
+
+
+def _count(mask) -> int:
+    return int(np.array(dr.count(mask)).ravel()[0]) if dr.width(mask) else 0
