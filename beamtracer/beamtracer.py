@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass, field
 import drjit as dr
 import numpy as np
 
-from . import beams
+from . import beams, soft
 from . import grid as grid_mod
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .camera import Frame, generate_rays
@@ -60,8 +60,12 @@ from .trace import NONE, hit, occluded, plane_of
 
 #: Region classes (the ``class`` AOV): uniform, or which beam made it ambiguous.
 UNIFORM, AMBIGUOUS_VISION, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR = 0, 1, 2, 3
-CLASS_NAMES = ("uniform", "ambiguous-vision", "ambiguous-shadow", "ambiguous-specular")
-#: Light state of a uniform region, per point light.
+#: A sphere light's soft-shadow beam found a penumbra (§3.2). 4 and 5 are the
+#: reflection and refraction beams' (issue 6, a parallel branch).
+AMBIGUOUS_PENUMBRA = 6
+CLASS_NAMES = ("uniform", "ambiguous-vision", "ambiguous-shadow", "ambiguous-specular", "reserved-4", "reserved-5",
+               "ambiguous-penumbra")
+#: Light state of a uniform region, per light (sphere lights also ``soft.UNKNOWN``: penumbra, computed per sample).
 LIT, SHADOW = 1, 0
 
 
@@ -80,7 +84,7 @@ class BTSettings:
     false_positive_sample: int = 256  # "intersects" verdicts checked by an exact test (statistics)
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
     chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
-    light_samples: int = 1        # sphere lights at fully traced samples (until issue 6)
+    light_subdiv: int = 8         # sphere lights: P′ split to at most K×K cells per penumbra sample (§3.3)
     seed: int = 0
     max_depth: int | None = None
 
@@ -90,6 +94,7 @@ class BTSettings:
             raise SettingsError(f"--tile must be a power of two, got {self.tile}")
         if self.chunk < 1:
             raise SettingsError(f"chunk must be positive, got {self.chunk}")
+        soft.validate_light_subdiv(self.light_subdiv)
         return self
 
 
@@ -112,7 +117,8 @@ class _Stats:
     known_rays: int = 0
     full_rays: int = 0
     object_tests: int = 0
-    beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0})
+    beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0, "soft_shadow": 0})
+    soft: dict = field(default_factory=lambda: {"beams": 0, "object_tests": 0, "umbra_segments": 0})
     time: dict = field(default_factory=lambda: {"trace_corners": 0.0, "classify": 0.0, "render": 0.0})
 
 
@@ -156,6 +162,14 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
         "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
                  "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
                  "camera": st.traced_points + st.full_rays + st.known_rays},
+        # Sphere lights (§3): region beams and their umbra segments; per penumbra sample the
+        # pyramids of P′'s cells, their umbra segments and the rays of cells ambiguous at the limit.
+        "soft": {"region_beams": st.soft["beams"], "region_object_tests": st.soft["object_tests"],
+                 "region_umbra_segments": st.soft["umbra_segments"],
+                 "sample_points": tr.point_beams.stats["points"], "cell_beams": tr.point_beams.stats["cell_beams"],
+                 "cell_umbra_segments": tr.point_beams.stats["umbra_segments"],
+                 "cell_leaf_rays": tr.point_beams.stats["leaf_rays"],
+                 "light_subdiv": settings.light_subdiv},
         "time": st.time,
     }
     seen, seen_blk = ctx.seen_ids()
@@ -210,6 +224,9 @@ class _BeamTracer:
         self.scene, self.ctx, self.frame, self.s = scene, ctx, frame, settings
         self.N = settings.subdiv
         self.point_lights = [k for k, l in enumerate(scene.lights) if l.type == "point"]
+        self.sphere_lights = [k for k, l in enumerate(scene.lights) if l.type == "sphere"]
+        #: Light states of a region, in this order: point lights, then sphere lights.
+        self.state_lights = self.point_lights + self.sphere_lights
         self.has_sphere = any(l.type == "sphere" for l in scene.lights)
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         self.eps = 2e-6 * max(size, 1.0) - settings.weaken_for_testing
@@ -218,7 +235,11 @@ class _BeamTracer:
         self.stats = _Stats()
         self.beam_grid = ctx.grid if settings.beam_grid is None else grid_mod.build(scene, settings.beam_grid)
         self.pixel_angle = 2.0 * frame.tan_half / frame.height
-        self.visibility = shadow_ray_visibility(settings.light_samples, settings.seed)
+        # Fully traced samples: one shadow ray per point light, the light fraction of
+        # the recursive split of P′ per sphere light (§3.3).
+        self.point_beams = soft.PointBeams(self.beam_grid, settings.light_subdiv, self.eps, settings.face_normals,
+                                           float(ctx.tmin))
+        self.visibility = soft.fraction_visibility(self.point_beams, shadow_ray_visibility(1, settings.seed))
         # Virtual background plane: parallel to the image plane, through the grid
         # corner farthest from the eye (§2.1.1, Fig. 5).
         lo, hi = np.array(ctx.grid.lo), np.array(ctx.grid.hi)
@@ -291,7 +312,7 @@ class _BeamTracer:
             cls, obj, face, states = self._classify(lat, X0, Y0, S)
             dr.eval(cls, obj, face, *states)
             self.stats.time["classify"] += time.perf_counter() - t0
-            counts = [_count(cls == k) for k in range(4)]
+            counts = [_count(cls == k) for k in range(len(CLASS_NAMES))]
             row["regions"] += n
             for name, c in zip(CLASS_NAMES, counts):
                 row[name] += c
@@ -386,7 +407,7 @@ class _BeamTracer:
         on_face = same_face & (obj != NONE)
         diffuse = dr.gather(Bool, self.obj_diffuse, obj, on_face)
         specular = on_face & ~diffuse
-        case3 = on_face & diffuse & ~Bool(self.has_sphere)
+        case3 = on_face & diffuse
 
         # Corner rays and their far points A, B, C, D on the cap plane.
         corners_xy = [(X0, Y0), (X0 + S, Y0), (X0 + S, Y0 + S), (X0, Y0 + S)]
@@ -427,10 +448,19 @@ class _BeamTracer:
             ok = lit | dark
             shadow_ok &= ok | ~case3
             states.append(dr.select(lit, UInt32(LIT), UInt32(SHADOW)))
-        uniform = (case3 & vision_ok & shadow_ok) | (all_miss & vision_ok)
+        # Soft-shadow beams, per sphere light, for case-3 regions whose vision beam is uniform (§3.2).
+        soft_ok = Bool(True)
+        for li in self.sphere_lights:
+            st, ok = soft.classify_regions(self.beam_grid, self.scene.lights[li], P, n_f, d_f, obj, case3 & vision_ok,
+                                           self.eps, self.s.face_normals, float(ctx.tmin), self.stats.soft)
+            soft_ok &= ok | ~case3
+            states.append(st)
+        self.stats.beams["soft_shadow"] = self.stats.soft["beams"]
+        uniform = (case3 & vision_ok & shadow_ok & soft_ok) | (all_miss & vision_ok)
         cls = dr.select(uniform, UNIFORM,
                         dr.select(specular, AMBIGUOUS_SPECULAR,
-                                  dr.select(case3 & vision_ok, AMBIGUOUS_SHADOW, AMBIGUOUS_VISION)))
+                                  dr.select(case3 & vision_ok & ~shadow_ok, AMBIGUOUS_SHADOW,
+                                            dr.select(case3 & vision_ok, AMBIGUOUS_PENUMBRA, AMBIGUOUS_VISION))))
         return UInt32(cls), obj, face, states
 
     def _sample_false_positives(self, apex, P, blocked, blocker, per_call: int = 16):
@@ -460,7 +490,7 @@ class _BeamTracer:
         # ---- pixel corners of regions >= 1 pixel: one record per corner ----
         c_obj = dr.full(UInt32, NONE, cside * cside)
         c_face = dr.full(UInt32, NONE, cside * cside)
-        c_state = [dr.full(UInt32, SHADOW, cside * cside) for _ in self.point_lights]
+        c_state = [dr.full(UInt32, SHADOW, cside * cside) for _ in self.state_lights]
         c_known = dr.zeros(UInt32, cside * cside)   # 1: known object (uniform), 2: traced (full)
         pix_regions = []
         sub_samples = []  # (X, Y lattice centre ×2, weight, obj, face, states, known)
@@ -478,7 +508,7 @@ class _BeamTracer:
                 ci = cx + cside * cy
                 dr.scatter(c_obj, dr.gather(UInt32, obj, r), ci)
                 dr.scatter(c_face, dr.gather(UInt32, face, r), ci)
-                for k_l in range(len(self.point_lights)):
+                for k_l in range(len(self.state_lights)):
                     dr.scatter(c_state[k_l], dr.gather(UInt32, states[k_l], r), ci)
                 dr.scatter(c_known, 1, ci)
                 pix_regions.append((X0, Y0, S, level, UNIFORM, obj))
@@ -495,6 +525,8 @@ class _BeamTracer:
                     for k_l in range(len(self.point_lights)):
                         b = dr.gather(UInt32, lat.blockers[k_l], li)
                         dr.scatter(c_state[k_l], dr.select(b == NONE, UInt32(LIT), UInt32(SHADOW)), ci)
+                    for k_l in range(len(self.point_lights), len(self.state_lights)):
+                        dr.scatter(c_state[k_l], UInt32(soft.UNKNOWN), ci)  # the fraction, at the corner
                     dr.scatter(c_known, 2, ci)
                 pix_regions.append((X0, Y0, S, level, cls, None))
             else:
@@ -574,15 +606,20 @@ class _BeamTracer:
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                     dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
-        vis = []
-        kp = 0
-        for k, l in enumerate(self.scene.lights):
-            if l.type == "point":
-                vis.append(dr.select(states[kp] == LIT, 1.0, 0.0))
-                kp += 1
-            else:
-                vis.append(None)  # sphere lights: shadow rays (their beams are issue 6)
         act = Bool(active)
+        vis = [None] * len(self.scene.lights)
+        for k_s, k in enumerate(self.state_lights):
+            vis[k] = dr.select(states[k_s] == LIT, 1.0, 0.0)
+        if self.sphere_lights:
+            # Penumbra at the limit (soft.UNKNOWN): the light fraction at the known hit point.
+            known = act & (obj != NONE)
+            n_k, d_k = plane_of(self.ctx.grid, obj, face, known)
+            p = o + d * ((d_k - dr.dot(n_k, o)) / dr.dot(n_k, d))
+            for k_s, k in enumerate(self.state_lights):
+                if self.scene.lights[k].type == "sphere":
+                    unknown = known & (states[k_s] == soft.UNKNOWN) & (dr.dot(n_k, Array3f(*self.scene.lights[k].position) - p) > 0)
+                    f = self.point_beams.fraction(self.scene.lights[k], p, obj, unknown)
+                    vis[k] = dr.select(unknown, f, vis[k])
         L = radiance(self.ctx, rays, n, self.visibility, first_hit=(dr.select(act, obj, NONE), face),
                      first_visibility=vis)
         self.stats.known_rays += _count(act) if dr.width(act) > 1 else n

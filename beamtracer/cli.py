@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--adaptive", action="store_true", help="rt: adaptive over-sampling up to N×N")
     rd.add_argument("--threshold", type=float, default=0.05, help="rt --adaptive: corner colour difference that splits")
     rd.add_argument("--light-samples", type=int, default=1, help="rt: K×K stratified shadow rays per sphere light")
+    rd.add_argument("--light-subdiv", type=int, default=8,
+                    help="bt: sphere lights' P′ split into at most N×N cells per penumbra sample (a power of two)")
     rd.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     rd.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
     rd.add_argument("--tile", type=int, default=16, help="bt: level-0 tile side in pixels (a power of two; "
@@ -115,7 +117,8 @@ def _cmd_render(args) -> int:
     else:
         from . import beamtracer as bt
         settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
-                                 face_normals=not args.paper_planes, max_depth=args.max_depth).validate()
+                                 face_normals=not args.paper_planes, max_depth=args.max_depth,
+                                 light_subdiv=args.light_subdiv).validate()
         r = bt.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
     paths = film.write_render(args.output, r.image, stats, r.layers)

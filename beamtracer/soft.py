@@ -42,9 +42,10 @@ beam from a point ``p`` is the pyramid ``p``–``P′``, ``P′`` the square
 circumscribing the circle the sphere's cone cuts from ``P`` (``P ⊥ p→C``).
 ``P′`` is split recursively into four quads of equal area through its centre
 (Fig. 12) down to ``K×K`` cells (``K = --light-subdiv``); per level, each cell's
-pyramid is tested (:func:`beams.blocked`): no object → the cell is lit; its
-four edge segments (to the cell's corners on ``Q``) blocked by one object →
-dark; otherwise split. Cells still ambiguous at the limit are decided by one
+four edge segments (to the cell's corners on ``Q``, the plane parallel to
+``P`` tangent to the sphere's near side) blocked by one object → dark (tried
+first: four rays cost less than a beam); else its pyramid is tested
+(:func:`beams.blocked`): no object → lit; otherwise split. Cells still ambiguous at the limit are decided by one
 shadow ray through their centre. The fraction is the sum of the lit cells'
 weights, each cell's weight the solid angle of the sphere's cone inside the
 cell's pyramid over the cone's (a table over ``sin α = ρ/|C − p|``,
@@ -235,27 +236,28 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
             dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(blk == NONE, w, 0.0), smp, w > 0)
             dr.eval(frac)
             break
-        # ---- the cell's pyramid p–(cell of P′), capped by P ----
         corners = [on_P(a0, b0), on_P(a1, b0), on_P(a1, b1), on_P(a0, b1)]
-        cap_d = dr.dot(uu, pp) + far
-        blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
-                                              Bool(True))
-        pb.stats["cell_beams"] += k
-        lit = ~blocked
-        dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
-        # ---- umbra: the four edge segments to the cell's corners on Q, one blocker ----
+        # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
+        # cell's corners on Q, all blocked by one object ----
         near = (dd - rho) / far
         first = UInt32(NONE)
-        dark = Bool(blocked)
+        live = w > 0
+        dark = Bool(live)
         for j, q in enumerate(corners):
-            qn = pp + (q - pp) * near
-            to_q = qn - pp
+            to_q = (q - pp) * near
             lq = dr.norm(to_q)
-            b = trace.occluded(pb.grid, pp, to_q / lq, lq, tmin=pb.tmin, exclude=ob, active=blocked)
+            b = trace.occluded(pb.grid, pp, to_q / lq, lq, tmin=pb.tmin, exclude=ob, active=dark)
             first = b if j == 0 else first
             dark &= (b != NONE) & (b == first)
-        pb.stats["umbra_segments"] += 4 * _count(blocked)
-        split = blocked & ~dark & (w > 0)
+        pb.stats["umbra_segments"] += 4 * _count(live)
+        # ---- the cell's pyramid p–(cell of P′), capped by P: no object → lit ----
+        test = live & ~dark
+        cap_d = dr.dot(uu, pp) + far
+        blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals, test)
+        pb.stats["cell_beams"] += _count(test)
+        lit = test & ~blocked
+        dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
+        split = test & blocked
         dr.eval(frac, split)
         # ---- children of the ambiguous cells ----
         idx = dr.compress(split)
@@ -275,3 +277,114 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
 
 def _count(mask) -> int:
     return int(np.array(dr.count(mask)).ravel()[0]) if dr.width(mask) else 0
+
+
+def fraction_visibility(pb: PointBeams, base):
+    """A :data:`shading.VisibilityFn`: sphere lights by :func:`point_fraction`, point lights by ``base``."""
+
+    def visibility(ctx, k: int, p: Array3f, n: Array3f, obj: UInt32, sample: UInt32, active: Bool) -> Float:
+        light = ctx.lights[k]
+        if light.type != "sphere":
+            return base(ctx, k, p, n, obj, sample, active)
+        return pb.fraction(light, p, obj, active)
+
+    return visibility
+
+
+# ------------------------------------------------ the region's soft-shadow beam
+def _tangent_side(p: Array3f, q: Array3f, e: Array3f, c: Array3f, rho: float):
+    """Side plane through the edge ``p q``, tangent to the sphere, with the sphere and ``e`` inside.
+
+    In the plane perpendicular to the edge, the outward normal ``n`` has
+    ``n · (C − p) = −ρ`` (tangent, sphere inside); of the two such planes the one
+    with the quad's interior (toward ``e``) inside bounds the hull of quad and sphere.
+    """
+    u = dr.normalize(q - p)
+    w = c - p
+    wp = w - u * dr.dot(w, u)
+    h = dr.norm(wp)
+    wh = wp / h
+    v = dr.cross(u, wh)
+    x = rho / h
+    sigma = dr.select(dr.dot(v, e - p) > 0, -1.0, 1.0)
+    n = wh * (-x) + v * (sigma * dr.safe_sqrt(1.0 - x * x))
+    return n, dr.dot(n, p)
+
+
+def soft_shadow_beam(corners, c: Array3f, rho: float):
+    """The soft-shadow beam of quad ABCD and the sphere (``c``, ``rho``) (Figs. 10–11).
+
+    Returns:
+        ``dict`` with ``sides`` (four ``(n, d)``, outward), ``top`` (``P``:
+        ``(m, d_P)``, outward ``m`` from ``e`` toward the light), ``far`` (``P′``,
+        four corners), ``near_section`` (``Q′``: the corners on the plane
+        parallel to ``P`` tangent to the sphere's near side) and ``valid``
+        (the six planes bound the body with the eight vertices ABCD, ``P′``,
+        and ABCD lies before ``Q``).
+    """
+    A = tuple(corners)
+    e = (A[0] + A[1] + A[2] + A[3]) * 0.25   # Fig. 11: the midpoints' parallelogram's centre
+    sides = [_tangent_side(A[i], A[(i + 1) % 4], e, c, rho) for i in range(4)]
+    m = dr.normalize(c - e)
+    d_P = dr.dot(m, c) + rho
+    d_Q = d_P - 2.0 * rho
+    valid = Bool(True)
+    far, near_sec = [], []
+    for i in range(4):
+        n1, n2 = sides[(i + 3) % 4][0], sides[i][0]        # the two sides meeting at corner i
+        line = dr.cross(n1, n2)
+        line = dr.select(dr.dot(line, m) < 0, -line, line)
+        lm = dr.dot(line, m)
+        valid &= lm > 1e-6 * dr.norm(line)
+        h = dr.dot(m, A[i])
+        valid &= h < d_Q
+        far.append(A[i] + line * ((d_P - h) / lm))
+        near_sec.append(A[i] + line * ((d_Q - h) / lm))
+    # The far corners inside the two sides that do not meet there: then P ∩ (side half-spaces) is P′.
+    size = dr.norm(far[2] - far[0]) + dr.norm(far[3] - far[1])
+    for i in range(4):
+        for j in ((i + 1) % 4, (i + 2) % 4):
+            n, d = sides[j]
+            valid &= dr.dot(n, far[i]) - d <= 1e-5 * size
+    return {"sides": sides, "top": (m, d_P), "far": far, "near_section": near_sec, "valid": valid, "e": e}
+
+
+def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32, active: Bool, eps: float,
+                     face_normals: bool, tmin: float, stats: dict):
+    """Light state of uniform regions ABCD (on the face ``n_f · x = d_f`` of ``obj``) under a sphere light (§3.2).
+
+    Returns:
+        ``(state, ok)``: :data:`LIT`, :data:`SHADOW` or :data:`UNKNOWN` per
+        region, and whether the region is uniform for this light (lit or dark).
+    """
+    c = Array3f(*map(float, light.position))
+    rho = float(light.radius)
+    active = Bool(active)
+    h = dr.dot(n_f, c) - d_f
+    behind = active & (h <= -rho)                  # attached shadow: the whole sphere behind the face
+    front = active & (h > rho * (1.0 + 1e-4))      # the whole sphere in front (partly: penumbra)
+    beam = soft_shadow_beam(corners, c, rho)
+    need = front & beam["valid"]
+    m, d_P = beam["top"]
+    blocked, tests, _blocker = beams.frustum_blocked(grid, corners, beam["far"], (n_f, d_f), (m, d_P), obj, eps,
+                                                     face_normals, need)
+    stats["beams"] += _count(need)
+    stats["object_tests"] += int(np.array(dr.sum(tests)).ravel()[0]) if dr.width(tests) else 0
+    lit = need & ~blocked
+    # ---- umbra: 32 segments from ABCD to the corners of P′ and Q′, one blocker ----
+    cand = need & blocked
+    first = UInt32(NONE)
+    umbra = Bool(cand)
+    j = 0
+    for a in corners:
+        for q in (*beam["far"], *beam["near_section"]):
+            to_q = q - a
+            lq = dr.norm(to_q)
+            b = trace.occluded(grid, a, to_q / lq, lq, tmin=tmin, exclude=obj, active=umbra)
+            first = b if j == 0 else first
+            umbra &= (b != NONE) & (b == first)
+            j += 1
+    stats["umbra_segments"] += 32 * _count(cand)
+    dark = behind | umbra
+    state = dr.select(lit, UInt32(LIT), dr.select(dark, UInt32(SHADOW), UInt32(UNKNOWN)))
+    return state, lit | dark
