@@ -189,8 +189,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
     if m == 0:
         return out
     pb.stats["points"] += m
-    c = Array3f(*map(float, light.position))
-    rho = float(light.radius)
+    c, rho = _light_constants(light)
     P0 = dr.gather(Array3f, p, sel)
     O0 = dr.gather(UInt32, obj, sel)
     to_c = c - P0
@@ -240,15 +239,8 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
         # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
         # cell's corners on Q, all blocked by one object ----
         near = (dd - rho) / far
-        first = UInt32(NONE)
         live = w > 0
-        dark = Bool(live)
-        for j, q in enumerate(corners):
-            to_q = (q - pp) * near
-            lq = dr.norm(to_q)
-            b = trace.occluded(pb.grid, pp, to_q / lq, lq, tmin=pb.tmin, exclude=ob, active=dark)
-            first = b if j == 0 else first
-            dark &= (b != NONE) & (b == first)
+        dark = one_blocker(pb.grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
         pb.stats["umbra_segments"] += 4 * _count(live)
         # ---- the cell's pyramid p–(cell of P′), capped by P: no object → lit ----
         test = live & ~dark
@@ -273,6 +265,53 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
         dr.eval(smp, ci, cj)
     dr.scatter(out, frac, sel)
     return out
+
+
+def one_blocker(grid, segments, exclude: UInt32, active: Bool, tmin: float) -> Bool:
+    """Whether every segment ``(a, b)`` of a lane is blocked, all by the same object (not ``exclude``).
+
+    All segments of all lanes are traced in one wavefront (lane × segment) and
+    reduced per lane by the smallest and largest blocker id (:data:`NONE` is the
+    largest): one blocker iff both agree and are not ``NONE``.
+    """
+    n = dr.width(active)
+    k = len(segments)
+    if n == 0:
+        return Bool(active)
+    act = dr.full(Bool, True, n) & Bool(active)
+    sel = dr.compress(act)
+    m = dr.width(sel)
+    out = dr.zeros(Bool, n)
+    if m == 0:
+        return out
+    lane = dr.arange(UInt32, m * k)
+    r = lane // k
+    j = lane - r * k
+    src = dr.gather(UInt32, sel, r)
+    a = dr.zeros(Array3f, m * k)
+    b = dr.zeros(Array3f, m * k)
+    for i, (pa, pb_) in enumerate(segments):
+        pa = dr.zeros(Array3f, n) + pa
+        pb_ = dr.zeros(Array3f, n) + pb_
+        a = dr.select(j == i, dr.gather(Array3f, pa, src), a)
+        b = dr.select(j == i, dr.gather(Array3f, pb_, src), b)
+    v = b - a
+    L = dr.norm(v)
+    ex = dr.gather(UInt32, dr.zeros(UInt32, n) + exclude, src)
+    blk = trace.occluded(grid, a, v / L, L, tmin=tmin, exclude=ex)
+    lo = dr.full(UInt32, NONE, m)
+    hi = dr.zeros(UInt32, m)
+    dr.scatter_reduce(dr.ReduceOp.Min, lo, blk, r)
+    dr.scatter_reduce(dr.ReduceOp.Max, hi, blk, r)
+    dr.scatter(out, (lo == hi) & (hi != NONE), sel)
+    dr.eval(out)
+    return out
+
+
+def _light_constants(light):
+    """The sphere's centre and radius as opaque values: one compiled kernel serves every light."""
+    x, y, z = map(float, light.position)
+    return Array3f(dr.opaque(Float, x), dr.opaque(Float, y), dr.opaque(Float, z)), dr.opaque(Float, float(light.radius))
 
 
 def _count(mask) -> int:
@@ -357,8 +396,7 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
         ``(state, ok)``: :data:`LIT`, :data:`SHADOW` or :data:`UNKNOWN` per
         region, and whether the region is uniform for this light (lit or dark).
     """
-    c = Array3f(*map(float, light.position))
-    rho = float(light.radius)
+    c, rho = _light_constants(light)
     active = Bool(active)
     h = dr.dot(n_f, c) - d_f
     behind = active & (h <= -rho)                  # attached shadow: the whole sphere behind the face
@@ -373,17 +411,8 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
     lit = need & ~blocked
     # ---- umbra: 32 segments from ABCD to the corners of P′ and Q′, one blocker ----
     cand = need & blocked
-    first = UInt32(NONE)
-    umbra = Bool(cand)
-    j = 0
-    for a in corners:
-        for q in (*beam["far"], *beam["near_section"]):
-            to_q = q - a
-            lq = dr.norm(to_q)
-            b = trace.occluded(grid, a, to_q / lq, lq, tmin=tmin, exclude=obj, active=umbra)
-            first = b if j == 0 else first
-            umbra &= (b != NONE) & (b == first)
-            j += 1
+    ends = [(a, q) for a in corners for q in (*beam["far"], *beam["near_section"])]
+    umbra = one_blocker(grid, ends, obj, cand, tmin)
     stats["umbra_segments"] += 32 * _count(cand)
     dark = behind | umbra
     state = dr.select(lit, UInt32(LIT), dr.select(dark, UInt32(SHADOW), UInt32(UNKNOWN)))
