@@ -238,7 +238,7 @@ class _BeamTracer:
         # Fully traced samples: one shadow ray per point light, the light fraction of
         # the recursive split of P′ per sphere light (§3.3).
         self.point_beams = soft.PointBeams(self.beam_grid, settings.light_subdiv, self.eps, settings.face_normals,
-                                           float(ctx.tmin))
+                                           float(ctx.tmin), ray_grid=ctx.grid)
         self.visibility = soft.fraction_visibility(self.point_beams, shadow_ray_visibility(1, settings.seed))
         # Virtual background plane: parallel to the image plane, through the grid
         # corner farthest from the eye (§2.1.1, Fig. 5).

@@ -154,9 +154,12 @@ def _weight(table: Float, cells: int, sin_a: Float, cell: UInt32, active: Bool) 
 class PointBeams:
     """The fraction of :func:`point_fraction` with its constants (grid, tables, counters)."""
 
-    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float):
+    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
+                 test_whole_light: bool = True):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
+        self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
+        self.test_whole_light = test_whole_light
         self.levels = int(round(math.log2(self.K)))
         self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
         self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0}
@@ -229,7 +232,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
             # ---- at the limit: one shadow ray through the cell's centre ----
             target = on_P(0.5 * (a0 + a1), 0.5 * (b0 + b1))
             d = dr.normalize(target - pp)
-            blk = trace.occluded(pb.grid, pp, d, _sphere_length(pp, d, c, rho), tmin=pb.tmin, exclude=ob,
+            blk = trace.occluded(pb.ray_grid, pp, d, _sphere_length(pp, d, c, rho), tmin=pb.tmin, exclude=ob,
                                  active=w > 0)
             pb.stats["leaf_rays"] += k
             dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(blk == NONE, w, 0.0), smp, w > 0)
@@ -240,13 +243,18 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
         # cell's corners on Q, all blocked by one object ----
         near = (dd - rho) / far
         live = w > 0
-        dark = one_blocker(pb.grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
+        dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
         pb.stats["umbra_segments"] += 4 * _count(live)
         # ---- the cell's pyramid p–(cell of P′), capped by P: no object → lit ----
         test = live & ~dark
+        skip = lvl == 0 and not pb.test_whole_light
         cap_d = dr.dot(uu, pp) + far
-        blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals, test)
-        pb.stats["cell_beams"] += _count(test)
+        if skip:   # split the whole light without testing it: a penumbra sample's is always blocked
+            blocked = Bool(True)
+        else:
+            blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
+                                                  test)
+            pb.stats["cell_beams"] += _count(test)
         lit = test & ~blocked
         dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
         split = test & blocked
