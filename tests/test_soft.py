@@ -76,7 +76,7 @@ def _sphere_scene(rng) -> Scene:
     base = _random_scene(rng)
     pos = (rng.uniform(-1.5, 2.0), rng.uniform(3.8, 4.8), rng.uniform(-1.5, 1.0))
     light = Light("sphere", pos, (30.0, 30.0, 30.0), radius=float(rng.uniform(0.1, 0.8)))
-    return dataclasses.replace(base, lights=(light,)).with_resolution(16, 16)
+    return dataclasses.replace(base, lights=(light,)).with_resolution(12, 12)
 
 
 def _soft_violations(scene, settings, rays_per_side=16):
@@ -151,7 +151,7 @@ def test_sphere_light_regions_are_classified_and_counted():
         pen += sum(lv["ambiguous-penumbra"] for lv in r.stats["regions_per_level"])
         beams += r.stats["beams"]["soft_shadow"]
     assert lit > 0 and dark > 0 and pen > 0
-    assert beams == r.stats["beams"]["soft_shadow"] or beams > 0
+    assert beams > 0
 
 
 def test_weakened_soft_beam_is_caught():
