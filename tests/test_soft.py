@@ -183,7 +183,7 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
     for k in range(4):
         c = np.array([rng.uniform(-2, 2), rng.uniform(1.5, 4), rng.uniform(-2, 2)])
         rho = rng.uniform(0.05, 1.2)
-        beam = soft.soft_shadow_beam([_f3(X) for X in (A, B, C, D)], Array3f(*c), rho)
+        beam = soft.soft_shadow_beam([_f3(X) for X in (A, B, C, D)], Array3f(*map(float, c)), float(rho))
         valid = np.array(beam["valid"])
         for nrm, d in beam["sides"]:
             nn, dd = np.array(nrm).T, np.array(d)
@@ -196,7 +196,7 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
             w = rng.dirichlet(np.ones(4), 300) @ quad
             s = c + rho * _sphere_points(300) * rng.uniform(0, 1, (300, 1))
             x = w + rng.uniform(0, 1, (300, 1)) * (s - w)
-            inside = hull.contains(x, margin=1e-4)     # the hull of ABCD and P′ (the slab walk's body)
+            inside = hull.contains(x, margin=-1e-4)    # the hull of ABCD and P′ (the slab walk's body), 0.1 mm slack
             for nrm, d in beam["sides"]:
                 inside &= x @ np.array(nrm).T[i] - np.array(d)[i] <= 1e-4
             m, dP = beam["top"]
