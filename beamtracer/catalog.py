@@ -257,6 +257,25 @@ def pillars(seed: int = DEFAULT_SEED, width: int = 1024, height: int = 1024) -> 
     return b.build(cam, ambient=(0.02, 0.02, 0.02), background=(0.0, 0.0, 0.0))
 
 
+# ------------------------------------------------------- checker_grazing
+def checker_grazing(width: int = 512, height: int = 512) -> Scene:
+    """A checkerboard plane seen at a grazing angle: moiré, for the texture claim of §5.
+
+    The checks (10 cm) shrink below a pixel towards the horizon, where point
+    sampling (the ray tracer at 1×1) aliases into moiré and over-sampling
+    only pushes the moiré further away; a prefiltered lookup (the beam
+    tracer's known-object rays, one per region) blurs it to the mean grey.
+    One point light, no shadows, a dark background above the horizon.
+    """
+    b = _Builder("checker_grazing")
+    checker = Texture("checkerboard", color0=(0.9, 0.9, 0.9), color1=(0.05, 0.05, 0.05), scale=0.1)
+    m = b.material(Material("checker", "diffuse", albedo=(1.0, 1.0, 1.0), texture=checker))
+    b.add(ph.box([-200.0, -0.1, -2.0], [200.0, 0.0, 400.0]), m)
+    b.lights.append(Light("point", (0.0, 30.0, 20.0), (900.0, 900.0, 900.0)))
+    cam = Camera((0.0, 0.6, 0.0), (0.0, 0.0, 6.0), (0.0, 1.0, 0.0), 40.0, width, height)
+    return b.build(cam, ambient=(0.1, 0.1, 0.1), background=(0.05, 0.05, 0.08))
+
+
 # ----------------------------------------------------------- tiny scenes
 def tiny_plane(width: int = 64, height: int = 64) -> Scene:
     """One slab (a diffuse plane, albedo 0.5) under a point light: analytic radiance."""
@@ -333,6 +352,7 @@ def specks(seed: int = 11, count: int = 40, width: int = 64, height: int = 64) -
 GENERATORS: dict[str, Callable[[], Scene]] = {
     "cubes": cubes, "town": town, "room": room, "room_soft": room_soft, "pillars": pillars,
     "tiny_plane": tiny_plane, "tiny_boxes": tiny_boxes, "tiny_effects": tiny_effects, "specks": specks,
+    "checker_grazing": checker_grazing,
 }
 PAPER_SCENES = ("cubes", "town", "room", "pillars")
 

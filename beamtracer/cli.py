@@ -7,6 +7,7 @@ Subcommands::
     beamtracer export-mitsuba SCENE OUT.xml
     beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force]
+    beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
 
 Bad input (a malformed scene, an impossible setting, a missing or too old
 libLLVM) is reported as one line on stderr with exit status 2, never as a
@@ -30,6 +31,7 @@ SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 #: and ``run(args) -> int``, and imports nothing heavy at module level.
 EXTENSIONS: tuple[str, ...] = (
     "experiments.compare_command",
+    "experiments.sweep",
     "reference.command",
 )
 

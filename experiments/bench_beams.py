@@ -17,30 +17,21 @@ Run: ``python -m experiments.bench_beams [--width 1024] [--repeats 3]``.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
-
-import drjit as dr
 
 from beamtracer import beamtracer as bt
 from beamtracer import grid as grid_mod
 from beamtracer import raytracer, scene
 
 from .tables import write_rows
+from .timing import interleaved
 from .paths import result_dir, scene_file
 
 
 def _interleaved(fns: dict, repeats: int):
-    """Median render time of each renderer, runs interleaved (a, b, a, b, ...) after a
-    warm-up of each, so that a change in the machine's load hits both alike."""
-    last = {k: f() for k, f in fns.items()}  # warm-up
-    times = {k: [] for k in fns}
-    for _ in range(repeats):
-        for k, f in fns.items():
-            dr.sync_thread()
-            last[k] = f()
-            times[k].append(last[k].stats["render_s"])
-    return {k: statistics.median(v) for k, v in times.items()}, last
+    """Median render time of each renderer, interleaved after a warm-up (:func:`.timing.interleaved`)."""
+    med, last, _ = interleaved(fns, repeats)
+    return med, last
 
 
 def bench_scene(name: str, width: int, repeats: int, grid_res: int = 70, subdivs=(1, 8)) -> list[dict]:

@@ -2,7 +2,8 @@
 
 Each experiment is a module of this package with a ``main(quick=False,
 force=False)``; this registry lists them in the order ``reproduce`` runs them.
-Figure scripts (Fig. 13, Fig. 14, Images 1–4, sweeps) join it as they land.
+The figure scripts (Fig. 13, Fig. 14, Images 1–4, textures, sweep) follow the
+earlier experiments; ``report`` (``results/REPORT.md``) runs last.
 """
 
 from __future__ import annotations
@@ -15,6 +16,15 @@ EXPERIMENTS = {
     "scenes": "experiments.scenes",
     "rt_vs_mitsuba": "experiments.rt_vs_mitsuba",
     "subdivision": "experiments.subdivision",
+    "fig13": "experiments.fig13",
+    "fig14": "experiments.fig14",
+    "image1": "experiments.image1",
+    "image2": "experiments.image2",
+    "image3": "experiments.image3",
+    "image4": "experiments.image4",
+    "textures": "experiments.textures",
+    "sweep": "experiments.sweep",
+    "report": "experiments.report",
 }
 
 

@@ -1,0 +1,118 @@
+"""Figure 13: render time against the grid resolution, ray tracing and beam tracing, no antialiasing.
+
+The paper (§4.2, Fig. 13 a, b): ``town`` (1519 polyhedra) and ``cubes``
+(2060), 1024², no pixel subdivision, regular grids 10³ to 90³; "the best
+computational time for ray tracing as well as beam tracing is obtained for
+the regular spatial subdivision of 70x70x70 in which the first algorithm
+[ray tracing] is between 1.5 and 2 times faster than the second one".
+
+Here: rt ``--subdiv 1`` and bt ``--subdiv 1`` on the same grid per point,
+interleaved after a warm-up, median of :data:`REPEATS` (render phase only;
+grid build time apart, in ``build_s``), grids 10, 20, …, 90
+(:func:`experiments.sweep.measure`). The reference line is Mitsuba 3 rendering
+the same image at 1 spp with the same shading model (``reference.render``,
+mode ``ss8x8``, spp 1: one ray through each pixel centre; Embree-backed ray
+casting, no grid of ours), timed in the same interleaved group at grid 70.
+
+Writes ``results/fig13/``: ``fig13.csv``, ``fig13.json`` (one row per scene,
+grid, method), ``summary.json`` (best grid, bt/rt at the best grid and at
+70), ``fig13.png`` (panels a and b as in the paper), ``fig13_ratio.png``
+(bt/rt against the grid) and ``meta.json``. Points are cached in
+``results/fig13/points/`` (an interrupted run resumes).
+"""
+
+from __future__ import annotations
+
+from . import figures, sweep
+from .paths import result_dir
+from .tables import write_rows
+
+NAME = "fig13"
+SCENES = ("town", "cubes")
+GRIDS = (10, 20, 30, 40, 50, 60, 70, 80, 90)
+WIDTH = 1024
+REPEATS = 3
+#: The paper's figures (§4.2).
+PAPER = {"best_grid": 70, "bt_over_rt_at_best": (1.5, 2.0), "width": 1024,
+         "axis_max_s": {"town": 2000, "cubes": 1400}}
+
+
+def settings(quick: bool) -> dict:
+    tiny = figures.tiny()
+    return {"scenes": ("cubes",) if tiny else SCENES, "width": 32 if tiny else 64 if quick else WIDTH,
+            "grids": (10, 70) if tiny else (10, 40, 70) if quick else GRIDS,
+            "repeats": 1 if quick else REPEATS, "subdiv": 1}
+
+
+def summarise(rows: list[dict], scenes) -> dict:
+    out = {}
+    for name in scenes:
+        b_rt, b_bt = sweep.best_grid(rows, name, "rt"), sweep.best_grid(rows, name, "bt")
+        t = {(r["method"], r["grid"]): r["time_s"] for r in rows if r["scene"] == name}
+        mi = [r["time_s"] for r in rows if r["scene"] == name and r["method"] == "mitsuba"]
+        out[name] = {"best_grid_rt": b_rt, "best_grid_bt": b_bt,
+                     "rt_best_s": t.get(("rt", b_rt)), "bt_best_s": t.get(("bt", b_bt)),
+                     "bt_over_rt_best": (t[("bt", b_bt)] / t[("rt", b_rt)]) if b_rt and b_bt else None,
+                     "bt_over_rt_at_70": sweep.ratio(rows, name, 70, 1),
+                     "mitsuba_s": mi[0] if mi else None,
+                     "rt_over_mitsuba_at_70": sweep.ratio(rows, name, 70, 1, "rt", "mitsuba"),
+                     "build_s_at_70": next((r["build_s"] for r in rows if r["scene"] == name and r["grid"] == 70
+                                            and r["build_s"] is not None), None)}
+    return out
+
+
+def plot(rows: list[dict], scenes, out, width: int) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axs = plt.subplots(1, len(scenes), figsize=(6.0 * len(scenes), 4.2), dpi=100, squeeze=False)
+    for ax, name, tag in zip(axs[0], scenes, "ab"):
+        for m in ("rt", "bt"):
+            pts = sorted((r["grid"], r["time_s"]) for r in rows if r["scene"] == name and r["method"] == m)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], **sweep.STYLE[m])
+        for r in rows:
+            if r["scene"] == name and r["method"] == "mitsuba":
+                ax.axhline(r["time_s"], **sweep.STYLE["mitsuba"])
+        grids = sorted({r["grid"] for r in rows if r["grid"]})
+        ax.set_xticks(grids, [f"{g}³" for g in grids])
+        ax.set_xlabel("regular spatial subdivision")
+        ax.set_ylabel("render time [s]")
+        ax.set_ylim(bottom=0)
+        ax.set_title(f"{tag}: {name}, {width}², no pixel subdivision", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    figures.save_plot(fig, out / "fig13.png")
+
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=100)
+    for name in scenes:
+        grids = sorted({r["grid"] for r in rows if r["scene"] == name and r["grid"]})
+        ax.plot(grids, [sweep.ratio(rows, name, g, 1) for g in grids], marker="o", label=name)
+    ax.axhspan(*PAPER["bt_over_rt_at_best"], color="orange", alpha=0.2, label="paper at 70³: 1.5–2")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xlabel("grid resolution N")
+    ax.set_ylabel("bt / rt render time")
+    ax.set_title(f"Fig. 13: beam tracing over ray tracing, 1x1, {width}²", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    figures.save_plot(fig, out / "fig13_ratio.png")
+
+
+def main(quick: bool = False, force: bool = False) -> dict:
+    st = settings(quick)
+    out = result_dir(NAME, quick)
+    rows = []
+    for name in st["scenes"]:
+        s = figures.load(name, st["width"])
+        rows += sweep.measure(s, st["grids"], [1], ("rt", "bt"), st["repeats"], mitsuba=True,
+                              cache=out / "points", force=force, progress=not quick)
+    summary = summarise(rows, st["scenes"])
+    write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
+                                 "mitsuba": "reference.render mode ss8x8, spp 1 (pixel centres), at grid 70"})
+    figures.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
+    plot(rows, st["scenes"], out, st["width"])
+    for name, v in summary.items():
+        print(f"  {name}: best grid rt {v['best_grid_rt']} bt {v['best_grid_bt']}, bt/rt at best "
+              f"{v['bt_over_rt_best']:.2f}, at 70 {v['bt_over_rt_at_70']:.2f}")
+    return summary

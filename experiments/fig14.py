@@ -1,0 +1,101 @@
+"""Figure 14: render time against pixel subdivision 1×1 … 8×8, grid 70³, ray and beam tracing.
+
+The paper (§4.2, Fig. 14 a, b): ``town`` and ``cubes`` at 1024², grid 70³,
+the beam tracer's adaptive subdivision limited to the ray tracer's overall
+subdivision; "to obtain a similar image quality, especially for small objects
+... at least 8x8 pixel subdivisions should be used in the case of ray tracing.
+For such pixel subdivisions our beam tracing is between 1.76 and 2.46 times
+faster than ray tracing" (bt/rt 0.41–0.57 at 8×8).
+
+Here: rt ``--subdiv N`` (N×N rays per pixel) and bt ``--subdiv N`` (at most
+N×N sub-beams), N = 1, 2, 4, 8, same grid, interleaved after a warm-up,
+median of :data:`REPEATS`, render phase only (:func:`experiments.sweep.measure`);
+Mitsuba 3's regular N×N render of the same image (mode ``ss8x8``, N² spp)
+in the same group as the reference line; camera rays per pixel of each.
+
+Writes ``results/fig14/``: ``fig14.csv``, ``fig14.json``, ``summary.json``
+(bt/rt at 1×1 and 8×8, rays per pixel), ``fig14.png`` (time, panels a and
+b), ``fig14_rays.png`` (rays per pixel) and ``meta.json``; points cached in
+``results/fig14/points/``.
+"""
+
+from __future__ import annotations
+
+from . import figures, sweep
+from .paths import result_dir
+from .tables import write_rows
+
+NAME = "fig14"
+SCENES = ("town", "cubes")
+SUBDIVS = (1, 2, 4, 8)
+GRID = 70
+WIDTH = 1024
+REPEATS = 3
+#: The paper's figures (§4.2): bt is 1.76–2.46× faster at 8×8.
+PAPER = {"grid": 70, "bt_over_rt_8x8": (1 / 2.46, 1 / 1.76), "speedup_8x8": (1.76, 2.46), "width": 1024,
+         "axis_max_s": 10000}
+
+
+def settings(quick: bool) -> dict:
+    tiny = figures.tiny()
+    return {"scenes": ("cubes",) if tiny else SCENES, "width": 32 if tiny else 64 if quick else WIDTH,
+            "subdivs": (1, 8) if tiny else SUBDIVS, "grid": GRID, "repeats": 1 if quick else REPEATS}
+
+
+def summarise(rows: list[dict], scenes, subdivs) -> dict:
+    out = {}
+    for name in scenes:
+        rp = {(r["method"], r["subdiv"]): r["rays_per_pixel"] for r in rows if r["scene"] == name}
+        t = {(r["method"], r["subdiv"]): r["time_s"] for r in rows if r["scene"] == name}
+        out[name] = {"bt_over_rt": {f"{n}x{n}": sweep.ratio(rows, name, GRID, n) for n in subdivs},
+                     "rt_over_mitsuba": {f"{n}x{n}": sweep.ratio(rows, name, GRID, n, "rt", "mitsuba")
+                                         for n in subdivs},
+                     "time_s": {m: {f"{n}x{n}": t.get((m, n)) for n in subdivs} for m in ("rt", "bt", "mitsuba")},
+                     "rays_per_pixel": {m: {f"{n}x{n}": rp.get((m, n)) for n in subdivs} for m in ("rt", "bt")}}
+    return out
+
+
+def plot(rows: list[dict], scenes, out, width: int) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    for stem, key, ylabel in (("fig14", "time_s", "render time [s]"),
+                              ("fig14_rays", "rays_per_pixel", "camera rays per pixel")):
+        fig, axs = plt.subplots(1, len(scenes), figsize=(6.0 * len(scenes), 4.2), dpi=100, squeeze=False)
+        for ax, name, tag in zip(axs[0], scenes, "ab"):
+            for m in ("rt", "bt", "mitsuba"):
+                pts = sorted((r["subdiv"], r[key]) for r in rows if r["scene"] == name and r["method"] == m)
+                if pts and not (m == "mitsuba" and key == "rays_per_pixel"):
+                    ax.plot([p[0] for p in pts], [p[1] for p in pts], **sweep.STYLE[m])
+            subdivs = sorted({r["subdiv"] for r in rows})
+            ax.set_xscale("log", base=2)
+            ax.set_xticks(subdivs, [f"{n}x{n}" for n in subdivs])
+            ax.set_xlabel("pixel subdivisions (the limit for beam tracing)")
+            ax.set_ylabel(ylabel)
+            if key == "rays_per_pixel":
+                ax.set_yscale("log")
+            else:
+                ax.set_ylim(bottom=0)
+            ax.set_title(f"{tag}: {name}, {width}², grid {GRID}³", fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        figures.save_plot(fig, out / f"{stem}.png")
+
+
+def main(quick: bool = False, force: bool = False) -> dict:
+    st = settings(quick)
+    out = result_dir(NAME, quick)
+    rows = []
+    for name in st["scenes"]:
+        s = figures.load(name, st["width"])
+        rows += sweep.measure(s, [GRID], st["subdivs"], ("rt", "bt"), st["repeats"], mitsuba=True,
+                              cache=out / "points", force=force, progress=not quick)
+    summary = summarise(rows, st["scenes"], st["subdivs"])
+    write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
+                                 "mitsuba": "reference.render mode ss8x8 with N² spp (regular NxN)"})
+    figures.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
+    plot(rows, st["scenes"], out, st["width"])
+    for name, v in summary.items():
+        print(f"  {name}: bt/rt " + ", ".join(f"{k} {x:.2f}" for k, x in v["bt_over_rt"].items() if x))
+    return summary
