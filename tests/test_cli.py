@@ -55,7 +55,40 @@ def test_unknown_scene_name_for_generate(tmp_path):
 
 
 def test_reproduce_quick_smoke(tmp_path):
-    r = run("reproduce", "--quick", env={"BEAMTRACER_RESULTS": str(tmp_path)})
+    # A tiny set (BEAMTRACER_TINY: one scene per figure, 32-48 pixels wide): the full
+    # --quick run of every experiment takes a few minutes.
+    names = ("scenes", "fig13", "image1", "report")
+    r = run("reproduce", "--quick", *names, env={"BEAMTRACER_RESULTS": str(tmp_path), "BEAMTRACER_TINY": "1"})
     assert r.returncode == 0, r.stderr
     assert "done:" in r.stdout
-    assert (tmp_path / "quick" / "scenes" / "meta.json").exists()
+    q = tmp_path / "quick"
+    for n in names[:-1]:
+        assert (q / n / "meta.json").exists(), n
+    assert (q / "fig13" / "fig13.png").exists() and (q / "fig13" / "fig13.csv").exists()
+    assert (q / "image1" / "image1_panel.png").exists()
+    rows = json.loads((q / "image1" / "image1.json").read_text())
+    assert [x["label"] for x in rows] == ["rt 1x1", "bt 1x1", "rt adaptive 8x8", "bt 8x8"]
+    assert all(x["psnr"] > 15 for x in rows)
+    report = (q / "REPORT.md").read_text()
+    assert "## Figure 13" in report and "](fig13/fig13.png)" in report
+    assert "Not run (`beamtracer reproduce fig14`)" in report
+    # Rerun: everything is reused from disk (renders, references, timing points).
+    r = run("reproduce", "--quick", "image1", env={"BEAMTRACER_RESULTS": str(tmp_path), "BEAMTRACER_TINY": "1"})
+    assert r.returncode == 0, r.stderr
+    assert all(x["cached"] for x in json.loads((q / "image1" / "image1.json").read_text()))
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--grid", "10,x"), "--grid must be comma-separated integers"),
+    (("--subdiv", "3"), "--subdiv: 3 is not one of"),
+    (("--method", "bt,zz"), "--method must be"),
+    (("--repeats", "0"), "--repeats must be >= 1"),
+    (("--width", "0"), "--width must be positive"),
+])
+def test_sweep_bad_settings_are_one_line(scenes_dir, args, words):
+    line = _one_line_error(run("sweep", str(scenes_dir / "tiny_boxes.json"), *args))
+    assert words in line
+
+
+def test_reproduce_unknown_experiment_is_one_line():
+    assert "unknown experiment 'nosuch'" in _one_line_error(run("reproduce", "nosuch"))
