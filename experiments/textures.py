@@ -25,7 +25,7 @@ SPECS = [figures.spec("bt 1x1", "bt", grid=8, subdiv=1),
          figures.spec("rt 8x8", "rt", grid=8, subdiv=8),
          figures.spec("Mitsuba ss8x8", "mitsuba", mode="ss8x8", spp=64)]
 #: Crop centres as fractions of the image (x, y): the moiré band below the horizon, and nearer.
-ZOOMS = ((0.5, 0.34), (0.2, 0.42), (0.5, 0.6))
+ZOOMS = ((0.5, 0.41), (0.25, 0.5), (0.5, 0.62))
 
 
 def _zooms(scene, seen, gt, size):
