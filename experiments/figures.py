@@ -154,9 +154,10 @@ def ground_truth(scene: Scene, quick: bool, force: bool = False):
 def reference_seen(scene: Scene, force: bool = False) -> dict:
     """What the reference shows: objects hit by camera samples and blockers of shadow rays, each
     with one pixel ``(x, y)`` that shows it, from a :data:`SEEN_SPP`-spp jittered Mitsuba render's
-    per-sample id AOVs (cached as JSON under ``results/references/``)."""
+    per-sample id AOVs (cached as JSON under ``results/references/``). A sample's own first-hit
+    object does not count as its blocker (self-shadowing is no small shadow)."""
     path = REFERENCES / f"{scene.name}_{scene.content_hash()[:16]}_{scene.camera.width}x" \
-                        f"{scene.camera.height}_seen{SEEN_SPP}.json"
+                        f"{scene.camera.height}_seen{SEEN_SPP}_v2.json"
     if path.exists() and not force:
         return {k: {int(i): tuple(p) for i, p in v.items()} for k, v in json.loads(path.read_text()).items()}
     from reference import render as ref
@@ -174,7 +175,9 @@ def reference_seen(scene: Scene, force: bool = False) -> dict:
         return out
 
     a = q.samples.aovs
-    blk = [a[k] for k in a if k.startswith("blocker_")]
+    # The reference reports a face turned away from the light as blocked by its own polyhedron;
+    # our renderers exclude the shading object from its shadow rays: leave self-blocking out.
+    blk = [np.where(a[k] == a["object_id"], -1, a[k]) for k in a if k.startswith("blocker_")]
     seen = {"objects": where(a["object_id"]),
             "blockers": where(np.concatenate(blk, axis=2)) if blk else {}}
     path.parent.mkdir(parents=True, exist_ok=True)
