@@ -236,8 +236,9 @@ def small_crops(scene: Scene, seen: dict, size: int, n_objects: int = 2, n_shado
     objs = [(*seen["objects"][i], f"small object {i}") for i in small if i in seen["objects"]]
     shads = [(*seen["blockers"][i], f"shadow of {i}") for i in small if i in seen["blockers"]]
     a = crops_at(objs, shape, size, n_objects)
-    b = crops_at(shads, shape, size, n_shadows)
-    return a + b
+    taken = [(x0 + size // 2, y0 + size // 2) for x0, y0, _, _ in a]
+    apart = [p for p in shads if all(max(abs(p[0] - x), abs(p[1] - y)) >= size for x, y in taken)]
+    return a + crops_at(apart, shape, size, n_shadows)
 
 
 def panel(path: Path, columns: list[tuple[str, np.ndarray]], crops: list[tuple], title: str = "") -> Path:
@@ -342,7 +343,7 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
         columns.append((f"{sp['label']}\n{r.render_s:.1f} s, PSNR {m['psnr']:.1f} dB{det}", r.image))
         print(f"  {sp['label']:24s} {r.render_s:8.2f} s  PSNR {m['psnr']:6.2f}  ΔE00 {m['ciede2000']:.3f}  "
               f"FLIP {m['flip']:.4f}  objects {m.get('objects_rate')}  shadows {m.get('shadows_rate')}")
-    size = max(8, width // 10)
+    size = max(8, width // 24)  # about 40 pixels at 1024²: a few small objects' worth of context
     boxes = crops(s, seen, gt, size) if crops is not None else (small_crops(s, seen, size) if seen else [])
     panel(out / f"{name}_panel.png", columns, boxes, title or f"{scene_name}, {width}x{s.camera.height}")
     gt_info = {"spp": gt.stats["settings"]["spp"], "render_s": gt_s,
