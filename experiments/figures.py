@@ -363,11 +363,20 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
     return {"rows": rows, "ground_truth": gt_info, "settings": settings}
 
 
-def object_crops(ids_fn, label: str):
-    """Crop function: around the first pixel showing each object ``ids_fn(scene)`` that the reference shows."""
+def object_crops(ids_fn, label: str, n: int = 2):
+    """Crop function: around each object ``ids_fn(scene)`` that the reference shows, centred on
+    the middle of its pixels in the ground truth's ``object`` AOV (else on a pixel that shows it)."""
     def crops(scene: Scene, seen: dict, gt, size: int) -> list[tuple]:
-        pts = [(*seen["objects"][i], f"{label} {i}") for i in ids_fn(scene) if i in seen["objects"]]
-        return crops_at(pts, (scene.camera.height, scene.camera.width), size, 2)
+        obj = gt.aovs["object_id"]
+        pts = []
+        for i in ids_fn(scene):
+            ys, xs = np.nonzero(obj == i)
+            if len(xs):
+                k = np.argmin((xs - xs.mean()) ** 2 + (ys - ys.mean()) ** 2)   # a pixel of it, near its middle
+                pts.append((int(xs[k]), int(ys[k]), f"{label(scene, i) if callable(label) else label} {i}"))
+            elif i in seen["objects"]:
+                pts.append((*seen["objects"][i], f"{label(scene, i) if callable(label) else label} {i}"))
+        return crops_at(pts, (scene.camera.height, scene.camera.width), size, n)
     return crops
 
 

@@ -26,7 +26,7 @@ def _specular(scene) -> list[int]:
 
 
 def main(quick: bool = False, force: bool = False) -> dict:
-    specular = figures.object_crops(_specular, "mirror/glass")
+    specular = figures.object_crops(_specular, lambda scene, i: scene.materials[scene.objects[i].material].type)
     small = figures.object_crops(figures.small_objects, "small object")
 
     def crops(scene, seen, gt, size):
