@@ -40,6 +40,10 @@ from .paths import REFERENCES, scene_file
 QUICK_GT_SPP = 128
 #: Spp of the Mitsuba render whose per-sample ids give what the ground truth shows.
 SEEN_SPP = 64
+#: Seed of the Mitsuba renders compared with a ground truth: the ground truth of seed 0 uses seeds
+#: 0, 1, ... for its passes (``reference.render.Settings.pass_seed``), so a seed-0 render would be
+#: its own first pass, correlated with it (an inflated PSNR).
+MITSUBA_SEED = 1000
 #: Materials of the paper's "small objects" (room: 2–4 mm cubes and thin rods; town: posts).
 SMALL_MATERIALS = ("small", "rod", "post", "speck")
 

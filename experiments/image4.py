@@ -26,7 +26,8 @@ SCENE = "pillars"
 SPECS = [figures.spec("rt 8x8, 8x8 light samples", "rt", grid=70, subdiv=8, light_samples=8),
          figures.spec("rt 8x8, 1 light sample", "rt", grid=70, subdiv=8, light_samples=1),
          figures.spec("bt 8x8", "bt", grid=70, subdiv=8),
-         figures.spec("Mitsuba stochastic 8x8", "mitsuba", mode="stochastic", spp=64)]
+         figures.spec("Mitsuba stochastic 8x8", "mitsuba", mode="stochastic", spp=64,
+                       seed=figures.MITSUBA_SEED)]
 
 
 def main(quick: bool = False, force: bool = False) -> dict:

@@ -23,7 +23,8 @@ SPECS = [figures.spec("bt 1x1", "bt", grid=8, subdiv=1),
          figures.spec("bt 8x8", "bt", grid=8, subdiv=8),
          figures.spec("rt 1x1", "rt", grid=8, subdiv=1),
          figures.spec("rt 8x8", "rt", grid=8, subdiv=8),
-         figures.spec("Mitsuba ss8x8", "mitsuba", mode="ss8x8", spp=64)]
+         figures.spec("Mitsuba ss8x8", "mitsuba", mode="ss8x8", spp=64,
+                       seed=figures.MITSUBA_SEED)]
 #: Crop centres as fractions of the image (x, y): the moiré band below the horizon, and nearer.
 ZOOMS = ((0.5, 0.41), (0.25, 0.5), (0.5, 0.62))
 
