@@ -158,9 +158,10 @@ def _psnr_sentence(rows, a, b) -> str:
     ra, rb = _by(rows, a), _by(rows, b)
     if not ra or not rb:
         return ""
-    better = ra["psnr"] > rb["psnr"]
+    d = ra["psnr"] - rb["psnr"]
+    how = "the same to 0.01 dB" if abs(d) < 0.005 else ("better" if d > 0 else "worse")
     return (f"{a} has a PSNR of {ra['psnr']:.2f} dB against {b}'s {rb['psnr']:.2f} dB "
-            f"({'better' if better else 'worse'}), mean ΔE00 {ra['ciede2000']:.3f} against {rb['ciede2000']:.3f}.")
+            f"({how}), mean ΔE00 {ra['ciede2000']:.3f} against {rb['ciede2000']:.3f}.")
 
 
 def image(d: Path, name: str, heading: str, paper_text: str) -> list[str]:
@@ -211,8 +212,14 @@ def image(d: Path, name: str, heading: str, paper_text: str) -> list[str]:
                         + ("as in the paper, the beam tracer is cheaper" if cheaper
                            else "unlike the paper, the beam tracer is not cheaper") + ".")
             sent.append(_psnr_sentence(rows, "bt 8x8", "rt 8x8, 8x8 light samples"))
-            sent.append("Today's beam tracer has no sphere-light beams yet (one shadow sample per fully traced "
-                        "sample), so its soft shadows are noisier than the paper's.")
+            one = _by(rows, "rt 8x8, 1 light sample")
+            if one:
+                sent.append(f"At the same one shadow sample per sample, rt 8×8 took {one['render_s']:.2f} s "
+                            f"(bt/rt {bt8['render_s'] / one['render_s']:.2f}).")
+                sent.append(_psnr_sentence(rows, "bt 8x8", "rt 8x8, 1 light sample"))
+            if "light_subdiv" not in (bt8.get("settings") or {}):
+                sent.append("This beam tracer ran without sphere-light beams (no `light_subdiv`): it samples "
+                            "soft shadows as the ray tracer with one light sample does, not as the paper's §3.")
     elif name == "textures":
         v = s.get("verdict") or {}
         if v:
@@ -222,9 +229,10 @@ def image(d: Path, name: str, heading: str, paper_text: str) -> list[str]:
             sent.append("So prefiltering without over-sampling beats 8×8 over-sampling here, as the paper claims."
                         if both else
                         "So here prefiltering without over-sampling does not beat 8×8 over-sampling "
-                        "against the box-filtered ground truth, contrary to the paper's claim "
-                        "(the mip-map's blur of the far checks is an error of its own).")
-    if st["width"] < 1024:
+                        "against the box-filtered ground truth, contrary to the paper's claim.")
+            sent.append(_psnr_sentence(rows, "bt 1x1", "rt 1x1"))
+            sent.append(_psnr_sentence(rows, "bt 8x8", "bt 1x1"))
+    if st["width"] < 1024 and name in ("image1", "image2", "image3"):
         sent.append(f"At {st['width']}² (not the paper's 1024²) the paper's small objects are far below a pixel; "
                     "these figures check the pipeline, not the paper.")
     return out + [" ".join(x for x in sent if x), ""]
@@ -250,6 +258,15 @@ def sweep_section(d: Path) -> list[str]:
         out.append(f"Fastest bt point: grid {best['grid']}, {best['subdiv']}×{best['subdiv']}, {best['time_s']:.3f} s; "
                    f"fastest rt point: grid {bestr['grid']}, {bestr['subdiv']}×{bestr['subdiv']}, "
                    f"{bestr['time_s']:.3f} s.")
+        top = max(r["subdiv"] for r in rows)
+        err = {m: max((r for r in rows if r["method"] == m and r["subdiv"] == top and r.get("psnr") is not None),
+                      key=lambda r: r["psnr"], default=None) for m in ("bt", "rt")}
+        if err["bt"] and err["rt"]:
+            gap = err["rt"]["psnr"] - err["bt"]["psnr"]
+            out.append(f"At {top}×{top} the best PSNR against the ground truth is {err['bt']['psnr']:.2f} dB for bt "
+                       f"and {err['rt']['psnr']:.2f} dB for rt" + (
+                           f": the beam tracer's PSNR is {gap:.1f} dB below the ray tracer's at the same limit."
+                           if gap > 1 else "."))
         out.append("")
     return out
 
