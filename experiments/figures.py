@@ -210,8 +210,9 @@ def metrics_row(r: Result, gt, seen: dict | None = None, small: list[int] | None
     return m
 
 
-def round_floats(row: dict, digits: int = 5) -> dict:
-    return {k: (round(v, digits) if isinstance(v, float) and np.isfinite(v) else v) for k, v in row.items()}
+def round_floats(row: dict, digits: int = 6) -> dict:
+    """Floats to ``digits`` significant digits (small relMSEs keep theirs)."""
+    return {k: (float(f"{v:.{digits}g}") if isinstance(v, float) and np.isfinite(v) else v) for k, v in row.items()}
 
 
 # ----------------------------------------------------------------------------
