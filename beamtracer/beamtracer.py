@@ -484,7 +484,11 @@ class _BeamTracer:
         # Reflection and refraction beams of the ray tree (specular_mod.classify).
         spec_ok, spec_fail, self._spec_codes, self._spec_states = specular_mod.classify(
             self, lat, ids, dirs, obj, face, spec3 & vision_ok)
-        uniform = (case3 & vision_ok & shadow_ok & soft_ok) | (all_miss & vision_ok) | spec_ok
+        # Penumbrae subdivide to the pixel, no further (§3.3): at a pixel or below, a region
+        # whose only ambiguity is a penumbra is uniform, and its samples get the light
+        # fraction (state soft.UNKNOWN) instead of sub-pixel rays.
+        penumbra_done = Bool(S <= self.N) | soft_ok
+        uniform = (case3 & vision_ok & shadow_ok & penumbra_done) | (all_miss & vision_ok) | spec_ok
         cls = dr.select(uniform, UNIFORM,
                         dr.select(spec3 & vision_ok, spec_fail,
                                   dr.select(specular & ~spec3, AMBIGUOUS_SPECULAR,

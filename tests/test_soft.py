@@ -114,7 +114,9 @@ def _soft_violations(scene, settings, rays_per_side=16):
             behind = h <= -light.radius
             in_front = h > light.radius
             st_f = state[found]
-            good = np.where(st_f == bt.LIT, free & in_front, np.where(st_f == bt.SHADOW, blocked | behind, False))
+            # soft.UNKNOWN (a penumbra at the pixel): no claim, the samples compute their fraction.
+            good = np.where(st_f == bt.LIT, free & in_front,
+                            np.where(st_f == bt.SHADOW, blocked | behind, st_f == soft.UNKNOWN))
             bad_light += int((~good & ok[found]).sum())   # on the right face, the wrong light state
             ok[found] &= good
             lit_pts += int((st_f == bt.LIT).sum())
