@@ -15,11 +15,15 @@ PACKAGES = ("beamtracer", "drjit", "mitsuba", "numpy", "scikit-image", "colour-s
 
 @lru_cache(maxsize=1)
 def commit() -> str:
-    """The git commit of the working tree (``+dirty`` when it has changes)."""
+    """The git commit of the working tree (``+dirty`` when its code has changes).
+
+    Changes under ``results/`` do not count: a ``reproduce`` run rewrites them
+    experiment after experiment, and they are its outputs, not its inputs.
+    """
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                              timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results"], cwd=ROOT,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return (rev or "unknown") + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):

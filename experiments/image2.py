@@ -3,11 +3,11 @@
 The paper (§4.1, Image 2): "different possible effects as reflection,
 refraction and soft shadows with our beam tracing". ``room_soft`` (the room
 under one sphere light: a mirror, a glass block, small objects) by bt at most
-8×8 (``BTSettings(grid=70, subdiv=8)``; today's beam tracer subdivides to the
-limit on mirrors, glass and under sphere lights, with one shadow sample per
-fully traced sample, until the reflection, refraction and sphere-light beams
-land) and, for its cost, rt 8×8 (one jittered shadow sample per sample), each
-against the Mitsuba ground truth. Crops around the glass and the mirror.
+8×8 (``BTSettings(grid=70, subdiv=8, light_subdiv=8)``: soft-shadow beams for
+the sphere light; mirror and glass regions get no beams under a sphere light
+and subdivide to the limit, their samples fully traced) and, for its cost, rt
+8×8 (one jittered shadow sample per sample), each against the Mitsuba ground
+truth. Crops around the glass and the mirror.
 Writes ``results/image2/`` (CSV, JSON, PNGs, ``image2_panel.png``, ``meta.json``).
 """
 
@@ -17,7 +17,7 @@ from . import figures
 
 NAME = "image2"
 SCENE = "room_soft"
-SPECS = [figures.spec("bt 8x8", "bt", grid=70, subdiv=8),
+SPECS = [figures.spec("bt 8x8", "bt", grid=70, subdiv=8, light_subdiv=8),
          figures.spec("rt 8x8", "rt", grid=70, subdiv=8)]
 
 
