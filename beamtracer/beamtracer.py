@@ -61,8 +61,8 @@ from .camera import Frame, generate_rays
 from .errors import SettingsError
 from .raytracer import Render, _bar, _ids_to_numpy, _to_numpy, validate_common
 from .scene import Scene
-from .shading import DIFFUSE, Rays, ShadingContext, radiance, shadow_ray_visibility
-from .trace import NONE, hit, occluded, plane_of
+from .shading import DIFFUSE, KIND, Rays, ShadingContext, radiance, shadow_ray_visibility
+from .trace import NONE, hit, light_blockers, plane_of
 
 #: Region classes (the ``class`` AOV): uniform, or which beam made it ambiguous.
 #: ``ambiguous-specular``: on a mirror or glass where its beams are not built (sphere lights in the
@@ -225,13 +225,7 @@ def _corner_records(grid: grid_mod.Grid, o: Array3f, d: Array3f, lights: tuple, 
     found = obj != NONE
     p = o + d * t
     n_f, _ = plane_of(grid, obj, face, found)
-    blockers = []
-    for pos in lights:
-        to_l = Array3f(*pos) - p
-        dist = dr.norm(to_l)
-        front = found & (dr.dot(n_f, to_l) > 0)
-        blockers.append(occluded(grid, p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
-    return obj, face, blockers
+    return obj, face, light_blockers(grid, p, n_f, obj, lights, tmin, found)
 
 
 class _BeamTracer:
@@ -261,8 +255,7 @@ class _BeamTracer:
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         self.bg_d = float(np.max((corners - frame.eye) @ frame.forward) + frame.forward @ frame.eye)
         # Material kind per object (diffuse or not), for the vision classification.
-        kinds = [{"diffuse": DIFFUSE, "mirror": 1, "dielectric": 2}[scene.materials[o.material].type]
-                 for o in scene.objects]
+        kinds = [KIND[scene.materials[o.material].type] for o in scene.objects]
         self.obj_diffuse = Bool(np.array([k == DIFFUSE for k in kinds]))
         self.specular_beams = settings.specular_beams and not all(k == DIFFUSE for k in kinds) \
             and specular_mod.supported(scene)

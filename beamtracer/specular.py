@@ -65,7 +65,7 @@ from . import beams
 from .backend import Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .shading import DIELECTRIC, DIFFUSE, concat, fresnel, reflect, refract
-from .trace import NONE, exit_point, hit, occluded, plane_of
+from .trace import NONE, exit_point, hit, light_blockers, plane_of
 
 #: Deepest ray-tree level recorded (31 nodes); deeper trees make a region ambiguous.
 MAX_TREE_DEPTH = 5
@@ -200,12 +200,7 @@ def _tree_step(grid, obj_material, mat_kind, mat_ior, o, d, obj, face, inside, e
     mat = dr.gather(UInt32, obj_material, obj, found)
     kind = dr.gather(UInt32, mat_kind, mat, found)
     diffuse = found & (kind == DIFFUSE)
-    blk = []
-    for pos in lights:
-        to_l = Array3f(*pos) - p
-        dist = dr.norm(to_l)
-        front = diffuse & (dr.dot(n_out, to_l) > 0)
-        blk.append(occluded(grid, p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
+    blk = light_blockers(grid, p, n_out, obj, lights, tmin, diffuse)
     spec = found & (kind != DIFFUSE)
     glass = found & (kind == DIELECTRIC)
     ior = dr.gather(Float, mat_ior, mat, glass)
