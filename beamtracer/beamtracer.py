@@ -39,6 +39,12 @@ and shadow state are known (uniform) or were traced (ambiguous at the
 ``--subdiv 1`` limit): a ray–plane intersection, no traversal, no shadow rays.
 On mirrors and glass the first hit is known the same way and the secondary
 rays are traced, so colours come from the rays (refraction exact).
+On a textured diffuse face (``--texture-filter pixel``, the default) the
+texture is left out of the corner rays' radiance and filtered over the
+pixel's own quad ABCD instead (§2.2.2, Fig. 9; :func:`texture.lookup_footprint`):
+pixel = filtered texture × mean of the corners' untextured radiance. The mean
+of four lookups, each over a pixel-sized quad around its corner (the paper's
+rule, ``corners``), is a filter two pixels wide that blurs the texture.
 A region smaller than a pixel contributes one ray through its middle (known
 object where uniform, fully traced where ambiguous at the limit), weighted by
 its area, to the pixel that holds it (box filter).
@@ -74,6 +80,9 @@ AMBIGUOUS_REFLECTION, AMBIGUOUS_REFRACTION = 4, 5
 AMBIGUOUS_PENUMBRA = 6
 CLASS_NAMES = ("uniform", "ambiguous-vision", "ambiguous-shadow", "ambiguous-specular", "ambiguous-reflection",
                "ambiguous-refraction", "ambiguous-penumbra")
+#: How a uniform pixel's texture is filtered: over the pixel's quad ABCD, or the paper's mean of
+#: the four corner rays' own lookups (each over a pixel-sized quad around its corner).
+TEXTURE_FILTERS = ("pixel", "corners")
 #: Light state of a uniform region, per light (sphere lights also ``soft.UNKNOWN``: penumbra, computed per sample).
 LIT, SHADOW = 1, 0
 
@@ -95,6 +104,7 @@ class BTSettings:
     chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
     light_subdiv: int = 8         # sphere lights: P′ split to at most K×K cells per penumbra sample (§3.3)
     specular_beams: bool = True   # reflection and refraction beams (False: mirror and glass regions ambiguous)
+    texture_filter: str = "pixel"  # uniform pixels: texture over the pixel's ABCD ("pixel") or the corner mean
     seed: int = 0
     max_depth: int | None = None
 
@@ -105,6 +115,9 @@ class BTSettings:
         if self.chunk < 1:
             raise SettingsError(f"chunk must be positive, got {self.chunk}")
         soft.validate_light_subdiv(self.light_subdiv)
+        if self.texture_filter not in TEXTURE_FILTERS:
+            raise SettingsError(f"--texture-filter must be one of {', '.join(TEXTURE_FILTERS)}, "
+                                f"got {self.texture_filter!r}")
         return self
 
 
@@ -244,6 +257,7 @@ class _BeamTracer:
         self.stats = _Stats()
         self.beam_grid = ctx.grid if settings.beam_grid is None else grid_mod.build(scene, settings.beam_grid)
         self.pixel_angle = 2.0 * frame.tan_half / frame.height
+        self.split_texture = settings.texture_filter == "pixel" and ctx.textures is not None
         # Fully traced samples: one shadow ray per point light, the light fraction of
         # the recursive split of P′ per sphere light (§3.3).
         self.point_beams = soft.PointBeams(self.beam_grid, settings.light_subdiv, self.eps, settings.face_normals,
@@ -546,7 +560,7 @@ class _BeamTracer:
                 for k_l in range(len(self.state_lights)):
                     dr.scatter(c_state[k_l], dr.gather(UInt32, states[k_l], r), ci)
                 dr.scatter(c_known, 1, ci)
-                pix_regions.append((X0, Y0, S, level, UNIFORM, obj))
+                pix_regions.append((X0, Y0, S, level, UNIFORM, obj, face))
             else:
                 sub_samples.append((X0, Y0, S, level, UNIFORM, obj, face, states))
         for (X0, Y0, S, cls, level) in leaves:
@@ -563,11 +577,14 @@ class _BeamTracer:
                     for k_l in range(len(self.point_lights), len(self.state_lights)):
                         dr.scatter(c_state[k_l], UInt32(soft.UNKNOWN), ci)  # the fraction, at the corner
                     dr.scatter(c_known, 2, ci)
-                pix_regions.append((X0, Y0, S, level, cls, None))
+                pix_regions.append((X0, Y0, S, level, cls, None, None))
             else:
                 sub_samples.append((X0, Y0, S, level, cls, None, None, None))
-        # Evaluate every marked pixel corner once.
+        # Evaluate every marked pixel corner once. With the pixel texture filter the corners'
+        # textures are kept apart (corner_T; a diffuse first hit's radiance is texture × L).
+        split = self.split_texture
         corner_L = dr.zeros(Array3f, cside * cside)
+        corner_T = dr.full(Array3f, 1.0, cside * cside) if split else None
         marked = dr.compress(c_known != 0)
         if dr.width(marked):
             Yc = marked // cside
@@ -575,13 +592,16 @@ class _BeamTracer:
             raster = Array2f(Float(Xc) + float(self.cx), Float(Yc) + float(self.cy))
             # Known object (uniform regions) or traced record (corners of
             # regions ambiguous at the N = 1 limit): no traversal either way.
+            rec = {} if split else None
             L = self._shade_known(raster, dr.gather(UInt32, c_obj, marked), dr.gather(UInt32, c_face, marked),
                                   [dr.gather(UInt32, st, marked) for st in c_state],
-                                  self.pixel_angle, Bool(True), key=self._global_key(Xc * N, Yc * N))
+                                  self.pixel_angle, Bool(True), key=self._global_key(Xc * N, Yc * N), records=rec)
             dr.scatter(corner_L, L, marked)
-            dr.eval(corner_L)
+            if split:
+                dr.scatter(corner_T, rec["texture"], marked)
+            dr.eval(corner_L, corner_T)
         # Pixels of regions >= 1 pixel: mean of the four corners.
-        for (X0, Y0, S, level, cls, obj) in pix_regions:
+        for (X0, Y0, S, level, cls, obj, face) in pix_regions:
             P = S // N
             m = dr.width(X0)
             k = dr.arange(UInt32, m * P * P)
@@ -593,8 +613,19 @@ class _BeamTracer:
             py = dr.gather(UInt32, Y0, r) // N + qy
             valid = (px + self.cx < W) & (py + self.cy < H)
             ci = px + cside * py
-            L = (dr.gather(Array3f, corner_L, ci) + dr.gather(Array3f, corner_L, ci + 1) +
-                 dr.gather(Array3f, corner_L, ci + cside) + dr.gather(Array3f, corner_L, ci + cside + 1)) * 0.25
+            quad = (ci, ci + 1, ci + cside + 1, ci + cside)         # A B C D
+            Lc = [dr.gather(Array3f, corner_L, i) for i in quad]
+            if not split:
+                L = (Lc[0] + Lc[1] + Lc[2] + Lc[3]) * 0.25
+            else:
+                Tc = [dr.gather(Array3f, corner_T, i) for i in quad]
+                L = (Tc[0] * Lc[0] + Tc[1] * Lc[1] + Tc[2] * Lc[2] + Tc[3] * Lc[3]) * 0.25
+                if obj is not None:
+                    # A uniform pixel on a textured diffuse face: the texture filtered over the
+                    # pixel's own ABCD times the mean of the corners' untextured radiance.
+                    o_r, f_r = dr.gather(UInt32, obj, r), dr.gather(UInt32, face, r)
+                    T, textured = self._pixel_texture(px, py, o_r, f_r)
+                    L = dr.select(textured, T * ((Lc[0] + Lc[1] + Lc[2] + Lc[3]) * 0.25), L)
             pix = (px + self.cx) + W * (py + self.cy)
             dr.scatter(image, L, pix, valid)
             dr.scatter_reduce(dr.ReduceOp.Max, depth_aov, UInt32(level), pix, valid)
@@ -635,8 +666,28 @@ class _BeamTracer:
         row = self.frame.width * N + 1
         return (X + dr.opaque(UInt32, self.cx * N)) + row * (Y + dr.opaque(UInt32, self.cy * N))
 
+    def _pixel_texture(self, px: UInt32, py: UInt32, obj: UInt32, face: UInt32):
+        """The texture of pixels ``(px, py)`` of this chunk, all on face ``face`` of ``obj``, filtered over
+        each pixel's quad ABCD (``ShadingContext.pixel_texture``); and which of them are textured."""
+        ctx = self.ctx
+        hit_ = obj != NONE                      # uniform background regions have no object
+        mat = ctx.material(obj, hit_)
+        textured = ctx.textured(mat, hit_) & (ctx.kind(mat, hit_) == DIFFUSE)
+        if not _count(textured):
+            return Array3f(1.0), textured
+        n_k, d_k = plane_of(ctx.grid, obj, face, textured)
+        fwd = Array3f(*map(float, self.frame.forward))
+        pts, depth = [], []
+        for dx, dy in ((0, 0), (1, 0), (1, 1), (0, 1)):
+            raster = Array2f(Float(px + dx) + float(self.cx), Float(py + dy) + float(self.cy))
+            o, d = generate_rays(self.frame, raster)
+            t = (d_k - dr.dot(n_k, o)) / dr.dot(n_k, d)
+            pts.append(o + d * t)
+            depth.append(t * dr.dot(d, fwd))
+        return ctx.pixel_texture(obj, face, mat, pts, depth, textured), textured
+
     def _shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
-                     key: UInt32) -> Array3f:
+                     key: UInt32, records: dict | None = None) -> Array3f:
         o, d = generate_rays(self.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
@@ -656,7 +707,7 @@ class _BeamTracer:
                     f = self.point_beams.fraction(self.scene.lights[k], p, obj, unknown)
                     vis[k] = dr.select(unknown, f, vis[k])
         L = radiance(self.ctx, rays, n, self.visibility, first_hit=(dr.select(act, obj, NONE), face),
-                     first_visibility=vis)
+                     first_visibility=vis, records=records, split_texture=records is not None)
         self.stats.known_rays += _count(act) if dr.width(act) > 1 else n
         return L
 

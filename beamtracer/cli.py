@@ -75,6 +75,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="bt: the paper's separating planes only (without the polyhedra's face planes)")
     rd.add_argument("--no-specular-beams", action="store_true",
                     help="bt: no reflection and refraction beams (regions on mirrors and glass subdivide to the limit)")
+    rd.add_argument("--texture-filter", default="pixel",
+                    help="bt: a uniform pixel's texture filtered over the pixel's ABCD (pixel, the default) "
+                         "or the mean of its four corner rays' lookups (corners, the paper's colour rule)")
     rd.add_argument("--seed", type=int, default=0)
     rd.add_argument("--max-depth", type=int, default=None, help="ray-tree depth (default: the scene's)")
     rd.add_argument("--no-progress", action="store_true")
@@ -123,7 +126,8 @@ def _cmd_render(args) -> int:
         settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
                                  face_normals=not args.paper_planes, max_depth=args.max_depth,
                                  specular_beams=not args.no_specular_beams,
-                                 light_subdiv=args.light_subdiv).validate()
+                                 light_subdiv=args.light_subdiv,
+                                 texture_filter=args.texture_filter).validate()
         r = bt.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
     paths = film.write_render(args.output, r.image, stats, r.layers)

@@ -24,7 +24,9 @@ tracer knows the shadow state of uniform regions.
    the texture compression is its exact area in texture space
    (:func:`pixel_quad_area`). Secondary rays use a ray cone: each carries the
    width of its footprint at its origin and its spread (radians); at a hit the
-   footprint area is ``width² / |cos θ|``.
+   footprint area is ``width² / |cos θ|``. The beam tracer's uniform pixels
+   filter the texture over the whole pixel instead
+   (:meth:`ShadingContext.pixel_texture`, ``split_texture`` in :func:`radiance`).
 """
 
 from __future__ import annotations
@@ -146,17 +148,45 @@ class ShadingContext:
         a = dr.gather(Array3f, self.mat_albedo, mat, active)
         if self.textures is None:
             return a
+        return a * self.texture(obj, face, mat, p, area_world, cos_t, active)
+
+    def _face_uv(self, obj: UInt32, face: UInt32, active: Bool):
+        j = dr.gather(UInt32, self.grid.first_plane, obj, active) + face
+        return tuple(dr.gather(Array3f, self.face_uv, 3 * j + k, active) for k in range(3))
+
+    def textured(self, mat: UInt32, active: Bool) -> Bool:
+        """Lanes whose material has a texture."""
+        if self.textures is None:
+            return Bool(False) & Bool(active)
+        return Bool(active) & (dr.gather(UInt32, self.mat_texture, mat, active) != NONE)
+
+    def texture(self, obj: UInt32, face: UInt32, mat: UInt32, p: Array3f, area_world: Float, cos_t: Float,
+                active: Bool) -> Array3f:
+        """The texture's colour at ``p`` (1 where untextured), filtered over ``area_world`` / |cos θ|."""
+        if self.textures is None:
+            return Array3f(1.0)
         t = dr.gather(UInt32, self.mat_texture, mat, active)
         textured = active & (t != NONE)
-        j = dr.gather(UInt32, self.grid.first_plane, obj, textured) + face
-        o = dr.gather(Array3f, self.face_uv, 3 * j, textured)
-        U = dr.gather(Array3f, self.face_uv, 3 * j + 1, textured)
-        V = dr.gather(Array3f, self.face_uv, 3 * j + 2, textured)
+        o, U, V = self._face_uv(obj, face, textured)
         q = p - o
         uv = Array2f(dr.dot(q, U), dr.dot(q, V))
         area_uv = area_world / dr.maximum(dr.abs(cos_t), 1e-4) * dr.norm(dr.cross(U, V))
         c = texture_mod.lookup(self.textures, t, uv, area_uv, textured)
-        return dr.select(textured, a * c, a)
+        return dr.select(textured, c, Array3f(1.0))
+
+    def pixel_texture(self, obj: UInt32, face: UInt32, mat: UInt32, corners: list[Array3f], depth: list[Float],
+                      active: Bool) -> Array3f:
+        """The texture (1 where untextured) filtered over a whole pixel whose corner rays meet face
+        ``face`` of ``obj`` at ``corners`` (A, B, C, D), at ``depth`` along the view axis
+        (:func:`texture.lookup_footprint`)."""
+        if self.textures is None:
+            return Array3f(1.0)
+        t = dr.gather(UInt32, self.mat_texture, mat, active)
+        textured = active & (t != NONE)
+        o, U, V = self._face_uv(obj, face, textured)
+        uv = [Array2f(dr.dot(c - o, U), dr.dot(c - o, V)) for c in corners]
+        c = texture_mod.lookup_footprint(self.textures, t, uv, [dr.rcp(z) for z in depth], textured)
+        return dr.select(textured, c, Array3f(1.0))
 
 
 def _camera_axes(scene: Scene) -> tuple:
@@ -344,7 +374,8 @@ def _concat(parts: list[Rays]) -> Rays:
 
 
 def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: VisibilityFn,
-             records: dict | None = None, first_hit=None, first_visibility=None) -> Array3f:
+             records: dict | None = None, first_hit=None, first_visibility=None,
+             split_texture: bool = False) -> Array3f:
     """Radiance of every camera sample: the ray tree traced as wavefronts per depth.
 
     Args:
@@ -360,6 +391,11 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         first_visibility: per light, the known visibility at the first hits
             (no shadow rays at depth 1), or ``None`` for a light whose shadow
             rays are still to be traced.
+        split_texture: leave the texture out of the first hits' albedo and
+            put it in ``records["texture"]`` instead (1 where untextured or not
+            diffuse). A diffuse first hit ends its path, so the sample's
+            radiance is exactly ``texture · L`` (the beam tracer filters the
+            texture over a uniform pixel instead).
 
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
@@ -409,7 +445,13 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             footprint = pixel_quad_area(ctx, rays.d, rays.spread, n_out, d_out, diffuse) * dr.maximum(dr.abs(cos_i), 1e-4)
         else:
             footprint = width * width
-        alb = ctx.albedo(obj, face, mat, p, footprint, cos_i, diffuse)
+        if depth == 1 and split_texture:
+            alb = dr.gather(Array3f, ctx.mat_albedo, mat, diffuse)
+            tex = ctx.texture(obj, face, mat, p, footprint, cos_i, diffuse)
+            records["texture"] = dr.zeros(Array3f, n_samples) + 1.0
+            dr.scatter(records["texture"], tex, rays.sample, diffuse)
+        else:
+            alb = ctx.albedo(obj, face, mat, p, footprint, cos_i, diffuse)
         vis = visibility
         if depth == 1 and first_visibility is not None:
             def vis(ctx_, k, *args):

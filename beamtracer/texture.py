@@ -11,7 +11,9 @@ A lookup takes the footprint of the sample in texture space as an *area*
 (``compression``: the paper's texture compression, area of ABCD in texture
 space over the area of a pixel, §2.2.2, Fig. 9) and picks the level
 ``λ = ½ log2(area in texels²)``, interpolating linearly between the two
-nearest levels (trilinear; nearest texel at level 0 for ``λ ≤ 0``).
+nearest levels (trilinear; nearest texel at level 0 for ``λ ≤ 0``). :func:`lookup_footprint`
+filters over a whole pixel's quad, anisotropically (several such lookups
+along the footprint's major axis).
 
 .. note::
    Texture coordinates come from each face's planar frame: ``u = (p − o)·U``,
@@ -186,3 +188,94 @@ def lookup(tex: Textures, t: UInt32, uv: Array2f, area_uv: Float, active: Bool) 
     c0 = _level(tex, t, l0, uv_texels, nearest0, active)
     c1 = _level(tex, t, l1, uv_texels, Bool(False), active)
     return dr.select(f > 0, dr.lerp(c0, c1, f), c0)
+
+
+#: Most probes along a footprint's major axis (before the two per axis of :func:`lookup_footprint`).
+MAX_ANISOTROPY = 16
+
+
+def _perspective(Xw: list[Array2f], w: list[Float], s, t) -> Array2f:
+    """The point at pixel coordinates ``(s, t) ∈ [0, 1]²`` of a pixel whose corners (0,0), (1,0), (1,1), (0,1)
+    map to ``Xw / w``: ``X·w`` and ``w`` (inverse depth) are affine in screen space, so this is exact."""
+    b = [(1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t]
+    num = Xw[0] * b[0] + Xw[1] * b[1] + Xw[2] * b[2] + Xw[3] * b[3]
+    den = w[0] * b[0] + w[1] * b[1] + w[2] * b[2] + w[3] * b[3]
+    return num / den
+
+
+def lookup_footprint(tex: Textures, t: UInt32, uv: list[Array2f], w: list[Float], active: Bool) -> Array3f:
+    """The texture filtered over a whole pixel: its quad ABCD in texture space, box-weighted in screen space.
+
+    A pixel of a uniform region sees one plane, so the texture coordinates of
+    any point of it follow from its corners' ``uv`` (A, B, C, D: screen corners
+    (0,0), (1,0), (1,1), (0,1)) and their inverse depths ``w`` (perspective-
+    correct interpolation, exact). The footprint's Jacobian ``J`` (texels per
+    pixel, by central differences over the pixel) gives the singular values
+    ``σ1 ≥ σ2`` and the major direction ``v1`` in screen space. The filter is
+    anisotropic (as in hardware anisotropic filtering): ``N = 2^⌈log2(σ1/σ2)⌉``
+    (at most :data:`MAX_ANISOTROPY`) trilinear probes along ``v1`` — twice
+    that, by two across, so that the sum of the probes' mip kernels (each
+    about twice its mip texel wide) is close to the pixel's box — each probe at
+    the mip level of its share of the footprint, ``max(σ1 / 2N, σ2 / 2)``
+    texels. One wavefront per value of ``N`` (a Python loop over the five
+    buckets, never over pixels or probes).
+
+    Args:
+        tex: the pyramids.
+        t: texture id per lane.
+        uv: the four corners' texture coordinates.
+        w: the four corners' inverse depths (any positive common scale).
+        active: lanes that look up.
+
+    Returns:
+        ``Array3f``: the mean of the probes (0 on inactive lanes).
+    """
+    n = dr.width(active)
+    out = dr.zeros(Array3f, n)
+    sel_all = dr.compress(Bool(active) | dr.zeros(Bool, n))
+    if dr.width(sel_all) == 0:
+        return out
+    su = dr.gather(Float, tex.texels_per_unit_u, t, active)
+    sv = dr.gather(Float, tex.texels_per_unit_v, t, active)
+    Xw = [Array2f(c.x * su, c.y * sv) * wc for c, wc in zip(uv, w)]
+    ex = _perspective(Xw, w, 1.0, 0.5) - _perspective(Xw, w, 0.0, 0.5)
+    ey = _perspective(Xw, w, 0.5, 1.0) - _perspective(Xw, w, 0.5, 0.0)
+    a, b, c = dr.dot(ex, ex), dr.dot(ex, ey), dr.dot(ey, ey)
+    half = 0.5 * (a + c)
+    disc = dr.safe_sqrt(dr.maximum(half * half - (a * c - b * b), 0.0))
+    s1 = dr.safe_sqrt(half + disc)
+    s2 = dr.safe_sqrt(dr.maximum(half - disc, 0.0))
+    # Major direction (screen space): eigenvector of JᵀJ for σ1².
+    shear = dr.abs(b) > 1e-6 * dr.maximum(half, 1e-30)
+    v1 = dr.select(shear, Array2f(b, half + disc - a), dr.select(a >= c, Array2f(1.0, 0.0), Array2f(0.0, 1.0)))
+    v1 = v1 / dr.maximum(dr.norm(v1), 1e-30)
+    ratio = s1 / dr.maximum(s2, 1e-6 * s1 + 1e-30)
+    N = dr.minimum(dr.exp2(dr.ceil(dr.log2(dr.maximum(ratio, 1.0)))), float(MAX_ANISOTROPY))
+    N = UInt32(dr.select(dr.isfinite(N), N, float(MAX_ANISOTROPY)))
+    dr.eval(Xw, v1, s1, s2, N, su, sv)
+    k = 1
+    while k <= MAX_ANISOTROPY:
+        sel = dr.compress(Bool(active) & (N == k))
+        m = dr.width(sel)
+        k_cur, k = k, 2 * k
+        if m == 0:
+            continue
+        P = 4 * k_cur                              # 2N along v1, 2 across
+        q = dr.arange(UInt32, m * P)
+        r = dr.gather(UInt32, sel, q // P)
+        i = q % P
+        ia, ib = i >> 1, i & 1
+        g = lambda x: dr.gather(type(x), x, r)     # noqa: E731 - per-probe view of a lane value
+        d1 = g(v1)
+        d2 = Array2f(-d1.y, d1.x)
+        fa = (Float(ia) + 0.5) / (2.0 * k_cur) - 0.5
+        fb = Float(ib) * 0.5 - 0.25
+        s = 0.5 + fa * d1.x + fb * d2.x
+        tt = 0.5 + fa * d1.y + fb * d2.y
+        X = _perspective([g(x) for x in Xw], [g(x) for x in w], s, tt)
+        h = dr.maximum(g(s1) / (2.0 * k_cur), g(s2) * 0.5)
+        su_r, sv_r = g(su), g(sv)
+        val = lookup(tex, g(t), Array2f(X.x / su_r, X.y / sv_r), h * h / (su_r * sv_r), Bool(True))
+        dr.scatter_reduce(dr.ReduceOp.Add, out, val * (1.0 / P), r)
+    dr.eval(out)
+    return out

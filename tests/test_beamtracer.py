@@ -8,6 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from beamtracer import beamtracer as bt
+from beamtracer import catalog
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
 from beamtracer import raytracer
@@ -33,9 +34,21 @@ def _corner_mean(scene, grid_res):
 
 @pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), ("room", 96, 16), ("cubes", 96, 32)])
 def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_scene):
+    """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays. With the pixel
+    texture filter (the default) this still holds for every pixel but the uniform textured ones."""
     s = load_scene(name).with_resolution(res, res)
-    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2), progress=False)
-    np.testing.assert_allclose(r.image, _corner_mean(s, 16), atol=1e-6, rtol=0)
+    settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners")
+    r = bt.render(s, settings, progress=False)
+    want = _corner_mean(s, 16)
+    np.testing.assert_allclose(r.image, want, atol=1e-6, rtol=0)
+    p = bt.render(s, dataclasses.replace(settings, texture_filter="pixel"), progress=False)
+    textured = np.array([s.materials[o.material].texture is not None for o in s.objects] + [False])
+    ids = p.layers["object"].astype(np.int64)
+    obj = np.where((ids < 0) | (ids >= len(s.objects)), len(s.objects), ids)
+    same = ~(textured[obj] & (p.layers["class"] == bt.UNIFORM))
+    np.testing.assert_allclose(p.image[same], want[same], atol=1e-6, rtol=0)
+    if textured.any():
+        assert (~same).sum() > 0 and np.abs(p.image[~same] - want[~same]).max() > 1e-3
     # Uniform regions exist and saved corner traversals.
     levels = r.stats["regions_per_level"]
     assert sum(l["uniform"] for l in levels) > 0
@@ -164,3 +177,21 @@ def test_single_root_tile_reproduces_the_paper(load_scene):
     one_root = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=64, chunk=8), progress=False)
     assert one_root.stats["regions_per_level"][0]["regions"] == 1
     np.testing.assert_allclose(one_root.image, _corner_mean(s, 16), atol=1e-6, rtol=0)
+
+
+def test_texture_prefiltering_beats_8x8_oversampling():
+    """The paper's texture claim (§2.2.2) on the grazing checkerboard at 96²: bt --subdiv 1 (one filtered
+    lookup per uniform pixel over its ABCD) is closer to a 16×16 supersampled ray-traced reference than
+    rt --subdiv 8 (64 rays per pixel). Measured RMSE: bt 0.0043, rt 8×8 0.0096; the paper's corner mean
+    (``texture_filter="corners"``) 0.036, so the test tells the filters apart."""
+    s = catalog.checker_grazing(96, 96)
+    ref = raytracer.render(s, raytracer.RTSettings(grid=8, subdiv=16), progress=False).image
+
+    def rmse(img):
+        return float(np.sqrt(((img - ref) ** 2).mean()))
+
+    bt1 = bt.render(s, bt.BTSettings(grid=8, subdiv=1), progress=False)
+    corners = bt.render(s, bt.BTSettings(grid=8, subdiv=1, texture_filter="corners"), progress=False)
+    rt8 = raytracer.render(s, raytracer.RTSettings(grid=8, subdiv=8), progress=False)
+    assert rmse(bt1.image) < 0.75 * rmse(rt8.image) < rmse(corners.image)
+    assert bt1.stats["rays"]["camera"] < 1.1 * 97 * 97   # no over-sampling: about one ray per pixel corner

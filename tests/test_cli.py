@@ -92,3 +92,10 @@ def test_sweep_bad_settings_are_one_line(scenes_dir, args, words):
 
 def test_reproduce_unknown_experiment_is_one_line():
     assert "unknown experiment 'nosuch'" in _one_line_error(run("reproduce", "nosuch"))
+
+
+def test_bad_texture_filter_is_one_line(scenes_dir, tmp_path):
+    out = tmp_path / "never.exr"
+    line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), "--method", "bt",
+                               "--texture-filter", "box", "-o", str(out)))
+    assert "--texture-filter must be one of pixel, corners" in line and not out.exists()

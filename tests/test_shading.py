@@ -150,3 +150,58 @@ def test_pixel_quad_area_is_the_pixel_footprint_on_the_face(load_scene):
         corners.append(o + dc * ((pd - o @ n) / (dc @ n))[:, None])
     want = 0.5 * np.linalg.norm(np.cross(corners[2] - corners[0], corners[3] - corners[1]), axis=1)
     np.testing.assert_allclose(area, want, rtol=2e-4)
+
+
+def test_pixel_texture_is_the_box_filter_over_the_pixel():
+    """``pixel_texture`` (the beam tracer's uniform pixels) against the checkerboard averaged over the
+    pixel by brute force (32×32 stratified rays per pixel, numpy float64), on the grazing checkerboard:
+    anisotropic, perspective and magnified footprints. An isotropic lookup at the pixel's centre (the
+    footprint's area only) is shown to be far worse, so the comparison can tell them apart."""
+    from beamtracer import catalog
+    from beamtracer import grid as grid_mod
+    from beamtracer.backend import Array2f, Array3f, Bool, Float, UInt32
+    from beamtracer.camera import generate_rays
+    from beamtracer.shading import ShadingContext, pixel_quad_area
+    s = catalog.checker_grazing(256, 256)
+    ctx = ShadingContext.build(s, grid_mod.build(s, 4))
+    fr = Frame.of(s.camera)
+    tex = s.materials[0].texture
+    face = int(np.flatnonzero(s.objects[0].polyhedron.planes[:, 1] > 0.99)[0])   # the top, y = 0
+    o_, U, V = s.objects[0].uv[face].reshape(3, 3)
+    rng = np.random.default_rng(3)
+    px = rng.integers(0, 256, 1500).astype(float)
+    py = rng.integers(100, 256, 1500).astype(float)     # below the horizon (row ~107)
+
+    def on_plane(x, y):
+        o, d = fr.rays_np(x, y)
+        t = -o[..., 1] / d[..., 1]
+        return o + d * t[..., None], t * (d @ fr.forward)
+
+    corners = [on_plane(px + dx, py + dy) for dx, dy in ((0, 0), (1, 0), (1, 1), (0, 1))]
+    ok = np.all([(z > 0) & (np.abs(p[:, 0]) < 199) & (p[:, 2] < 399) for p, z in corners], axis=0)
+    px, py = px[ok], py[ok]
+    corners = [(p[ok], z[ok]) for p, z in corners]
+
+    def checker(p):
+        q = p - o_
+        par = (np.floor(q @ U / tex.scale) + np.floor(q @ V / tex.scale)) % 2
+        return np.where(par[..., None] == 0, tex.color0, tex.color1)
+
+    K = 32
+    want = sum(checker(on_plane(px + (a + 0.5) / K, py + (b + 0.5) / K)[0]) for a in range(K) for b in range(K))
+    want /= K * K
+    m = len(px)
+    obj, fc, mat = UInt32(np.zeros(m, np.uint32)), UInt32(np.full(m, face, np.uint32)), UInt32(np.zeros(m, np.uint32))
+    pts = [Array3f(*(Float(p[:, k]) for k in range(3))) for p, _ in corners]
+    got = np.array(ctx.pixel_texture(obj, fc, mat, pts, [Float(z) for _, z in corners], Bool(True))).T
+    err = np.abs(got - want).mean(axis=1)
+    # Measured: mean 0.0034, 99th percentile 0.028 (the brute force's own step is 0.85 / 32 at an edge).
+    assert err.mean() < 0.006 and np.percentile(err, 99) < 0.05
+    # The isotropic lookup at the centre, footprint = the pixel's quad area (measured: mean 0.058).
+    _, d = generate_rays(fr, Array2f(Float(px + 0.5), Float(py + 0.5)))
+    cos = Float(np.abs(np.array(d.y)))
+    area = pixel_quad_area(ctx, d, Float(2 * fr.tan_half / fr.height), Array3f(0.0, 1.0, 0.0), Float(0.0), Bool(True))
+    p, _ = on_plane(px + 0.5, py + 0.5)
+    iso = np.array(ctx.texture(obj, fc, mat, Array3f(*(Float(p[:, k]) for k in range(3))), area * cos, cos,
+                               Bool(True))).T
+    assert np.abs(iso - want).mean() > 5 * err.mean()
