@@ -29,9 +29,8 @@ regions at once:
 - A region is uniform only if its vision beam and every shadow beam are.
 - On a mirror or glass face (§2.1.2, Figs. 7–8): the vision beam as in case
   3, then the reflection and refraction beams of the whole ray tree, from the
-  corners' ray-tree records (:mod:`.specular`). Regions under sphere lights
-  are ambiguous here (their beams are issue 6) and so subdivide to the
-  limit: correct, not fast.
+  corners' ray-tree records (:mod:`.specular`), with shadow beams (point
+  lights) and soft-shadow beams (sphere lights) at the diffuse nodes.
 
 **Rendering** (§2.2.1; DESIGN §5.5). A region of a pixel or more colours each
 of its pixels by the mean of the pixel's four corner rays, whose object, face
@@ -71,9 +70,10 @@ from .shading import DIFFUSE, KIND, Rays, ShadingContext, radiance, shadow_ray_v
 from .trace import NONE, hit, light_blockers, plane_of
 
 #: Region classes (the ``class`` AOV): uniform, or which beam made it ambiguous.
-#: ``ambiguous-specular``: on a mirror or glass where its beams are not built (sphere lights in the
-#: scene, a ray tree deeper than ``specular_mod.MAX_TREE_DEPTH``); reflection / refraction: a beam of
-#: that kind in the region's ray tree was not uniform (``specular``).
+#: ``ambiguous-specular``: on a mirror or glass where its beams are not built (``--no-specular-beams``,
+#: a ray tree deeper than ``specular_mod.MAX_TREE_DEPTH``); reflection / refraction: a beam of
+#: that kind in the region's ray tree was not uniform (``specular``); penumbra: a soft-shadow beam,
+#: on the region's face or at a diffuse node of its ray tree.
 UNIFORM, AMBIGUOUS_VISION, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR = 0, 1, 2, 3
 AMBIGUOUS_REFLECTION, AMBIGUOUS_REFRACTION = 4, 5
 #: A sphere light's soft-shadow beam found a penumbra (§3.2).
@@ -249,7 +249,6 @@ class _BeamTracer:
         self.sphere_lights = [k for k, l in enumerate(scene.lights) if l.type == "sphere"]
         #: Light states of a region, in this order: point lights, then sphere lights.
         self.state_lights = self.point_lights + self.sphere_lights
-        self.has_sphere = any(l.type == "sphere" for l in scene.lights)
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         self.eps = 2e-6 * max(size, 1.0) - settings.weaken_for_testing
         self.regions = []
@@ -436,9 +435,8 @@ class _BeamTracer:
         diffuse = dr.gather(Bool, self.obj_diffuse, obj, on_face)
         specular = on_face & ~diffuse
         case3 = on_face & diffuse
-        # Mirror and glass: the vision beam, then the ray tree's beams (point lights only: with
-        # sphere lights in the scene their regions stay ambiguous-specular).
-        spec3 = specular & ~Bool(self.has_sphere) & Bool(self.specular_beams)
+        # Mirror and glass: the vision beam, then the ray tree's beams.
+        spec3 = specular & Bool(self.specular_beams)
 
         # Corner rays and their far points A, B, C, D on the cap plane.
         corners_xy = [(X0, Y0), (X0 + S, Y0), (X0 + S, Y0 + S), (X0, Y0 + S)]
@@ -487,21 +485,23 @@ class _BeamTracer:
                                            self.eps, self.s.face_normals, float(ctx.tmin), self.stats.soft)
             soft_ok &= ok | ~case3
             states.append(st)
-        self.stats.beams["soft_shadow"] = self.stats.soft["beams"]
         # Reflection and refraction beams of the ray tree (specular_mod.classify).
-        spec_ok, spec_fail, self._spec_codes, self._spec_states = specular_mod.classify(
+        spec_ok, spec_fail, self._spec_codes, self._spec_states, spec_pen = specular_mod.classify(
             self, lat, ids, dirs, obj, face, spec3 & vision_ok)
+        self.stats.beams["soft_shadow"] = self.stats.soft["beams"]
         # Penumbrae subdivide to the pixel, no further (§3.3): at a pixel or below, a region
         # whose only ambiguity is a penumbra is uniform, and its samples get the light
         # fraction (state soft.UNKNOWN) instead of sub-pixel rays.
         penumbra_done = Bool(S <= self.N) | soft_ok
-        uniform = (case3 & vision_ok & shadow_ok & penumbra_done) | (all_miss & vision_ok) | spec_ok
+        uniform = (case3 & vision_ok & shadow_ok & penumbra_done) | (all_miss & vision_ok) | spec_ok | \
+            (spec_pen & Bool(S <= self.N))
         cls = dr.select(uniform, UNIFORM,
+                        dr.select(spec_pen, AMBIGUOUS_PENUMBRA,
                         dr.select(spec3 & vision_ok, spec_fail,
                                   dr.select(specular & ~spec3, AMBIGUOUS_SPECULAR,
                                             dr.select(case3 & vision_ok & ~shadow_ok, AMBIGUOUS_SHADOW,
                                                       dr.select(case3 & vision_ok, AMBIGUOUS_PENUMBRA,
-                                                                AMBIGUOUS_VISION)))))
+                                                                AMBIGUOUS_VISION))))))
         return UInt32(cls), obj, face, states
 
     def _spec_record(self, sel: UInt32) -> dict:

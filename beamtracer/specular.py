@@ -45,6 +45,10 @@ corner hits on the parent's face, with the four secondary corner rays
   classified like a primary shadow beam (attached; all lit and the pyramid
   light–quad empty; all four blocked by one object, only for beams with a
   point apex (no refraction on the way), where the convexity argument holds).
+  Per sphere light, the far quad gets a soft-shadow beam
+  (:func:`.soft.classify_regions`): lit, umbra, or a penumbra, which makes
+  the region ambiguous above the pixel and is resolved at the pixel by the
+  light fraction at its samples' secondary hits (as on diffuse faces, §3.3).
 
 .. note::
    For pyramids (the camera's, and their reflections) the beam provably holds
@@ -122,12 +126,14 @@ class Trees:
         return rows
 
 
-def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: tuple):
+def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: tuple, points: dict | None = None):
     """The ray trees of camera rays whose first hit ``(obj, face)`` is known.
 
     The same rays as :func:`.shading.radiance` traces (same branches, origins,
     exclusions and Fresnel test), one wavefront per depth, recorded in heap
-    order. Returns ``(code, blockers, beyond)`` as in :class:`Trees`.
+    order. Returns ``(code, blockers, beyond)`` as in :class:`Trees`; with
+    ``points`` (a dict, for tests) also ``points["p"]``, the hit point of
+    every node (``[row · nodes + node]``).
     """
     n = dr.width(o)
     D = tree_depth(ctx.max_depth)
@@ -150,6 +156,10 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
             lights, float(ctx.tmin), depth == 1)
         slot = row * K + node
         dr.scatter(code, pack(obj, face), slot)
+        if points is not None:
+            if "p" not in points:
+                points["p"] = dr.zeros(Array3f, n * K)
+            dr.scatter(points["p"], p, slot)
         for k_l, b in enumerate(blk):
             dr.scatter(blockers[k_l], b, slot, b != NONE)
         if depth == ctx.max_depth:
@@ -353,21 +363,28 @@ def classify(tr, lat, ids, dirs, obj: UInt32, face: UInt32, active: Bool):
         active: regions to classify (first hit specular, vision beam uniform).
 
     Returns:
-        ``(ok, fail, codes, states)``: ``ok`` where the whole tree is uniform;
-        ``fail`` the region class that says which beam failed (0 where ok);
-        ``codes``/``states`` the per-node records and per-light states
-        (``[region · nodes + node]``), for tests.
+        ``(ok, fail, codes, states, penumbra)``: ``ok`` where the whole tree is
+        uniform; ``fail`` the region class that says which beam failed (0
+        where ok); ``codes``/``states`` the per-node records and per-light
+        states (``[region · nodes + node]``, lights in the order of
+        ``tr.state_lights``: point lights, then sphere lights), for tests;
+        ``penumbra`` where the only failure is a sphere light's penumbra at
+        a diffuse node (uniform at the pixel: its samples' secondary rays
+        compute their light fraction, :func:`.soft.point_fraction`).
     """
     from .beamtracer import AMBIGUOUS_REFLECTION, AMBIGUOUS_REFRACTION, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR, LIT
+    from . import soft
     ctx, grid, s = tr.ctx, tr.ctx.grid, tr.s
     n_reg = dr.width(obj)
     K = lat.trees.nodes
     fail = dr.zeros(UInt32, n_reg)
-    states = [dr.zeros(UInt32, n_reg * K) for _ in tr.point_lights]
+    pen = dr.zeros(UInt32, n_reg)
+    states = [dr.zeros(UInt32, n_reg * K) for _ in tr.state_lights]
     codes = dr.full(UInt32, NO_NODE, n_reg * K)
     active = Bool(active) & Bool(tr.specular_beams)
     if lat.trees.rows == 0 or _count(active) == 0:
-        return active & Bool(False), fail, codes, states
+        none = active & Bool(False)
+        return none, fail, codes, states, none
     rows = [dr.gather(UInt32, lat.spec_row, i, active) for i in ids]
     have = active
     for rw in rows:
@@ -482,6 +499,13 @@ def classify(tr, lat, ids, dirs, obj: UInt32, face: UInt32, active: Bool):
             dark = attached | (same_blk & apex)
             dr.scatter_reduce(dr.ReduceOp.Max, fail, UInt32(AMBIGUOUS_SHADOW), r, diffuse & ~(lit | dark))
             dr.scatter(states[k_l], dr.select(lit, UInt32(LIT), UInt32(0)), r * K + node, diffuse)
+        # Sphere lights: the soft-shadow beam of the far quad (§3.2; valid for any convex quad that
+        # holds the hits of the region's rays: the far quad does, by the node beam).
+        for k_s, li in enumerate(tr.sphere_lights):
+            st, sok = soft.classify_regions(tr.beam_grid, tr.scene.lights[li], F, n_face, d_face, tgt, diffuse, eps,
+                                            s.face_normals, float(ctx.tmin), tr.stats.soft)
+            dr.scatter(pen, 1, r, diffuse & ~sok)
+            dr.scatter(states[len(tr.point_lights) + k_s], st, r * K + node, diffuse)
         # ---------------------------------------- next depth: specular hits
         nxt = ok & hitf & (t_kind != DIFFUSE)
         if depth == ctx.max_depth:
@@ -497,7 +521,7 @@ def classify(tr, lat, ids, dirs, obj: UInt32, face: UInt32, active: Bool):
         n_t, _ = plane_of(grid, tgt, tfc, Bool(True))
         dr.eval(r, node, tgt, tfc, inside, apex, n_t, *H, *Dv, *crow)
     ok = active & (fail == 0)
-    return ok, fail, codes, states
+    return ok & (pen == 0), fail, codes, states, ok & (pen != 0)
 
 
 def _oriented_plane(n: Array3f, d: Float, inner: Array3f):

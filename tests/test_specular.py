@@ -1,6 +1,7 @@
 """Reflection and refraction beams (paper §2.1.2, Figs. 7–8; DESIGN §5.4; ``beamtracer/specular.py``)."""
 
 import dataclasses
+import os
 
 import drjit as dr
 import numpy as np
@@ -9,13 +10,14 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from beamtracer import beamtracer as bt
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
-from beamtracer import specular
+from beamtracer import soft, specular
 from beamtracer.backend import Array2f, Array3f, Float, UInt32
 from beamtracer.camera import Frame, generate_rays
-from beamtracer.scene import Material, Object, Scene
+from beamtracer.scene import Light, Material, Object, Scene
 from beamtracer.shading import ShadingContext
 from beamtracer.trace import NONE, hit, occluded, plane_of
 from test_beamtracer import CAM, FLOOR, LIGHTS, RED, _corner_mean
+from test_soft import _segments_free
 
 MIRROR = Material("mirror", "mirror", reflectance=(0.9, 0.9, 0.9))
 GLASS = Material("glass", "dielectric", ior=1.5)
@@ -63,7 +65,8 @@ def _violations(scene, settings, rays_per_side=16):
     fr = Frame.of(scene.camera)
     N = settings.subdiv
     kinds = np.array([ctx.scene.materials[o.material].type != "diffuse" for o in scene.objects])
-    lights = tuple(tuple(float(x) for x in l.position) for l in scene.lights)
+    points = [l for l in scene.lights if l.type == "point"]      # their states come first
+    lights = tuple(tuple(float(x) for x in l.position) for l in points)
     # All the regions' rays at once: 16×16 per region.
     m = rays_per_side ** 2
     q = (np.arange(rays_per_side) + 0.5) / rays_per_side
@@ -89,7 +92,7 @@ def _violations(scene, settings, rays_per_side=16):
     found = obj != NONE
     p = o + d * t
     n_f, _ = plane_of(g, obj, face, found)
-    for k, light in enumerate(scene.lights):
+    for k, light in enumerate(points):
         to_l = Array3f(*light.position) - p
         dist = dr.norm(to_l)
         front = found & (dr.dot(n_f, to_l) > 0)
@@ -102,8 +105,10 @@ def _violations(scene, settings, rays_per_side=16):
     if len(idx):
         K = tree.shape[1]
         sel = UInt32(idx.astype(np.uint32))
+        pts = {}
         code, blk, beyond = specular.trace_tree(ctx, dr.gather(Array3f, o, sel), dr.gather(Array3f, d, sel),
-                                                dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel), lights)
+                                                dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel), lights,
+                                                points=pts)
         code = np.array(code).reshape(-1, K)
         region = idx // m
         tree_ok = np.all(code == tree[region], axis=1) & (np.array(beyond) == 0)
@@ -118,7 +123,42 @@ def _violations(scene, settings, rays_per_side=16):
             lit = (np.array(blk[k]).reshape(-1, K) == NONE) & ~attached
             want_lit = tree_states[k][region] == bt.LIT
             tree_ok &= np.all(~diffuse | (lit == want_lit), axis=1)
+        # Sphere lights at diffuse nodes: lit = every segment to the sphere free, dark = all
+        # blocked or the sphere behind the face; a penumbra only in regions at most a pixel.
+        S_reg = cat["S"][region]
+        for k, light in enumerate(scene.lights):
+            if light.type != "sphere":
+                continue
+            k_s = len(points) + [l for l in scene.lights if l.type == "sphere"].index(light)
+            rows, nodes = np.nonzero(diffuse & tree_ok[:, None])
+            if not len(rows):
+                continue
+            p_n = np.array(pts["p"]).T.reshape(-1, K, 3)[rows, nodes].astype(np.float64)
+            free, blocked = _segments_free(g, p_n, n_obj[rows, nodes], light, ctx.tmin)
+            h = np.einsum("ij,ij->i", nrm[rows, nodes], np.asarray(light.position)[None]) - off[rows, nodes]
+            want = tree_states[k_s][region[rows], nodes]
+            good = np.where(want == bt.LIT, free & (h > light.radius),
+                            np.where(want == bt.SHADOW, blocked | (h <= -light.radius),
+                                     (want == soft.UNKNOWN) & (S_reg[rows] <= N)))
+            np.logical_and.at(tree_ok, rows, good)
+            _violations.sphere_nodes = getattr(_violations, "sphere_nodes", 0) + len(rows)
         ok[idx] &= tree_ok
+    # Sphere lights at diffuse first hits (as in test_soft).
+    for k, light in enumerate(scene.lights):
+        if light.type != "sphere":
+            continue
+        k_s = len(points) + [l for l in scene.lights if l.type == "sphere"].index(light)
+        dif = np.flatnonzero((want_obj != NONE) & ~spec & ok)
+        if not len(dif):
+            continue
+        p_np = np.array(p).T[dif].astype(np.float64)
+        n_np = np.array(n_f).T[dif].astype(np.float64)
+        free, blocked = _segments_free(g, p_np, o_np[dif], light, ctx.tmin)
+        h = n_np @ np.asarray(light.position) - np.einsum("ij,ij->i", n_np, p_np)
+        want = np.repeat(states[k_s], m)[dif]
+        good = np.where(want == bt.LIT, free & (h > light.radius),
+                        np.where(want == bt.SHADOW, blocked | (h <= -light.radius), want == soft.UNKNOWN))
+        ok[dif] &= good
     return int((~ok).sum()), ok.size, len(idx), r
 
 
@@ -270,3 +310,45 @@ def test_ray_tree_records_match_brute_force(load_scene):
     agree = np.all(got == want, axis=1).mean()
     assert agree > 0.99, f"only {agree:.4f} of the ray trees agree"  # float32 vs float64 at face edges
     assert (want[:, 2] != specular.NO_NODE).sum() > 50  # refracted branches are there
+
+
+def _sphere_specular_scene(rng) -> Scene:
+    """The random mirrors, glass and boxes under a point light and a sphere light of random size."""
+    base = _random_scene(rng)
+    pos = (rng.uniform(-1.5, 2.0), rng.uniform(3.8, 4.8), rng.uniform(-1.5, 1.0))
+    sphere = Light("sphere", pos, (30.0, 30.0, 30.0), radius=float(rng.uniform(0.1, 0.8)))
+    return dataclasses.replace(base, lights=(LIGHTS[0], sphere)).with_resolution(16, 16)
+
+
+#: Sub-pixel regions and penumbrae at the pixel (subdiv 2).
+SETTINGS_SPHERE = dataclasses.replace(SETTINGS, subdiv=2)
+#: Scenes of the sphere-light property test (``BEAMTRACER_PROPERTY_EXAMPLES``; the closing note ran 200).
+SPHERE_EXAMPLES = int(os.environ.get("BEAMTRACER_PROPERTY_EXAMPLES", "20"))
+
+
+@settings(max_examples=SPHERE_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=True)
+@given(seed=st.integers(0, 2 ** 31 - 1))
+def test_uniform_ray_trees_under_a_sphere_light(seed):
+    """Mirrors and glass under a sphere light: for every region called uniform, 16×16 rays agree on
+    the whole ray tree, on the point light's state, and on the sphere light's lit / umbra at the
+    first hit and at every diffuse node of the tree (65 segments to the sphere per point)."""
+    scene = _sphere_specular_scene(np.random.default_rng(seed))
+    bad, checked, _, r = _violations(scene, SETTINGS_SPHERE)
+    assert checked > 0
+    assert bad == 0, f"seed {seed}: {bad} of {checked} rays disagree with their uniform region"
+
+
+def test_sphere_light_trees_are_checked_and_weakening_is_caught():
+    """The sphere-light tree states are exercised (uniform mirror and glass regions, lit and dark
+    diffuse nodes), and 5 cm of wrong separation makes violations: the test can fail."""
+    _violations.sphere_nodes = 0
+    spec = soft_beams = 0
+    for seed in range(4):
+        bad, _, n, r = _violations(_sphere_specular_scene(np.random.default_rng(seed)), SETTINGS_SPHERE)
+        assert bad == 0
+        spec += n
+        soft_beams += r.stats["beams"]["soft_shadow"]
+    assert spec > 200 and _violations.sphere_nodes > 200 and soft_beams > 0
+    weak = dataclasses.replace(SETTINGS_SPHERE, weaken_for_testing=0.05)
+    assert sum(_violations(_sphere_specular_scene(np.random.default_rng(seed)), weak)[0] for seed in range(8)) > 0
