@@ -49,6 +49,7 @@ Array4f = _B.Array4f
 Array2u = _B.Array2u
 Array3i = _B.Array3i
 Array3u = _B.Array3u
+Array4u = _B.Array4u
 Matrix3f = _B.Matrix3f
 TensorXf = _B.TensorXf
 TensorXu = _B.TensorXu

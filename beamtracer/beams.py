@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from .backend import Array2u, Array3f, Array3i, Array4f, Bool, Float, Int32, UInt32
+from .backend import Array2u, Array3f, Array3i, Array4f, Array4u, Bool, Float, Int32, UInt32
 from .grid import Grid
 from .trace import NONE
 
@@ -272,6 +272,52 @@ def _a_range(vabc, first: int, last: int):
     return lo, hi
 
 
+class _Walk:
+    """Set-up of the slab walk of one beam through the grid (loop invariants; :func:`beam_blocked`)."""
+
+    def __init__(self, grid: Grid, beam: Beam):
+        lo_g = Array3f(*[float(x) for x in grid.lo])
+        cell = Array3f(*[float(x) for x in grid.cell])
+        res = Array3i(*[int(r) for r in grid.res])
+        # Major axis of the beam direction, and the two others.
+        ax = dr.abs(beam.axis)
+        a = Int32(dr.select((ax.x >= ax.y) & (ax.x >= ax.z), 0, dr.select(ax.y >= ax.z, 1, 2)))
+        b = (a + 1) % 3
+        c = (a + 2) % 3
+        res_a, self.res_b, self.res_c = (Int32(_sel3(Array3f(res), k)) for k in (a, b, c))
+        self.lo_a, self.lo_b, self.lo_c = (_sel3(lo_g, k) for k in (a, b, c))
+        self.cell_a, self.cell_b, self.cell_c = (_sel3(cell, k) for k in (a, b, c))
+        stride = Array3i(1, res.x, res.x * res.y)
+        self.st_a, self.st_b, self.st_c = (Int32(_sel3(Array3f(stride), k)) for k in (a, b, c))
+        self.a, self.b, self.c = a, b, c
+
+        self.vabc, self.edges, self.lateral = _permuted(beam, a, b, c)
+        self.min_a, self.max_a = _a_range(self.vabc, 0, len(self.vabc))
+        self.k0 = Int32(dr.clip(dr.floor((self.min_a - self.lo_a) / self.cell_a), 0, Float(res_a - 1)))
+        self.k1 = Int32(dr.clip(dr.floor((self.max_a - self.lo_a) / self.cell_a), 0, Float(res_a - 1)))
+
+        # Slabs that neither cap crosses are bounded by the four lateral edges
+        # alone (clamped at an apex): a cheap box, linear in the slab's position.
+        # Only the few slabs a cap crosses need every edge and vertex.
+        n_near = 1 if beam.apex is not None else 4
+        self.near_lo, self.near_hi = _a_range(self.vabc, 0, n_near)
+        self.cap_lo, self.cap_hi = _a_range(self.vabc, n_near, len(self.vabc))
+        if beam.apex is not None:  # the clamped lateral edges already hold the apex
+            self.near_lo, self.near_hi = Float(INF), Float(-INF)
+
+    @dr.syntax
+    def box(self, k: Int32):
+        """The slab ``k``'s box in (b, c)."""
+        s0 = dr.maximum(self.lo_a + Float(k) * self.cell_a, self.min_a)
+        s1 = dr.minimum(self.lo_a + Float(k + 1) * self.cell_a, self.max_a)
+        cheap = ((s1 < self.cap_lo) | (s0 > self.cap_hi)) & ((s1 < self.near_lo) | (s0 > self.near_hi))
+        if cheap:
+            b_lo, b_hi, c_lo, c_hi = _lateral_box(self.lateral, s0, s1)
+        else:
+            b_lo, b_hi, c_lo, c_hi = _full_box(self.vabc, self.edges, s0, s1)
+        return b_lo, b_hi, c_lo, c_hi
+
+
 @dr.syntax
 def beam_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_normals: bool = True,
                  active: Bool = True, exclude2: UInt32 = NONE) -> tuple[Bool, UInt32, UInt32]:
@@ -285,50 +331,91 @@ def beam_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_norma
     """
     active = Bool(active)
     exclude2 = UInt32(exclude2)
-    lo_g = Array3f(*[float(x) for x in grid.lo])
-    cell = Array3f(*[float(x) for x in grid.cell])
-    res = Array3i(*[int(r) for r in grid.res])
-    # Major axis of the beam direction, and the two others.
-    ax = dr.abs(beam.axis)
-    a = Int32(dr.select((ax.x >= ax.y) & (ax.x >= ax.z), 0, dr.select(ax.y >= ax.z, 1, 2)))
-    b = (a + 1) % 3
-    c = (a + 2) % 3
-    res_a, res_b, res_c = (Int32(_sel3(Array3f(res), k)) for k in (a, b, c))
-    lo_a, lo_b, lo_c = (_sel3(lo_g, k) for k in (a, b, c))
-    cell_a, cell_b, cell_c = (_sel3(cell, k) for k in (a, b, c))
-    stride = Array3i(1, res.x, res.x * res.y)
-    st_a, st_b, st_c = (Int32(_sel3(Array3f(stride), k)) for k in (a, b, c))
-
-    vabc, edges, lateral = _permuted(beam, a, b, c)
-    min_a, max_a = _a_range(vabc, 0, len(vabc))
-    k0 = Int32(dr.clip(dr.floor((min_a - lo_a) / cell_a), 0, Float(res_a - 1)))
-    k1 = Int32(dr.clip(dr.floor((max_a - lo_a) / cell_a), 0, Float(res_a - 1)))
-
-    # Slabs that neither cap crosses are bounded by the four lateral edges
-    # alone (clamped at an apex): a cheap box, linear in the slab's position.
-    # Only the few slabs a cap crosses need every edge and vertex.
-    n_near = 1 if beam.apex is not None else 4
-    near_lo, near_hi = _a_range(vabc, 0, n_near)
-    cap_lo, cap_hi = _a_range(vabc, n_near, len(vabc))
-    if beam.apex is not None:  # the clamped lateral edges already hold the apex
-        near_lo, near_hi = Float(INF), Float(-INF)
-    walk = _SlabWalk(grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
-                     beam, exclude, exclude2, eps, face_normals)
+    wk = _Walk(grid, beam)
+    walk = _SlabWalk(grid, wk.a, wk.b, wk.c, wk.st_a, wk.st_b, wk.st_c, wk.lo_b, wk.lo_c, wk.cell_b, wk.cell_c,
+                     wk.res_b, wk.res_c, beam, exclude, exclude2, eps, face_normals)
     blocked = Bool(False)
     tests = UInt32(0)
     blocker = UInt32(NONE)
-    k = Int32(k0)
-    while active & (k <= k1) & ~blocked:
-        s0 = dr.maximum(lo_a + Float(k) * cell_a, min_a)
-        s1 = dr.minimum(lo_a + Float(k + 1) * cell_a, max_a)
-        cheap = ((s1 < cap_lo) | (s0 > cap_hi)) & ((s1 < near_lo) | (s0 > near_hi))
-        if cheap:
-            b_lo, b_hi, c_lo, c_hi = _lateral_box(lateral, s0, s1)
-        else:
-            b_lo, b_hi, c_lo, c_hi = _full_box(vabc, edges, s0, s1)
+    k = Int32(wk.k0)
+    while active & (k <= wk.k1) & ~blocked:
+        b_lo, b_hi, c_lo, c_hi = wk.box(k)
         blocked, tests, blocker = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests, blocker)
         k += 1
     return blocked, tests, blocker
+
+
+#: Candidate slots of :func:`beam_candidates` (two ``Array4u``).
+MAX_CANDIDATES = 8
+
+
+class _CollectWalk(_SlabWalk):
+    """:class:`_SlabWalk` that collects the objects no plane separates, up to :data:`MAX_CANDIDATES`."""
+
+    @dr.syntax
+    def collect(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, count: UInt32,
+                lo4: Array4u, hi4: Array4u, tests: UInt32):
+        grid, beam, exclude, exclude2 = self.grid, self.beam, self.exclude, self.exclude2
+        u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
+        u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
+        w0 = Int32(dr.clip(dr.floor((c_lo - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
+        w1 = Int32(dr.clip(dr.floor((c_hi - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
+        u = Int32(u0)
+        while (u <= u1) & (count <= MAX_CANDIDATES) & (b_lo <= b_hi):
+            w = Int32(w0)
+            last = UInt32(NONE)
+            while (w <= w1) & (count <= MAX_CANDIDATES):
+                vox = UInt32(k * self.st_a + u * self.st_b + w * self.st_c)
+                rng = dr.gather(Array2u, grid.ranges, vox)
+                i, end = UInt32(rng.x), UInt32(rng.y)
+                while (i < end) & (count <= MAX_CANDIDATES):
+                    obj = dr.gather(UInt32, grid.indices, i)
+                    known = dr.any(lo4 == obj) | dr.any(hi4 == obj)
+                    if (obj != exclude) & (obj != exclude2) & (obj != last) & ~known:
+                        tests += 1
+                        if ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True)):
+                            for q in range(4):
+                                lo4[q] = dr.select(count == q, obj, lo4[q])
+                                hi4[q] = dr.select(count == q + 4, obj, hi4[q])
+                            count += 1
+                        last = obj
+                    i += 1
+                w += 1
+            u += 1
+        return count, lo4, hi4, tests
+
+
+@dr.syntax
+def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_normals: bool = True,
+                    active: Bool = True, exclude2: UInt32 = NONE):
+    """The objects but ``exclude`` (and ``exclude2``) that may intersect the beam: all of them, up to
+    :data:`MAX_CANDIDATES` (one lane per beam).
+
+    The whole beam is walked as in :func:`beam_blocked` (which stops at the
+    first such object); every object of the voxels met that no separating
+    plane proves outside is kept once. Conservative: every object that
+    intersects the beam is listed (and maybe some that do not).
+
+    Returns:
+        ``(count, slots, tests)``: ``count`` objects (``MAX_CANDIDATES + 1``:
+        more than fit, the list is incomplete), ``slots`` two ``Array4u`` of
+        object ids (:data:`NONE` past ``count``), ``tests`` the object tests.
+    """
+    active = Bool(active)
+    exclude2 = UInt32(exclude2)
+    wk = _Walk(grid, beam)
+    walk = _CollectWalk(grid, wk.a, wk.b, wk.c, wk.st_a, wk.st_b, wk.st_c, wk.lo_b, wk.lo_c, wk.cell_b,
+                        wk.cell_c, wk.res_b, wk.res_c, beam, exclude, exclude2, eps, face_normals)
+    count = UInt32(0)                  # Objects found (MAX_CANDIDATES + 1: too many)
+    lo4 = Array4u(NONE)                # Slots 0-3
+    hi4 = Array4u(NONE)                # Slots 4-7
+    tests = UInt32(0)                  # Object tests
+    k = Int32(wk.k0)
+    while active & (k <= wk.k1) & (count <= MAX_CANDIDATES):
+        b_lo, b_hi, c_lo, c_hi = wk.box(k)
+        count, lo4, hi4, tests = walk.collect(k, b_lo, b_hi, c_lo, c_hi, count, lo4, hi4, tests)
+        k += 1
+    return count, (lo4, hi4), tests
 
 
 @dr.freeze
@@ -384,6 +471,46 @@ def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt3
     return _frustum_blocked_frozen(grid, near, far, full(near_plane[0], Array3f), full(near_plane[1], Float),
                                    full(far_plane[0], Array3f), full(far_plane[1], Float), full(exclude, UInt32),
                                    full(exclude2, UInt32), float(eps), bool(face_normals), full(active, Bool))
+
+
+@dr.freeze
+def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
+                       far_d: Float, exclude: UInt32, eps: float, face_normals: bool, active: Bool):
+    beam = Beam.frustum(near, far, (near_n, near_d), (far_n, far_d))
+    count, (lo4, hi4), tests = beam_candidates(grid, beam, exclude, eps, face_normals, active)
+    return count, lo4, hi4, tests
+
+
+@dr.freeze
+def _pyramid_candidates_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
+                               cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
+                               active: Bool):
+    beam = Beam.pyramid(apex, A, B, C, D, cap_n, cap_d)
+    count, (lo4, hi4), tests = beam_candidates(grid, beam, exclude, eps, face_normals, active)
+    return count, lo4, hi4, tests
+
+
+def frustum_candidates(grid: Grid, near, far, near_plane, far_plane, exclude: UInt32, eps: float,
+                       face_normals: bool, active: Bool):
+    """:func:`beam_candidates` for the beam between the quads ``near`` and ``far`` (frozen; as
+    :func:`frustum_blocked`). Returns ``(count, lo4, hi4, tests)``: slots 0–3 and 4–7."""
+    full = _broadcast(dr.width(active))
+    near = tuple(full(c, Array3f) for c in near)
+    far = tuple(full(c, Array3f) for c in far)
+    return _candidates_frozen(grid, near, far, full(near_plane[0], Array3f), full(near_plane[1], Float),
+                              full(far_plane[0], Array3f), full(far_plane[1], Float), full(exclude, UInt32),
+                              float(eps), bool(face_normals), full(active, Bool))
+
+
+def pyramid_candidates(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32,
+                       eps: float, face_normals: bool, active: Bool):
+    """:func:`beam_candidates` for the pyramid apex–ABCD (frozen; as :func:`blocked`).
+    Returns ``(count, lo4, hi4, tests)``."""
+    full = _broadcast(dr.width(active))
+    A, B, C, D = (full(c, Array3f) for c in corners)
+    return _pyramid_candidates_frozen(grid, full(apex, Array3f), A, B, C, D, full(cap_n, Array3f),
+                                      full(cap_d, Float), full(exclude, UInt32), float(eps), bool(face_normals),
+                                      full(active, Bool))
 
 
 def exact_intersects(apex, corners, poly) -> bool:

@@ -67,6 +67,7 @@ visible fraction, DESIGN §2).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import drjit as dr
@@ -151,21 +152,90 @@ def _weight(table: Float, cells: int, sin_a: Float, cell: UInt32, active: Bool) 
 
 
 # ------------------------------------------------------ the point's beam
+#: Candidate slots per list (:data:`beams.MAX_CANDIDATES`).
+M = beams.MAX_CANDIDATES
+#: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
+MAX_LEAF_SIDE = 64
+
+
+@dataclass
+class CandidateLists:
+    """Candidate blockers of sphere-light samples: rows of up to :data:`M` object ids (DESIGN §5.6).
+
+    Row ``r`` lists ``count[r]`` objects (``slots[r M : r M + count[r]]``),
+    every object but ``receiver[r]`` that may block a segment from a point of
+    some region's base to the light. ``count`` is :data:`NONE` for a row with no
+    list (invalid beam, more than :data:`M` objects).
+    """
+
+    slots: UInt32
+    count: UInt32
+    receiver: UInt32
+
+    @staticmethod
+    def from_beams(count: UInt32, lo4, hi4, receiver: UInt32, valid: Bool) -> "CandidateLists":
+        """Rows from :func:`beams.frustum_candidates` (``count > M``: too many, no list)."""
+        n = dr.width(count)
+        k = dr.arange(UInt32, n * M)
+        r = k // M
+        q = k - r * M
+        slot = UInt32(NONE)
+        for i in range(4):
+            slot = dr.select(q == i, dr.gather(UInt32, lo4[i], r), slot)
+            slot = dr.select(q == i + 4, dr.gather(UInt32, hi4[i], r), slot)
+        ok = Bool(valid) & (count <= M)
+        out = CandidateLists(slot, dr.select(ok, count, UInt32(NONE)), UInt32(receiver))
+        dr.eval(out.slots, out.count, out.receiver)
+        return out
+
+    @staticmethod
+    def concat(parts: list) -> "CandidateLists":
+        """The rows of ``parts`` one after the other (row ids offset by the earlier parts' rows)."""
+        if not parts:
+            return CandidateLists(UInt32(NONE), UInt32(NONE), UInt32(NONE))
+        return CandidateLists(*(UInt32(np.concatenate([np.array(getattr(x, f)) for x in parts]))
+                                for f in ("slots", "count", "receiver")))
+
+    @property
+    def rows(self) -> int:
+        return dr.width(self.count)
+
+
 class PointBeams:
-    """The fraction of :func:`point_fraction` with its constants (grid, tables, counters)."""
+    """The fraction of :func:`point_fraction` with its constants (grid, tables, counters).
+
+    Args:
+        candidates: test a point's cells against its candidate blockers (a list
+            from its region's soft-shadow beam, else one collected by walking its
+            whole-light pyramid); ``False``: every cell's pyramid walks the grid
+            (:func:`beams.blocked`) and every segment is traced through it (the
+            reference path; also the fallback of points with more than :data:`M`
+            candidates).
+        leaf_rays: ``J``: a cell still ambiguous at ``K×K`` is decided by
+            ``J×J`` rays through the centres of its sub-cells, each weighted by
+            its own solid angle (``J`` is lowered so that ``K J ≤``
+            :data:`MAX_LEAF_SIDE`).
+    """
 
     def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
-                 test_whole_light: bool = True):
+                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
         self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
         self.test_whole_light = test_whole_light
+        self.candidates = candidates
         self.levels = int(round(math.log2(self.K)))
         self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
-        self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0}
+        self.J = max(1, min(int(leaf_rays), MAX_LEAF_SIDE // self.K))
+        KJ = self.K * self.J
+        self.leaf_table = Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
+        self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0, "leaf_cells": 0,
+                      "candidate_cells": 0, "points_region_list": 0, "points_own_list": 0, "points_grid": 0,
+                      "point_walks": 0}
 
-    def fraction(self, light, p: Array3f, obj: UInt32, active) -> Float:
-        return point_fraction(self, light, p, obj, active)
+    def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
+        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none)."""
+        return point_fraction(self, light, p, obj, active, lists)
 
 
 def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
@@ -176,11 +246,48 @@ def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
     return dr.select(disc > 0, bq - dr.safe_sqrt(disc), bq)
 
 
-def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Float:
+@dr.syntax
+def _cell_vs_candidates(grid, beam, segments, slots: UInt32, base: UInt32, count: UInt32, eps: float,
+                        face_normals: bool, tmin: float, active: Bool):
+    """Per cell ``(dark, blocked)`` against its candidates: one of them blocks all four edge
+    ``segments`` ``(o, unit d, length)``; one of them is not separated from the cell's ``beam``."""
+    dark = Bool(False)                 # One candidate blocks every edge segment
+    blocked = Bool(False)              # One candidate may intersect the pyramid
+    j = UInt32(0)                      # Candidate slot
+    while active & (j < count) & ~dark:
+        obj = dr.gather(UInt32, slots, base + j)
+        every = Bool(True)
+        for o, d, L in segments:
+            t_in, t_out, _ = trace.clip(grid, obj, o, d)
+            every &= (t_in <= t_out) & (t_out > tmin) & (t_in < L)
+        dark |= every
+        if ~dark & ~blocked:
+            blocked = ~beams._separated(grid, beam, obj, eps, face_normals, Bool(True))
+        j += 1
+    return dark, blocked
+
+
+@dr.syntax
+def _ray_vs_candidates(grid, o: Array3f, d: Array3f, tmax: Float, slots: UInt32, base: UInt32, count: UInt32,
+                       tmin: float, active: Bool) -> Bool:
+    """Whether one of the candidates blocks the segment ``o + t d``, ``t ∈ (tmin, tmax)``."""
+    blk = Bool(False)
+    j = UInt32(0)
+    while active & (j < count) & ~blk:
+        obj = dr.gather(UInt32, slots, base + j)
+        t_in, t_out, _ = trace.clip(grid, obj, o, d)
+        blk = (t_in <= t_out) & (t_out > tmin) & (t_in < tmax)
+        j += 1
+    return blk
+
+
+def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
     """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded).
 
-    The recursive four-way split of ``P′`` (Fig. 12), one wavefront per level;
-    see the module docstring.
+    The recursive four-way split of ``P′`` (Fig. 12), one wavefront per level,
+    against each point's candidate blockers where it has at most :data:`M`
+    (``lists``: rows of :class:`CandidateLists`, else collected here), through
+    the grid otherwise; see the module docstring.
     """
     n = dr.width(p)
     out = dr.zeros(Float, n)
@@ -194,7 +301,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
     pb.stats["points"] += m
     c, rho = _light_constants(light)
     P0 = dr.gather(Array3f, p, sel)
-    O0 = dr.gather(UInt32, obj, sel)
+    O0 = dr.gather(UInt32, dr.zeros(UInt32, n) + obj, sel)
     to_c = c - P0
     dist = dr.maximum(dr.norm(to_c), rho * 1.0001)
     u = to_c / dist
@@ -203,22 +310,112 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
     s_ax, t_ax = _frame(u)
     dr.eval(P0, O0, u, sin_a, tan_a, s_ax, t_ax, dist)
     frac = dr.zeros(Float, m)
+    geo = (P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho)
+    if pb.candidates:
+        slots, count = _point_candidates(pb, geo, sel, lists)
+        has = count != NONE
+        _split(pb, geo, frac, dr.compress(has), (slots, count))
+        _split(pb, geo, frac, dr.compress(~has), None)
+    else:
+        pb.stats["points_grid"] += m
+        _split(pb, geo, frac, dr.arange(UInt32, m), None)
+    dr.scatter(out, frac, sel)
+    return out
+
+
+def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
+    """Per point ``(slots, count)``: ``M`` slots a point, from its region's list where it has one
+    (same receiver), else collected from its whole-light pyramid ``p``–``P′``; ``count`` is
+    :data:`NONE` where more than :data:`M` objects may block (those points walk the grid)."""
+    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
+    m = dr.width(P0)
+    count = dr.full(UInt32, NONE, m)
+    slots = dr.full(UInt32, NONE, m * M)
+    k = dr.arange(UInt32, m * M)
+    r = k // M
+    q = k - r * M
+    if lists is not None and lists[0].rows:
+        table, row = lists
+        row = dr.gather(UInt32, row, sel)      # the points' rows (``row`` has one per input point)
+        has = row != NONE
+        has &= dr.gather(UInt32, table.receiver, row, has) == O0
+        cnt = dr.gather(UInt32, table.count, row, has)
+        has &= cnt != NONE
+        count = dr.select(has, cnt, count)
+        rr = dr.gather(UInt32, row, r)
+        slots = dr.select(dr.gather(Bool, has, r), dr.gather(UInt32, table.slots, rr * M + q, dr.gather(Bool, has, r)),
+                          slots)
+        dr.eval(count, slots)
+        pb.stats["points_region_list"] += _count(has)
+    need = dr.compress(count == NONE)
+    nn = dr.width(need)
+    if nn:
+        # ---- collected: the objects in the pyramid p–P′ (it holds every segment to the sphere) ----
+        pp, uu, ss, tt, dd, ta = (dr.gather(type(x), x, need) for x in (P0, u, s_ax, t_ax, dist, tan_a))
+        far = dd + rho
+        R_P = far * ta
+        corners = [pp + uu * far + (ss * a + tt * b) * R_P for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        cnt, lo4, hi4, _tests = beams.pyramid_candidates(pb.grid, pp, corners, uu, dr.dot(uu, pp) + far,
+                                                         dr.gather(UInt32, O0, need), pb.eps, pb.face_normals,
+                                                         dr.full(Bool, True, nn))
+        pb.stats["point_walks"] += nn
+        own = CandidateLists.from_beams(cnt, lo4, hi4, dr.gather(UInt32, O0, need), Bool(True))
+        dr.scatter(count, own.count, need)
+        kk = dr.arange(UInt32, nn * M)
+        dr.scatter(slots, own.slots, dr.gather(UInt32, need, kk // M) * M + kk % M)
+        dr.eval(count, slots)
+        pb.stats["points_own_list"] += _count(own.count != NONE)
+    pb.stats["points_grid"] += _count(count == NONE)
+    return slots, count
+
+
+def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
+    """The recursive split of ``P′`` for the points ``start``, adding the lit weights to ``frac``.
+
+    ``cand``: ``(slots, count)`` per point (every test against the point's
+    candidates), or ``None`` (the grid: :func:`beams.blocked`, traced segments).
+    """
+    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
     # Cells of the current level: (sample, i, j); level 0 is the whole P′.
-    smp = dr.arange(UInt32, m)
-    ci = dr.zeros(UInt32, m)
-    cj = dr.zeros(UInt32, m)
+    smp = UInt32(start)
+    ci = dr.zeros(UInt32, dr.width(smp))
+    cj = dr.zeros(UInt32, dr.width(smp))
+    J = pb.J
     for lvl in range(pb.levels + 1):
         k = dr.width(smp)
         if k == 0:
             break
         side = 2 ** lvl
-        pp = dr.gather(Array3f, P0, smp)
-        ob = dr.gather(UInt32, O0, smp)
-        uu = dr.gather(Array3f, u, smp)
-        ss = dr.gather(Array3f, s_ax, smp)
-        tt = dr.gather(Array3f, t_ax, smp)
-        dd = dr.gather(Float, dist, smp)
-        ta = dr.gather(Float, tan_a, smp)
+        if lvl == pb.levels:
+            # ---- at the limit: J×J rays through the centres of the cell's sub-cells,
+            # each weighted by its own solid angle ----
+            kk = dr.arange(UInt32, k * J * J)
+            r = kk // (J * J)
+            sub = kk - r * (J * J)
+            smp_r = dr.gather(UInt32, smp, r)
+            fi = dr.gather(UInt32, ci, r) * J + sub % J
+            fj = dr.gather(UInt32, cj, r) * J + sub // J
+            fs = side * J
+            pp, ob, uu, ss, tt, dd, ta = (dr.gather(type(x), x, smp_r) for x in (P0, O0, u, s_ax, t_ax, dist, tan_a))
+            w = _weight(pb.leaf_table, fs * fs, dr.gather(Float, sin_a, smp_r), fi + fs * fj, Bool(True))
+            far = dd + rho
+            a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
+            b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
+            target = pp + uu * far + (ss * a + tt * b) * (far * ta)
+            d = dr.normalize(target - pp)
+            tmax = _sphere_length(pp, d, c, rho)
+            if cand is None:
+                blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=ob, active=w > 0) != NONE
+            else:
+                slots, count = cand
+                blk = _ray_vs_candidates(pb.grid, pp, d, tmax, slots, smp_r * M, dr.gather(UInt32, count, smp_r),
+                                         pb.tmin, w > 0)
+            pb.stats["leaf_rays"] += k * J * J
+            pb.stats["leaf_cells"] += k
+            dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
+            dr.eval(frac)
+            break
+        pp, ob, uu, ss, tt, dd, ta = (dr.gather(type(x), x, smp) for x in (P0, O0, u, s_ax, t_ax, dist, tan_a))
         w = _weight(pb.tables[lvl], side * side, dr.gather(Float, sin_a, smp), ci + side * cj, Bool(True))
         a0 = Float(ci) * (2.0 / side) - 1.0
         b0 = Float(cj) * (2.0 / side) - 1.0
@@ -228,33 +425,40 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
 
         def on_P(a, b):
             return pp + uu * far + (ss * a + tt * b) * R_P
-        if lvl == pb.levels:
-            # ---- at the limit: one shadow ray through the cell's centre ----
-            target = on_P(0.5 * (a0 + a1), 0.5 * (b0 + b1))
-            d = dr.normalize(target - pp)
-            blk = trace.occluded(pb.ray_grid, pp, d, _sphere_length(pp, d, c, rho), tmin=pb.tmin, exclude=ob,
-                                 active=w > 0)
-            pb.stats["leaf_rays"] += k
-            dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(blk == NONE, w, 0.0), smp, w > 0)
-            dr.eval(frac)
-            break
         corners = [on_P(a0, b0), on_P(a1, b0), on_P(a1, b1), on_P(a0, b1)]
-        # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
-        # cell's corners on Q, all blocked by one object ----
+        # The edge segments to the cell's corners on Q (umbra) and the cell's pyramid
+        # p–(cell of P′), capped by P (no object → lit).
         near = (dd - rho) / far
         live = w > 0
-        dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
-        pb.stats["umbra_segments"] += 4 * _count(live)
-        # ---- the cell's pyramid p–(cell of P′), capped by P: no object → lit ----
-        test = live & ~dark
-        skip = lvl == 0 and not pb.test_whole_light
         cap_d = dr.dot(uu, pp) + far
-        if skip:   # split the whole light without testing it: a penumbra sample's is always blocked
-            blocked = Bool(True)
+        skip = lvl == 0 and not pb.test_whole_light
+        if cand is not None:
+            # ---- against the point's candidates: umbra (one blocks all four segments), pyramid ----
+            slots, count = cand
+            segs = []
+            for q in corners:
+                v = (q - pp) * near
+                L = dr.norm(v)
+                segs.append((pp, v / L, L))
+            beam = beams.Beam.pyramid(pp, *corners, uu, cap_d)
+            dark, blocked = _cell_vs_candidates(pb.grid, beam, segs, slots, smp * M, dr.gather(UInt32, count, smp),
+                                                pb.eps, pb.face_normals, pb.tmin, live)
+            if skip:
+                blocked = Bool(True)
+            pb.stats["candidate_cells"] += _count(live)
+            test = live & ~dark
         else:
-            blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
-                                                  test)
-            pb.stats["cell_beams"] += _count(test)
+            # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
+            # cell's corners on Q, all blocked by one object ----
+            dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
+            pb.stats["umbra_segments"] += 4 * _count(live)
+            test = live & ~dark
+            if skip:   # split the whole light without testing it: a penumbra sample's is always blocked
+                blocked = Bool(True)
+            else:
+                blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
+                                                      test)
+                pb.stats["cell_beams"] += _count(test)
         lit = test & ~blocked
         dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
         split = test & blocked
@@ -271,8 +475,6 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active) -> Fl
         ci = dr.gather(UInt32, ci, r) * 2 + (qd & 1)
         cj = dr.gather(UInt32, cj, r) * 2 + (qd >> 1)
         dr.eval(smp, ci, cj)
-    dr.scatter(out, frac, sel)
-    return out
 
 
 def one_blocker(grid, segments, exclude: UInt32, active: Bool, tmin: float) -> Bool:
