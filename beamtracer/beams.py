@@ -107,8 +107,10 @@ class Beam:
 
 
 @dr.syntax
-def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bool, active: Bool) -> Bool:
-    """Whether one of the separating planes proves object ``obj`` outside the beam."""
+def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bool, active: Bool,
+               edge_planes: bool = True) -> Bool:
+    """Whether one of the separating planes proves object ``obj`` outside the beam (``edge_planes``:
+    also the planes through a lateral edge, Fig. 4.d)."""
     # ---- bounding sphere against the beam's planes: a cheap first try ----
     sphere = dr.gather(Array4f, grid.spheres, obj, active)
     centre = Array3f(sphere.x, sphere.y, sphere.z)
@@ -144,7 +146,7 @@ def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bo
             sep |= lo - plane.w > eps
             j += 1
     # ---- planes through a lateral beam edge e with normal e × E (Fig. 4.d) ----
-    if ~sep:
+    if edge_planes & ~sep:
         q = dr.gather(UInt32, grid.first_edge_dir, obj, active)
         q_end = dr.gather(UInt32, grid.first_edge_dir, obj + 1, active)
         while active & (q < q_end) & ~sep:

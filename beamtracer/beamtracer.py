@@ -177,13 +177,22 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
                  "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
                  "corner_tree_secondary": st.tree_rays,
                  "camera": st.traced_points + st.full_rays + st.known_rays},
-        # Sphere lights (§3): region beams and their umbra segments; per penumbra sample the
-        # pyramids of P′'s cells, their umbra segments and the rays of cells ambiguous at the limit.
+        # Sphere lights (§3): region beams and their umbra segments; per penumbra sample the cells of
+        # P′ tested against its candidate blockers (its region's list, else one walk of its whole-light
+        # pyramid: point_walks) or through the grid (points_grid: more than soft.M candidates; the
+        # grid path's cell_beams and cell_umbra_segments), and the J×J rays of each leaf cell.
         "soft": {"region_beams": st.soft["beams"], "region_object_tests": st.soft["object_tests"],
                  "region_umbra_segments": st.soft["umbra_segments"],
                  "sample_points": tr.point_beams.stats["points"], "cell_beams": tr.point_beams.stats["cell_beams"],
                  "cell_umbra_segments": tr.point_beams.stats["umbra_segments"],
                  "cell_leaf_rays": tr.point_beams.stats["leaf_rays"],
+                 "cell_leaf_cells": tr.point_beams.stats["leaf_cells"],
+                 "candidate_cells": tr.point_beams.stats["candidate_cells"],
+                 "points_region_list": tr.point_beams.stats["points_region_list"],
+                 "points_own_list": tr.point_beams.stats["points_own_list"],
+                 "points_grid": tr.point_beams.stats["points_grid"],
+                 "point_walks": tr.point_beams.stats["point_walks"],
+                 "leaf_rays_per_side": tr.point_beams.J,
                  "light_subdiv": settings.light_subdiv},
         "time": st.time,
     }
@@ -246,8 +255,12 @@ class _BeamTracer:
         self.pixel_angle = 2.0 * frame.tan_half / frame.height
         # Fully traced samples: one shadow ray per point light, the light fraction of
         # the recursive split of P′ per sphere light (§3.3).
+        # Candidate blockers are collected through a coarser grid (a quarter of the resolution a
+        # side): a whole beam is walked, and the list is filtered by the separating planes anyway.
+        self.walk_grid = grid_mod.build(scene, tuple(max(2, r // 4) for r in self.beam_grid.res)) \
+            if self.sphere_lights else self.beam_grid
         self.point_beams = soft.PointBeams(self.beam_grid, settings.light_subdiv, self.eps, settings.face_normals,
-                                           float(ctx.tmin), ray_grid=ctx.grid)
+                                           float(ctx.tmin), ray_grid=ctx.grid, walk_grid=self.walk_grid)
         self.visibility = soft.fraction_visibility(self.point_beams, shadow_ray_visibility(1, settings.seed))
         # Virtual background plane: parallel to the image plane, through the grid
         # corner farthest from the eye (§2.1.1, Fig. 5).
@@ -271,6 +284,8 @@ class _BeamTracer:
                        dr.full(UInt32, NONE, n_lat),
                        specular_mod.Trees.empty(specular_mod.tree_nodes(self.ctx.max_depth), len(self.point_lights)))
         self.cx, self.cy = cx, cy
+        self._lists = [[] for _ in self.sphere_lights]       # soft.CandidateLists of this chunk's levels
+        self._list_rows = [0 for _ in self.sphere_lights]
         # Level 0: the tiles of this chunk that overlap the image.
         tx = (min(C, W - cx) + T - 1) // T
         ty = (min(C, H - cy) + T - 1) // T
@@ -284,6 +299,7 @@ class _BeamTracer:
         level = 0
         self._trace_corners(lat, X0, Y0, S, offsets=((0, 0), (S, 0), (0, S), (S, S)))
         parent_cls = dr.full(UInt32, AMBIGUOUS_VISION, dr.width(X0))
+        parent_rows = [dr.full(UInt32, NONE, dr.width(X0)) for _ in self.sphere_lights]
         while True:
             n = dr.width(X0)
             if n == 0:
@@ -309,7 +325,8 @@ class _BeamTracer:
                     self._trace_corners(lat, X, Y, T, offsets=((0, 0), (T, 0), (0, T), (T, T)))
                 row["regions"] += n
                 row["unclassified"] += n
-                leaves.append((X, Y, T, dr.gather(UInt32, parent_cls, r), level + int(math.log2(f))))
+                leaves.append((X, Y, T, dr.gather(UInt32, parent_cls, r), level + int(math.log2(f)),
+                               [dr.gather(UInt32, pr, r) for pr in parent_rows]))
                 break
             if S == 1 and not s.classify_limit:
                 # At the limit the render does not depend on the class: a pixel
@@ -318,10 +335,12 @@ class _BeamTracer:
                 # beam tests would only cost time. (Children keep their parent's class.)
                 row["regions"] += n
                 row["unclassified"] += n
-                leaves.append((X0, Y0, S, parent_cls, level))
+                leaves.append((X0, Y0, S, parent_cls, level, parent_rows))
                 break
             t0 = time.perf_counter()
-            cls, obj, face, states = self._classify(lat, X0, Y0, S)
+            cls, obj, face, states, rows = self._classify(lat, X0, Y0, S)
+            # A region without a list of its own keeps its parent's (its base lies in the parent's).
+            rows = [dr.select(rw != NONE, rw, pr) for rw, pr in zip(rows, parent_rows)]
             dr.eval(cls, obj, face, *states)
             self.stats.time["classify"] += time.perf_counter() - t0
             counts = [_count(cls == k) for k in range(len(CLASS_NAMES))]
@@ -334,7 +353,7 @@ class _BeamTracer:
                 uniform.append((dr.gather(UInt32, X0, sel), dr.gather(UInt32, Y0, sel), S,
                                 dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel),
                                 [dr.gather(UInt32, st, sel) for st in states], level,
-                                UNIFORM))
+                                UNIFORM, [dr.gather(UInt32, rw, sel) for rw in rows]))
                 if s.record_regions:
                     u = uniform[-1]
                     self.regions.append({"X0": np.array(u[0]) + cx * N, "Y0": np.array(u[1]) + cy * N,
@@ -345,8 +364,9 @@ class _BeamTracer:
             if dr.width(sel) == 0:
                 break
             aX, aY, acls = (dr.gather(UInt32, v, sel) for v in (X0, Y0, cls))
+            arows = [dr.gather(UInt32, rw, sel) for rw in rows]
             if S == 1:
-                leaves.append((aX, aY, S, acls, level))
+                leaves.append((aX, aY, S, acls, level, arows))
                 break
             h = S // 2
             # Children (0,0), (1,0), (0,1), (1,1); trace their new corners (deduplicated).
@@ -357,6 +377,7 @@ class _BeamTracer:
             X0 = dr.gather(UInt32, aX, r) + (q & 1) * h
             Y0 = dr.gather(UInt32, aY, r) + (q >> 1) * h
             parent_cls = dr.gather(UInt32, acls, r)
+            parent_rows = [dr.gather(UInt32, rw, r) for rw in arows]
             self._trace_corners(lat, aX, aY, h, offsets=((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)))
             S = h
             level += 1
@@ -409,7 +430,12 @@ class _BeamTracer:
 
     # ----------------------------------------------------- classification
     def _classify(self, lat: _Lattice, X0: UInt32, Y0: UInt32, S: int):
-        """Classify regions: ``(class, obj, face, per-light states)``."""
+        """Classify regions: ``(class, obj, face, per-light states, per-sphere-light candidate rows)``.
+
+        A region's row lists the candidate blockers of its soft-shadow beam
+        (:func:`soft.classify_regions`), valid for every point of its base: its
+        own samples and those of its sub-regions (``self._lists``, per chunk).
+        """
         ctx, side = self.ctx, lat.side
         ids = [X0 + side * Y0, X0 + S + side * Y0, X0 + S + side * (Y0 + S), X0 + side * (Y0 + S)]  # A B C D
         objs = [dr.gather(UInt32, lat.obj, i) for i in ids]
@@ -468,11 +494,17 @@ class _BeamTracer:
             states.append(dr.select(lit, UInt32(LIT), UInt32(SHADOW)))
         # Soft-shadow beams, per sphere light, for case-3 regions whose vision beam is uniform (§3.2).
         soft_ok = Bool(True)
-        for li in self.sphere_lights:
-            st, ok = soft.classify_regions(self.beam_grid, self.scene.lights[li], P, n_f, d_f, obj, case3 & vision_ok,
-                                           self.eps, self.s.face_normals, float(ctx.tmin), self.stats.soft)
+        rows = []   # per sphere light: the regions' rows of candidate blockers (NONE: no list)
+        for k_s, li in enumerate(self.sphere_lights):
+            st, ok, lists = soft.classify_regions(self.beam_grid, self.scene.lights[li], P, n_f, d_f, obj,
+                                                  case3 & vision_ok, self.eps, self.s.face_normals, float(ctx.tmin),
+                                                  self.stats.soft)
             soft_ok &= ok | ~case3
             states.append(st)
+            base = self._list_rows[k_s]
+            self._lists[k_s].append(lists)
+            self._list_rows[k_s] += lists.rows
+            rows.append(dr.select(lists.count != NONE, dr.arange(UInt32, lists.rows) + base, UInt32(NONE)))
         self.stats.beams["soft_shadow"] = self.stats.soft["beams"]
         # Reflection and refraction beams of the ray tree (specular_mod.classify).
         spec_ok, spec_fail, self._spec_codes, self._spec_states = specular_mod.classify(
@@ -488,7 +520,7 @@ class _BeamTracer:
                                             dr.select(case3 & vision_ok & ~shadow_ok, AMBIGUOUS_SHADOW,
                                                       dr.select(case3 & vision_ok, AMBIGUOUS_PENUMBRA,
                                                                 AMBIGUOUS_VISION)))))
-        return UInt32(cls), obj, face, states
+        return UInt32(cls), obj, face, states, rows
 
     def _spec_record(self, sel: UInt32) -> dict:
         """The ray-tree records of the uniform regions ``sel`` (for tests: ``record_regions``)."""
@@ -527,9 +559,12 @@ class _BeamTracer:
         c_face = dr.full(UInt32, NONE, cside * cside)
         c_state = [dr.full(UInt32, SHADOW, cside * cside) for _ in self.state_lights]
         c_known = dr.zeros(UInt32, cside * cside)   # 1: known object (uniform), 2: traced (full)
+        # Per sphere light, the row of candidate blockers of a region that has the corner as a sample
+        # (any such row holds the corner's blockers; the smallest wins, so a list beats none).
+        c_rows = [dr.full(UInt32, NONE, cside * cside) for _ in self.sphere_lights]
         pix_regions = []
         sub_samples = []  # (X, Y lattice centre ×2, weight, obj, face, states, known)
-        for (X0, Y0, S, obj, face, states, level, cls) in uniform:
+        for (X0, Y0, S, obj, face, states, level, cls, rows) in uniform:
             if S >= N:
                 P = S // N
                 m = dr.width(X0)
@@ -545,11 +580,13 @@ class _BeamTracer:
                 dr.scatter(c_face, dr.gather(UInt32, face, r), ci)
                 for k_l in range(len(self.state_lights)):
                     dr.scatter(c_state[k_l], dr.gather(UInt32, states[k_l], r), ci)
+                for k_s, rw in enumerate(rows):
+                    dr.scatter_reduce(dr.ReduceOp.Min, c_rows[k_s], dr.gather(UInt32, rw, r), ci)
                 dr.scatter(c_known, 1, ci)
                 pix_regions.append((X0, Y0, S, level, UNIFORM, obj))
             else:
-                sub_samples.append((X0, Y0, S, level, UNIFORM, obj, face, states))
-        for (X0, Y0, S, cls, level) in leaves:
+                sub_samples.append((X0, Y0, S, level, UNIFORM, obj, face, states, rows))
+        for (X0, Y0, S, cls, level, rows) in leaves:
             if S >= N:  # N = 1: the pixel is the mean of its four traced corners
                 for dx, dy in ((0, 0), (S, 0), (0, S), (S, S)):
                     li = (X0 + dx) + lat.side * (Y0 + dy)
@@ -562,10 +599,13 @@ class _BeamTracer:
                         dr.scatter(c_state[k_l], dr.select(b == NONE, UInt32(LIT), UInt32(SHADOW)), ci)
                     for k_l in range(len(self.point_lights), len(self.state_lights)):
                         dr.scatter(c_state[k_l], UInt32(soft.UNKNOWN), ci)  # the fraction, at the corner
+                    for k_s, rw in enumerate(rows):
+                        dr.scatter_reduce(dr.ReduceOp.Min, c_rows[k_s], rw, ci)
                     dr.scatter(c_known, 2, ci)
                 pix_regions.append((X0, Y0, S, level, cls, None))
             else:
-                sub_samples.append((X0, Y0, S, level, cls, None, None, None))
+                sub_samples.append((X0, Y0, S, level, cls, None, None, None, None))
+        self._chunk_lists = [soft.CandidateLists.concat(parts) for parts in self._lists]
         # Evaluate every marked pixel corner once.
         corner_L = dr.zeros(Array3f, cside * cside)
         marked = dr.compress(c_known != 0)
@@ -577,7 +617,8 @@ class _BeamTracer:
             # regions ambiguous at the N = 1 limit): no traversal either way.
             L = self._shade_known(raster, dr.gather(UInt32, c_obj, marked), dr.gather(UInt32, c_face, marked),
                                   [dr.gather(UInt32, st, marked) for st in c_state],
-                                  self.pixel_angle, Bool(True), key=self._global_key(Xc * N, Yc * N))
+                                  self.pixel_angle, Bool(True), key=self._global_key(Xc * N, Yc * N),
+                                  rows=[dr.gather(UInt32, rw, marked) for rw in c_rows])
             dr.scatter(corner_L, L, marked)
             dr.eval(corner_L)
         # Pixels of regions >= 1 pixel: mean of the four corners.
@@ -606,13 +647,13 @@ class _BeamTracer:
                 ids = dr.gather(UInt32, lat.obj, px * N + lat.side * (py * N))
             dr.scatter(obj_aov, ids, pix, valid)
         # Sub-pixel regions: one ray through the middle, weighted by area.
-        for (X0, Y0, S, level, cls, obj, face, states) in sub_samples:
+        for (X0, Y0, S, level, cls, obj, face, states, rows) in sub_samples:
             centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + float(self.cx),
                              Float(Y0) * (1.0 / N) + (S * 0.5 / N) + float(self.cy))
             key = self._global_key(X0 + S // 2, Y0 + S // 2) if S > 1 else self._global_key(X0, Y0) * 2 + 1
             spread = self.pixel_angle * S / N
             if obj is not None:
-                L = self._shade_known(centre, obj, face, states, spread, Bool(True), key=key)
+                L = self._shade_known(centre, obj, face, states, spread, Bool(True), key=key, rows=rows)
                 ids = obj
             else:
                 rec = {}
@@ -636,7 +677,9 @@ class _BeamTracer:
         return (X + dr.opaque(UInt32, self.cx * N)) + row * (Y + dr.opaque(UInt32, self.cy * N))
 
     def _shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
-                     key: UInt32) -> Array3f:
+                     key: UInt32, rows=None) -> Array3f:
+        """Shade samples whose first hit and light states are known; ``rows``: per sphere light the
+        samples' rows of candidate blockers (``self._chunk_lists``), for the light fraction."""
         o, d = generate_rays(self.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
@@ -653,7 +696,9 @@ class _BeamTracer:
             for k_s, k in enumerate(self.state_lights):
                 if self.scene.lights[k].type == "sphere":
                     unknown = known & (states[k_s] == soft.UNKNOWN) & (dr.dot(n_k, Array3f(*self.scene.lights[k].position) - p) > 0)
-                    f = self.point_beams.fraction(self.scene.lights[k], p, obj, unknown)
+                    j = k_s - len(self.point_lights)
+                    lists = None if rows is None else (self._chunk_lists[j], dr.zeros(UInt32, n) + rows[j])
+                    f = self.point_beams.fraction(self.scene.lights[k], p, obj, unknown, lists)
                     vis[k] = dr.select(unknown, f, vis[k])
         L = radiance(self.ctx, rays, n, self.visibility, first_hit=(dr.select(act, obj, NONE), face),
                      first_visibility=vis)

@@ -74,10 +74,12 @@ import drjit as dr
 import numpy as np
 
 from . import beams, trace
-from .backend import Array3f, Bool, Float, UInt32
+from .backend import Array3f, Array4f, Bool, Float, UInt32
 from .errors import SettingsError
 from .shading import _frame
 from .trace import NONE
+
+INF_F = float("inf")
 
 #: Light state of a region or record per sphere light: dark, lit, or still to
 #: be computed (penumbra at the limit: the fraction of :func:`point_fraction`).
@@ -218,15 +220,18 @@ class PointBeams:
     """
 
     def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
-                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4):
+                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4,
+                 edge_planes: bool = True, walk_grid=None):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
         self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
         self.test_whole_light = test_whole_light
         self.candidates = candidates
+        self.edge_planes = edge_planes
+        self.walk_grid = grid if walk_grid is None else walk_grid   # the whole-light pyramids' candidate walks
         self.levels = int(round(math.log2(self.K)))
         self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
-        self.J = max(1, min(int(leaf_rays), MAX_LEAF_SIDE // self.K))
+        self.J = max(1, min(int(leaf_rays), 4, MAX_LEAF_SIDE // self.K))   # J² ≤ 16: a bit per ray
         KJ = self.K * self.J
         self.leaf_table = Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
         self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0, "leaf_cells": 0,
@@ -247,38 +252,204 @@ def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
 
 
 @dr.syntax
-def _cell_vs_candidates(grid, beam, segments, slots: UInt32, base: UInt32, count: UInt32, eps: float,
-                        face_normals: bool, tmin: float, active: Bool):
-    """Per cell ``(dark, blocked)`` against its candidates: one of them blocks all four edge
-    ``segments`` ``(o, unit d, length)``; one of them is not separated from the cell's ``beam``."""
-    dark = Bool(False)                 # One candidate blocks every edge segment
-    blocked = Bool(False)              # One candidate may intersect the pyramid
+def _cell_vs_candidates(grid, sil, beam, segments, square, slots: UInt32, base: UInt32, pbase: UInt32,
+                        count: UInt32, eps: float, face_normals: bool, tmin: float, edge_planes: bool,
+                        active: Bool):
+    """Per cell ``(dark, blocked)`` against its candidates: one of them blocks all of it; one of them
+    may block part of it. A candidate with a silhouette (``sil``, :class:`Silhouettes`) is tested
+    in 2D against the cell's ``square`` ``(a0, a1, b0, b1)`` of ``P′`` (exact); one without, in 3D:
+    it blocks the four edge ``segments`` ``(o, unit d, length)`` to ``Q`` (dark), it is not
+    separated from the cell's pyramid ``beam`` (blocked)."""
+    a0, a1, b0, b1 = square
+    ac, bc, hw = (a0 + a1) * 0.5, (b0 + b1) * 0.5, (a1 - a0) * 0.5
+    dark = Bool(False)                 # One candidate blocks every direction of the cell
+    blocked = Bool(False)              # One candidate may block a direction of the cell
     j = UInt32(0)                      # Candidate slot
     while active & (j < count) & ~dark:
-        obj = dr.gather(UInt32, slots, base + j)
-        every = Bool(True)
-        for o, d, L in segments:
-            t_in, t_out, _ = trace.clip(grid, obj, o, d)
-            every &= (t_in <= t_out) & (t_out > tmin) & (t_in < L)
-        dark |= every
-        if ~dark & ~blocked:
-            blocked = ~beams._separated(grid, beam, obj, eps, face_normals, Bool(True))
+        pair = pbase + j
+        h = dr.gather(UInt32, sil.hull, pair)
+        if h > 0:
+            # ---- 2D: the square against the silhouette's hull ----
+            box = dr.gather(Array4f, sil.box, pair)
+            mu = dr.gather(Float, sil.mu, pair)
+            sep = (box.y < a0) | (box.x > a1) | (box.w < b0) | (box.z > b1)
+            inside = ~sep
+            e = UInt32(0)
+            while ~sep & (e < h):
+                ln = dr.gather(Array4f, sil.edges, pair * MAX_HULL + e)
+                mid = ln.x * ac + ln.y * bc
+                reach = (dr.abs(ln.x) + dr.abs(ln.y)) * hw
+                sep |= mid - reach > ln.z + mu
+                inside &= mid + reach < ln.z - mu
+                e += 1
+            dark |= inside & ~sep
+            blocked |= ~sep
+        else:
+            # ---- 3D: the edge segments, the cell's pyramid ----
+            obj = dr.gather(UInt32, slots, base + j)
+            every = Bool(True)
+            for o, d, L in segments:
+                t_in, t_out, _ = trace.clip(grid, obj, o, d)
+                every &= (t_in <= t_out) & (t_out > tmin) & (t_in < L)
+            dark |= every
+            if ~dark & ~blocked:
+                blocked = ~beams._separated(grid, beam, obj, eps, face_normals, Bool(True), edge_planes)
         j += 1
     return dark, blocked
 
 
+#: Silhouettes (:func:`_silhouettes`): objects of at most ``MAX_SIL_VERTS`` vertices, hulls of at most
+#: ``MAX_HULL`` edges; a candidate beyond either is tested in 3D.
+MAX_SIL_VERTS, MAX_HULL = 32, 16
+#: Margin of the silhouette tests, in units of ``P′``'s half side.
+SIL_MARGIN = 1e-4
+
+
+@dataclass
+class Silhouettes:
+    """Per (point, candidate) pair, the candidate's silhouette seen from the point, on ``P′``'s plane.
+
+    A convex object entirely in front of ``p`` (depths along ``p → C`` positive)
+    and before ``Q`` (the plane tangent to the sphere's near side) blocks
+    exactly the directions of the cone over the convex hull of its vertices'
+    central projections onto ``P``: there, a cell is lit for that object iff
+    the square does not meet the hull, dark iff the hull contains it, and a
+    ray is blocked iff its point of ``P`` is inside. ``edges``: ``MAX_HULL``
+    rows ``(n_a, n_b, off, 0)`` per pair (inside: ``n · x ≤ off``, ``P′`` is
+    ``[−1, 1]²``), ``hull``: the number of edges, 0 where the pair is tested in
+    3D (object partly behind ``p`` or beyond ``Q``, too many vertices or
+    edges, a hull that does not check out); ``box``: the hull's bounds.
+    """
+
+    base: UInt32      # per point: its first pair (the points' candidates, in slot order)
+    hull: UInt32      # per pair: edges of the hull (0: test in 3D)
+    edges: Float      # per pair: MAX_HULL rows (n_a, n_b, off, 0)
+    box: Array4f      # per pair: (a_lo, a_hi, b_lo, b_hi), grown by the margin
+    mu: Float         # per pair: the margin
+
+
+def _silhouettes(pb: PointBeams, geo, slots: UInt32, count: UInt32) -> Silhouettes:
+    """The silhouettes of every point's candidates (see :class:`Silhouettes`): three wavefronts, over
+    (pair, vertex) for the projections, over pairs for the hull (gift wrapping) and its check."""
+    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
+    m = dr.width(P0)
+    cnt = dr.select(count == NONE, 0, count)
+    base = dr.prefix_sum(cnt)
+    k = dr.arange(UInt32, m * M)
+    r = k // M
+    pair_src = dr.compress(k - r * M < dr.gather(UInt32, cnt, r))     # (point, slot) of each pair, in order
+    n_pairs = dr.width(pair_src)
+    if n_pairs == 0:
+        return Silhouettes(base, dr.zeros(UInt32, 1), dr.zeros(Float, 4 * MAX_HULL), dr.zeros(Array4f, 1),
+                           dr.zeros(Float, 1))
+    pt = pair_src // M
+    obj = dr.gather(UInt32, slots, pair_src)
+    k0 = dr.gather(UInt32, pb.grid.first_vertex, obj)
+    nv = dr.gather(UInt32, pb.grid.first_vertex, obj + 1) - k0
+    # ---- projections of the vertices onto P: (pair, vertex) lanes ----
+    V = MAX_SIL_VERTS
+    kv = dr.arange(UInt32, n_pairs * V)
+    pr = kv // V
+    i = kv - pr * V
+    live = i < dr.gather(UInt32, nv, pr)
+    ptv = dr.gather(UInt32, pt, pr)
+    pp, uu, ss, tt, dd, ta, rho = (dr.gather(type(x), x, ptv) for x in (P0, u, s_ax, t_ax, dist, tan_a, rho))
+    v = dr.gather(Array3f, pb.grid.vertices, dr.gather(UInt32, k0, pr) + i, live) - pp
+    depth = dr.dot(uu, v)
+    scale = dr.rcp(depth * ta)
+    proj_a = dr.select(live, dr.dot(ss, v) * scale, 0.0)
+    proj_b = dr.select(live, dr.dot(tt, v) * scale, 0.0)
+    bad = live & ~((depth > 1e-3 * dd) & (depth < dd - rho))
+    flat = dr.full(UInt32, 1, n_pairs)
+    dr.scatter_reduce(dr.ReduceOp.Min, flat, dr.select(bad, UInt32(0), UInt32(1)), pr)
+    flat = dr.select(nv <= V, flat, UInt32(0))
+    va = Float(proj_a)
+    vb = Float(proj_b)
+    dr.eval(va, vb, flat)
+    hull, edges, box, mu = _gift_wrap(va, vb, nv, flat, n_pairs)
+    dr.eval(hull, edges, box, mu)
+    hull = _check_hull(va, vb, nv, hull, edges, mu, n_pairs)
+    dr.eval(hull)
+    return Silhouettes(base, hull, edges, box, mu)
+
+
 @dr.syntax
-def _ray_vs_candidates(grid, o: Array3f, d: Array3f, tmax: Float, slots: UInt32, base: UInt32, count: UInt32,
-                       tmin: float, active: Bool) -> Bool:
-    """Whether one of the candidates blocks the segment ``o + t d``, ``t ∈ (tmin, tmax)``."""
-    blk = Bool(False)
+def _check_hull(va: Float, vb: Float, nv: UInt32, hull: UInt32, edges: Float, mu: Float, n_pairs: int) -> UInt32:
+    """``hull``, or 0 where a vertex lies outside an edge by more than the margin (round-off)."""
+    V = MAX_SIL_VERTS
+    pair = dr.arange(UInt32, n_pairs)
+    ok = hull > 0
+    e = UInt32(0)
+    while ok & (e < hull):
+        ln = dr.gather(Array4f, edges, pair * MAX_HULL + e)
+        j = UInt32(0)
+        while ok & (j < nv):
+            x = ln.x * dr.gather(Float, va, pair * V + j) + ln.y * dr.gather(Float, vb, pair * V + j)
+            ok &= x <= ln.z + mu
+            j += 1
+        e += 1
+    return dr.select(ok, hull, 0)
+
+
+@dr.syntax
+def _gift_wrap(va: Float, vb: Float, nv: UInt32, flat: UInt32, n_pairs: int):
+    """Convex hull (counter-clockwise) of each pair's projected vertices ``va, vb`` (``MAX_SIL_VERTS``
+    a pair), as edge lines, then checked: every vertex inside every edge (within the margin)."""
+    V = MAX_SIL_VERTS
+    pair = dr.arange(UInt32, n_pairs)
+    row = pair * V
+    ok = flat != 0
+    # ---- start: the leftmost vertex; the bounds ----
+    start = UInt32(0)
+    a_lo, a_hi, b_lo, b_hi = Float(INF_F), Float(-INF_F), Float(INF_F), Float(-INF_F)
     j = UInt32(0)
-    while active & (j < count) & ~blk:
-        obj = dr.gather(UInt32, slots, base + j)
-        t_in, t_out, _ = trace.clip(grid, obj, o, d)
-        blk = (t_in <= t_out) & (t_out > tmin) & (t_in < tmax)
+    while ok & (j < nv):
+        qa = dr.gather(Float, va, row + j)
+        qb = dr.gather(Float, vb, row + j)
+        if qa < a_lo:
+            start = UInt32(j)
+        a_lo = dr.minimum(a_lo, qa)
+        a_hi = dr.maximum(a_hi, qa)
+        b_lo = dr.minimum(b_lo, qb)
+        b_hi = dr.maximum(b_hi, qb)
         j += 1
-    return blk
+    mu = SIL_MARGIN * (1.0 + dr.maximum(dr.maximum(dr.abs(a_lo), dr.abs(a_hi)), dr.maximum(dr.abs(b_lo), dr.abs(b_hi))))
+    edges = dr.zeros(Float, n_pairs * MAX_HULL * 4)
+    # ---- gift wrapping: from the current vertex, the next one with every vertex on its left ----
+    cur = UInt32(start)
+    ca = dr.gather(Float, va, row + start)
+    cb = dr.gather(Float, vb, row + start)
+    h = UInt32(0)
+    closed = Bool(False)
+    while ok & ~closed & (h < MAX_HULL):
+        nxt = dr.select(cur + 1 < nv, cur + 1, 0)
+        na = dr.gather(Float, va, row + nxt)
+        nb = dr.gather(Float, vb, row + nxt)
+        j = UInt32(0)
+        while j < nv:
+            qa = dr.gather(Float, va, row + j)
+            qb = dr.gather(Float, vb, row + j)
+            cr = (na - ca) * (qb - cb) - (nb - cb) * (qa - ca)
+            far = (qa - ca) * (qa - ca) + (qb - cb) * (qb - cb) > (na - ca) * (na - ca) + (nb - cb) * (nb - cb)
+            if (cr < 0) | ((cr == 0) & far):
+                nxt = UInt32(j)
+                na = Float(qa)
+                nb = Float(qb)
+            j += 1
+        ea = na - ca
+        eb = nb - cb
+        ln = dr.sqrt(ea * ea + eb * eb)
+        ok &= ln > 0
+        n_a = eb / ln                          # outward normal (the hull is on the left of cur → nxt)
+        n_b = -ea / ln
+        dr.scatter(edges, Array4f(n_a, n_b, n_a * ca + n_b * cb, 0.0), pair * MAX_HULL + h, ok)
+        h += 1
+        cur = UInt32(nxt)
+        ca = Float(na)
+        cb = Float(nb)
+        closed = cur == start
+    ok &= closed & (h >= 3)
+    return dr.select(ok, h, 0), edges, Array4f(a_lo - mu, a_hi + mu, b_lo - mu, b_hi + mu), mu
 
 
 def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
@@ -310,11 +481,16 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     s_ax, t_ax = _frame(u)
     dr.eval(P0, O0, u, sin_a, tan_a, s_ax, t_ax, dist)
     frac = dr.zeros(Float, m)
-    geo = (P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho)
+    # The sphere per point too (gathered with the rest).
+    C = dr.zeros(Array3f, m) + c
+    R = dr.zeros(Float, m) + rho
+    dr.eval(C, R)
+    geo = (P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R)
     if pb.candidates:
         slots, count = _point_candidates(pb, geo, sel, lists)
         has = count != NONE
-        _split(pb, geo, frac, dr.compress(has), (slots, count))
+        sil = _silhouettes(pb, geo, slots, count)
+        _split(pb, geo, frac, dr.compress(has), (slots, count, sil))
         _split(pb, geo, frac, dr.compress(~has), None)
     else:
         pb.stats["points_grid"] += m
@@ -351,11 +527,11 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
     nn = dr.width(need)
     if nn:
         # ---- collected: the objects in the pyramid p–P′ (it holds every segment to the sphere) ----
-        pp, uu, ss, tt, dd, ta = (dr.gather(type(x), x, need) for x in (P0, u, s_ax, t_ax, dist, tan_a))
-        far = dd + rho
+        pp, uu, ss, tt, dd, ta, rr = (dr.gather(type(x), x, need) for x in (P0, u, s_ax, t_ax, dist, tan_a, rho))
+        far = dd + rr
         R_P = far * ta
         corners = [pp + uu * far + (ss * a + tt * b) * R_P for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-        cnt, lo4, hi4, _tests = beams.pyramid_candidates(pb.grid, pp, corners, uu, dr.dot(uu, pp) + far,
+        cnt, lo4, hi4, _tests = beams.pyramid_candidates(pb.walk_grid, pp, corners, uu, dr.dot(uu, pp) + far,
                                                          dr.gather(UInt32, O0, need), pb.eps, pb.face_normals,
                                                          dr.full(Bool, True, nn))
         pb.stats["point_walks"] += nn
@@ -372,82 +548,39 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
 def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
     """The recursive split of ``P′`` for the points ``start``, adding the lit weights to ``frac``.
 
-    ``cand``: ``(slots, count)`` per point (every test against the point's
-    candidates), or ``None`` (the grid: :func:`beams.blocked`, traced segments).
+    ``cand``: ``(slots, count, silhouettes)`` per point (every test against the
+    point's candidates, down to the ``K×K`` cells, whose ambiguous ones get the
+    leaf rays), or ``None`` (the grid: :func:`beams.blocked`, traced segments;
+    every ``K×K`` cell gets the leaf rays).
     """
     P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
     # Cells of the current level: (sample, i, j); level 0 is the whole P′.
     smp = UInt32(start)
     ci = dr.zeros(UInt32, dr.width(smp))
     cj = dr.zeros(UInt32, dr.width(smp))
-    J = pb.J
     for lvl in range(pb.levels + 1):
         k = dr.width(smp)
         if k == 0:
             break
         side = 2 ** lvl
-        if lvl == pb.levels:
-            # ---- at the limit: J×J rays through the centres of the cell's sub-cells,
-            # each weighted by its own solid angle ----
-            kk = dr.arange(UInt32, k * J * J)
-            r = kk // (J * J)
-            sub = kk - r * (J * J)
-            smp_r = dr.gather(UInt32, smp, r)
-            fi = dr.gather(UInt32, ci, r) * J + sub % J
-            fj = dr.gather(UInt32, cj, r) * J + sub // J
-            fs = side * J
-            pp, ob, uu, ss, tt, dd, ta = (dr.gather(type(x), x, smp_r) for x in (P0, O0, u, s_ax, t_ax, dist, tan_a))
-            w = _weight(pb.leaf_table, fs * fs, dr.gather(Float, sin_a, smp_r), fi + fs * fj, Bool(True))
-            far = dd + rho
-            a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
-            b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
-            target = pp + uu * far + (ss * a + tt * b) * (far * ta)
-            d = dr.normalize(target - pp)
-            tmax = _sphere_length(pp, d, c, rho)
-            if cand is None:
-                blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=ob, active=w > 0) != NONE
-            else:
-                slots, count = cand
-                blk = _ray_vs_candidates(pb.grid, pp, d, tmax, slots, smp_r * M, dr.gather(UInt32, count, smp_r),
-                                         pb.tmin, w > 0)
-            pb.stats["leaf_rays"] += k * J * J
-            pb.stats["leaf_cells"] += k
-            dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
-            dr.eval(frac)
+        if lvl == pb.levels and cand is None:
+            _leaf_rays(pb, geo, frac, smp, ci, cj, side, None)
             break
-        pp, ob, uu, ss, tt, dd, ta = (dr.gather(type(x), x, smp) for x in (P0, O0, u, s_ax, t_ax, dist, tan_a))
-        w = _weight(pb.tables[lvl], side * side, dr.gather(Float, sin_a, smp), ci + side * cj, Bool(True))
-        a0 = Float(ci) * (2.0 / side) - 1.0
-        b0 = Float(cj) * (2.0 / side) - 1.0
-        a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
-        far = dd + rho
-        R_P = far * ta
-
-        def on_P(a, b):
-            return pp + uu * far + (ss * a + tt * b) * R_P
-        corners = [on_P(a0, b0), on_P(a1, b0), on_P(a1, b1), on_P(a0, b1)]
-        # The edge segments to the cell's corners on Q (umbra) and the cell's pyramid
-        # p–(cell of P′), capped by P (no object → lit).
-        near = (dd - rho) / far
-        live = w > 0
-        cap_d = dr.dot(uu, pp) + far
         skip = lvl == 0 and not pb.test_whole_light
         if cand is not None:
-            # ---- against the point's candidates: umbra (one blocks all four segments), pyramid ----
-            slots, count = cand
-            segs = []
-            for q in corners:
-                v = (q - pp) * near
-                L = dr.norm(v)
-                segs.append((pp, v / L, L))
-            beam = beams.Beam.pyramid(pp, *corners, uu, cap_d)
-            dark, blocked = _cell_vs_candidates(pb.grid, beam, segs, slots, smp * M, dr.gather(UInt32, count, smp),
-                                                pb.eps, pb.face_normals, pb.tmin, live)
+            # ---- against the point's candidates: umbra (one blocks all of the cell), pyramid ----
+            slots, count, sil = cand
+            w, dark, blocked = _level_cells(pb.grid, sil, geo, pb.tables[lvl], smp, ci, cj, side, slots, count,
+                                             float(pb.eps), bool(pb.face_normals), float(pb.tmin),
+                                             bool(pb.edge_planes))
+            live = w > 0
             if skip:
                 blocked = Bool(True)
             pb.stats["candidate_cells"] += _count(live)
             test = live & ~dark
         else:
+            w, pp, ob, uu, corners, near, cap_d = _cell(geo, pb.tables[lvl], smp, ci, cj, side)
+            live = w > 0
             # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
             # cell's corners on Q, all blocked by one object ----
             dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
@@ -463,11 +596,16 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
         dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
         split = test & blocked
         dr.eval(frac, split)
-        # ---- children of the ambiguous cells ----
         idx = dr.compress(split)
         nk = dr.width(idx)
         if nk == 0:
             break
+        if lvl == pb.levels:
+            # ---- the K×K cells still ambiguous: the leaf rays ----
+            _leaf_rays(pb, geo, frac, dr.gather(UInt32, smp, idx), dr.gather(UInt32, ci, idx),
+                       dr.gather(UInt32, cj, idx), side, cand)
+            break
+        # ---- children of the ambiguous cells ----
         kk = dr.arange(UInt32, 4 * nk)
         r = dr.gather(UInt32, idx, kk // 4)
         qd = kk & 3
@@ -475,6 +613,153 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
         ci = dr.gather(UInt32, ci, r) * 2 + (qd & 1)
         cj = dr.gather(UInt32, cj, r) * 2 + (qd >> 1)
         dr.eval(smp, ci, cj)
+
+
+def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int, cand):
+    """Cells ``(smp, ci, cj)`` of the last level: ``J×J`` rays through the centres of each cell's
+    sub-cells, each weighted by its own solid angle (``pb.leaf_table``), the lit ones added to ``frac``.
+
+    Against candidates, one lane per cell tests all its ``J×J`` rays (a bit
+    each) against each candidate; through the grid, one lane per ray.
+    """
+    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
+    J = pb.J
+    fs = side * J
+    k = dr.width(smp)
+    pb.stats["leaf_rays"] += k * J * J
+    pb.stats["leaf_cells"] += k
+    if cand is not None:
+        slots, count, sil = cand
+        lit = _leaf_cells(pb.grid, sil, geo, pb.leaf_table, smp, ci, cj, fs, J, slots, count, float(pb.tmin))
+        dr.scatter_reduce(dr.ReduceOp.Add, frac, lit, smp)
+        dr.eval(frac)
+        return
+    kk = dr.arange(UInt32, k * J * J)
+    r = kk // (J * J)
+    sub = kk - r * (J * J)
+    smp_r = dr.gather(UInt32, smp, r)
+    fi = dr.gather(UInt32, ci, r) * J + sub % J
+    fj = dr.gather(UInt32, cj, r) * J + sub // J
+    pp, ob, uu, ss, tt, dd, ta, cc, rr = (dr.gather(type(x), x, smp_r)
+                                          for x in (P0, O0, u, s_ax, t_ax, dist, tan_a, c, rho))
+    w = _weight(pb.leaf_table, fs * fs, dr.gather(Float, sin_a, smp_r), fi + fs * fj, Bool(True))
+    far = dd + rr
+    a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
+    b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
+    target = pp + uu * far + (ss * a + tt * b) * (far * ta)
+    d = dr.normalize(target - pp)
+    tmax = _sphere_length(pp, d, cc, rr)
+    blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=ob, active=w > 0) != NONE
+    dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
+    dr.eval(frac)
+
+
+def _leaf_cells(grid, sil, geo, table, smp, ci, cj, fs, J, slots, count, tmin):
+    """The lit weight of each leaf cell: its ``J×J`` sub-cell rays against its point's candidates
+    (:func:`_leaf_vs_candidates`), the free ones' weights summed."""
+    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
+    pp, uu, ss, tt, dd, ta, cc, rr = (dr.gather(type(x), x, smp) for x in (P0, u, s_ax, t_ax, dist, tan_a, c, rho))
+    sa = dr.gather(Float, sin_a, smp)
+    fi0, fj0 = ci * J, cj * J
+    bits = _leaf_vs_candidates(grid, sil, pp, uu, ss, tt, dd + rr, ta, cc, rr, fi0, fj0, fs, J, slots, smp * M,
+                               dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, count, smp), tmin)
+    lit = Float(0.0)
+    for qj in range(J):
+        for qi in range(J):
+            q = qi + J * qj
+            w = _weight(table, fs * fs, sa, (fi0 + qi) + fs * (fj0 + qj), Bool(True))
+            lit += dr.select((bits & (1 << q)) == 0, w, 0.0)
+    return lit
+
+
+@dr.syntax
+def _leaf_vs_candidates(grid, sil, pp: Array3f, uu: Array3f, ss: Array3f, tt: Array3f, far: Float, ta: Float,
+                        c: Array3f, rho, fi0: UInt32, fj0: UInt32, fs: int, J: int, slots: UInt32, base: UInt32,
+                        pbase: UInt32, count: UInt32, tmin: float) -> UInt32:
+    """Per leaf cell, a bit per sub-cell ray (``q = qi + J qj``) blocked by one of the candidates:
+    inside its silhouette's hull (2D, all ``J×J`` points at once), or clipped in 3D."""
+    JJ = J * J
+    full = (1 << JJ) - 1
+    pts = [((Float(fi0 + qi) + 0.5) * (2.0 / fs) - 1.0, (Float(fj0 + qj) + 0.5) * (2.0 / fs) - 1.0)
+           for qj in range(J) for qi in range(J)]
+    bits = UInt32(0)                   # Bit q: ray q blocked
+    j = UInt32(0)                      # Candidate slot
+    while (j < count) & (bits != full):
+        pair = pbase + j
+        h = dr.gather(UInt32, sil.hull, pair)
+        if h > 0:
+            # ---- 2D: which of the J×J points of P′ lie in the silhouette's hull ----
+            box = dr.gather(Array4f, sil.box, pair)
+            inside = UInt32(0)
+            for bit, (xa, xb) in enumerate(pts):
+                inside |= dr.select((xa >= box.x) & (xa <= box.y) & (xb >= box.z) & (xb <= box.w),
+                                    UInt32(1 << bit), UInt32(0))
+            e = UInt32(0)
+            while (inside != 0) & (e < h):
+                ln = dr.gather(Array4f, sil.edges, pair * MAX_HULL + e)
+                for bit, (xa, xb) in enumerate(pts):
+                    inside &= dr.select(ln.x * xa + ln.y * xb <= ln.z, UInt32(0xFFFFFFFF),
+                                        UInt32(0xFFFFFFFF ^ (1 << bit)))
+                e += 1
+            bits |= inside
+        else:
+            # ---- 3D: clip each ray against the candidate ----
+            obj = dr.gather(UInt32, slots, base + j)
+            q = UInt32(0)
+            while q < JJ:
+                qj = q // J
+                qi = q - qj * J
+                a = (Float(fi0 + qi) + 0.5) * (2.0 / fs) - 1.0
+                b = (Float(fj0 + qj) + 0.5) * (2.0 / fs) - 1.0
+                d = dr.normalize(uu * far + (ss * a + tt * b) * (far * ta))
+                t_in, t_out, _ = trace.clip(grid, obj, pp, d)
+                if (t_in <= t_out) & (t_out > tmin) & (t_in < _sphere_length(pp, d, c, rho)):
+                    bits |= UInt32(1) << q
+                q += 1
+        j += 1
+    return bits
+
+
+def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
+    """Cell ``(ci, cj)`` of ``side × side`` for point ``smp``: its weight, the point, its receiver and
+    axis, the cell's corners on ``P``, the fraction of the way to ``Q`` (the edge segments to the
+    corners on ``Q``) and the cap plane's offset."""
+    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
+    pp, ob, uu, ss, tt, dd, ta, rho = (dr.gather(type(x), x, smp) for x in (P0, O0, u, s_ax, t_ax, dist, tan_a, rho))
+    w = _weight(table, side * side, dr.gather(Float, sin_a, smp), ci + side * cj, Bool(True))
+    a0 = Float(ci) * (2.0 / side) - 1.0
+    b0 = Float(cj) * (2.0 / side) - 1.0
+    a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
+    far = dd + rho
+    R_P = far * ta
+
+    def on_P(a, b):
+        return pp + uu * far + (ss * a + tt * b) * R_P
+    corners = [on_P(a0, b0), on_P(a1, b0), on_P(a1, b1), on_P(a0, b1)]
+    return w, pp, ob, uu, corners, (dd - rho) / far, dr.dot(uu, pp) + far
+
+
+def _level_cells(grid, sil, geo, table, smp, ci, cj, side, slots, count, eps, face_normals, tmin, edge_planes):
+    """The cells of one level against their points' candidates: ``(weight, dark, blocked)``
+    (:func:`_cell_vs_candidates`).
+
+    Not frozen: ``dr.freeze`` (drjit 1.5) replayed the level-``side`` recording
+    for another ``side`` here (wrong weights; measured), and tracing costs
+    little beside the kernels."""
+    w, pp, ob, uu, corners, near, cap_d = _cell(geo, table, smp, ci, cj, side)
+    a0 = Float(ci) * (2.0 / side) - 1.0
+    b0 = Float(cj) * (2.0 / side) - 1.0
+    square = (a0, a0 + 2.0 / side, b0, b0 + 2.0 / side)
+    segs = []
+    for q in corners:
+        v = (q - pp) * near
+        L = dr.norm(v)
+        segs.append((pp, v / L, L))
+    beam = beams.Beam.pyramid(pp, *corners, uu, cap_d)
+    dark, blocked = _cell_vs_candidates(grid, sil, beam, segs, square, slots, smp * M,
+                                        dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, count, smp), eps,
+                                        face_normals, tmin, edge_planes, w > 0)
+    return w, dark, blocked
 
 
 def one_blocker(grid, segments, exclude: UInt32, active: Bool, tmin: float) -> Bool:
@@ -603,8 +888,13 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
     """Light state of uniform regions ABCD (on the face ``n_f · x = d_f`` of ``obj``) under a sphere light (§3.2).
 
     Returns:
-        ``(state, ok)``: :data:`LIT`, :data:`SHADOW` or :data:`UNKNOWN` per
-        region, and whether the region is uniform for this light (lit or dark).
+        ``(state, ok, lists)``: :data:`LIT`, :data:`SHADOW` or :data:`UNKNOWN`
+        per region; whether the region is uniform for this light (lit or dark);
+        and per region its candidate blockers (:class:`CandidateLists`, one row
+        per region): the objects its soft-shadow beam may hold, the only ones
+        that can block a segment from a point of ABCD to the light (no list for
+        an invalid beam, a sphere partly behind the face, or more than
+        :data:`M` objects).
     """
     c, rho = _light_constants(light)
     active = Bool(active)
@@ -614,8 +904,11 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
     beam = soft_shadow_beam(corners, c, rho)
     need = front & beam["valid"]
     m, d_P = beam["top"]
-    blocked, tests, _blocker = beams.frustum_blocked(grid, corners, beam["far"], (n_f, d_f), (m, d_P), obj, eps,
-                                                     face_normals, need)
+    # Every object the beam may hold (not only the first): the region's samples test these alone.
+    count, lo4, hi4, tests = beams.frustum_candidates(grid, corners, beam["far"], (n_f, d_f), (m, d_P), obj, eps,
+                                                      face_normals, need)
+    blocked = need & (count > 0)
+    lists = CandidateLists.from_beams(count, lo4, hi4, obj, need)
     stats["beams"] += _count(need)
     stats["object_tests"] += int(np.array(dr.sum(tests)).ravel()[0]) if dr.width(tests) else 0
     lit = need & ~blocked
@@ -626,4 +919,4 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
     stats["umbra_segments"] += 32 * _count(cand)
     dark = behind | umbra
     state = dr.select(lit, UInt32(LIT), dr.select(dark, UInt32(SHADOW), UInt32(UNKNOWN)))
-    return state, lit | dark
+    return state, lit | dark, lists
