@@ -375,7 +375,7 @@ class _CollectWalk(_SlabWalk):
                     known = dr.any(lo4 == obj) | dr.any(hi4 == obj)
                     if (obj != exclude) & (obj != exclude2) & (obj != last) & ~known:
                         tests += 1
-                        if ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True)):
+                        if ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True), self.edge_planes):
                             for q in range(4):
                                 lo4[q] = dr.select(count == q, obj, lo4[q])
                                 hi4[q] = dr.select(count == q + 4, obj, hi4[q])
@@ -389,14 +389,15 @@ class _CollectWalk(_SlabWalk):
 
 @dr.syntax
 def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_normals: bool = True,
-                    active: Bool = True, exclude2: UInt32 = NONE):
+                    active: Bool = True, exclude2: UInt32 = NONE, edge_planes: bool = True):
     """The objects but ``exclude`` (and ``exclude2``) that may intersect the beam: all of them, up to
     :data:`MAX_CANDIDATES` (one lane per beam).
 
     The whole beam is walked as in :func:`beam_blocked` (which stops at the
     first such object); every object of the voxels met that no separating
     plane proves outside is kept once. Conservative: every object that
-    intersects the beam is listed (and maybe some that do not).
+    intersects the beam is listed (and maybe some that do not; more of them
+    without the ``edge_planes`` of Fig. 4.d, which cost the most to trace).
 
     Returns:
         ``(count, slots, tests)``: ``count`` objects (``MAX_CANDIDATES + 1``:
@@ -408,6 +409,7 @@ def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     wk = _Walk(grid, beam)
     walk = _CollectWalk(grid, wk.a, wk.b, wk.c, wk.st_a, wk.st_b, wk.st_c, wk.lo_b, wk.lo_c, wk.cell_b,
                         wk.cell_c, wk.res_b, wk.res_c, beam, exclude, exclude2, eps, face_normals)
+    walk.edge_planes = edge_planes
     count = UInt32(0)                  # Objects found (MAX_CANDIDATES + 1: too many)
     lo4 = Array4u(NONE)                # Slots 0-3
     hi4 = Array4u(NONE)                # Slots 4-7
@@ -488,7 +490,7 @@ def _pyramid_candidates_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f
                                cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                                active: Bool):
     beam = Beam.pyramid(apex, A, B, C, D, cap_n, cap_d)
-    count, (lo4, hi4), tests = beam_candidates(grid, beam, exclude, eps, face_normals, active)
+    count, (lo4, hi4), tests = beam_candidates(grid, beam, exclude, eps, face_normals, active, edge_planes=False)
     return count, lo4, hi4, tests
 
 
@@ -506,7 +508,8 @@ def frustum_candidates(grid: Grid, near, far, near_plane, far_plane, exclude: UI
 
 def pyramid_candidates(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32,
                        eps: float, face_normals: bool, active: Bool):
-    """:func:`beam_candidates` for the pyramid apex–ABCD (frozen; as :func:`blocked`).
+    """:func:`beam_candidates` for the pyramid apex–ABCD (frozen; as :func:`blocked`), without the
+    edge planes (a list, not a verdict: the callers test each candidate exactly).
     Returns ``(count, lo4, hi4, tests)``."""
     full = _broadcast(dr.width(active))
     A, B, C, D = (full(c, Array3f) for c in corners)

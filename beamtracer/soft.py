@@ -221,13 +221,15 @@ class PointBeams:
 
     def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
                  test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4,
-                 edge_planes: bool = True, walk_grid=None):
+                 edge_planes: bool = False, walk_grid=None):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
         self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
         self.test_whole_light = test_whole_light
         self.candidates = candidates
         self.edge_planes = edge_planes
+        # Opaque: the candidate kernels' code does not depend on the scene (one compilation serves all).
+        self.eps_o, self.tmin_o = dr.opaque(Float, float(eps)), dr.opaque(Float, float(tmin))
         self.walk_grid = grid if walk_grid is None else walk_grid   # the whole-light pyramids' candidate walks
         self.levels = int(round(math.log2(self.K)))
         self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
@@ -571,8 +573,7 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
             # ---- against the point's candidates: umbra (one blocks all of the cell), pyramid ----
             slots, count, sil = cand
             w, dark, blocked = _level_cells(pb.grid, sil, geo, pb.tables[lvl], smp, ci, cj, side, slots, count,
-                                             float(pb.eps), bool(pb.face_normals), float(pb.tmin),
-                                             bool(pb.edge_planes))
+                                            pb.eps_o, bool(pb.face_normals), pb.tmin_o, bool(pb.edge_planes))
             live = w > 0
             if skip:
                 blocked = Bool(True)
@@ -630,7 +631,7 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     pb.stats["leaf_cells"] += k
     if cand is not None:
         slots, count, sil = cand
-        lit = _leaf_cells(pb.grid, sil, geo, pb.leaf_table, smp, ci, cj, fs, J, slots, count, float(pb.tmin))
+        lit = _leaf_cells(pb.grid, sil, geo, pb.leaf_table, smp, ci, cj, fs, J, slots, count, pb.tmin_o)
         dr.scatter_reduce(dr.ReduceOp.Add, frac, lit, smp)
         dr.eval(frac)
         return
