@@ -94,6 +94,7 @@ class BTSettings:
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
     chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
     light_subdiv: int = 8         # sphere lights: P′ split to at most K×K cells per penumbra sample (§3.3)
+    soft_candidates: bool = True  # sphere lights: test the split against candidate blockers (False: the grid walks)
     specular_beams: bool = True   # reflection and refraction beams (False: mirror and glass regions ambiguous)
     seed: int = 0
     max_depth: int | None = None
@@ -260,7 +261,8 @@ class _BeamTracer:
         self.walk_grid = grid_mod.build(scene, tuple(max(2, r // 4) for r in self.beam_grid.res)) \
             if self.sphere_lights else self.beam_grid
         self.point_beams = soft.PointBeams(self.beam_grid, settings.light_subdiv, self.eps, settings.face_normals,
-                                           float(ctx.tmin), ray_grid=ctx.grid, walk_grid=self.walk_grid)
+                                           float(ctx.tmin), ray_grid=ctx.grid, walk_grid=self.walk_grid,
+                                           candidates=settings.soft_candidates)
         self.visibility = soft.fraction_visibility(self.point_beams, shadow_ray_visibility(1, settings.seed))
         # Virtual background plane: parallel to the image plane, through the grid
         # corner farthest from the eye (§2.1.1, Fig. 5).

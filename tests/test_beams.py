@@ -5,6 +5,7 @@ import numpy as np
 
 from beamtracer import beams
 from beamtracer import grid as grid_mod
+from beamtracer import polyhedra as ph
 from beamtracer.backend import Array3f, Bool, Float, UInt32
 from beamtracer.trace import NONE
 
@@ -102,3 +103,56 @@ def test_excluded_objects_are_not_tested(load_scene):
     assert bool(b[0]) and int(blocker[0]) == 0
     b, _, _ = beams.frustum_blocked(g, near, far, *planes, UInt32(NONE), 1e-6, True, act, exclude2=UInt32(0))
     assert not bool(b[0])
+
+
+def test_candidates_list_every_object_in_the_beam(load_scene):
+    """beam_candidates walks the whole beam: every object the exact test finds in a beam is listed
+    (or the list overflows), each object at most once; the count agrees with frustum_blocked; and a
+    coarser walk grid gives the same lists or longer ones."""
+    rng = np.random.default_rng(3)
+    scene = _random_scene(rng)
+    n = 2000
+    apex, near, far, planes = _random_frusta(rng, n)
+    near_l = [_lanes(c) for c in near]
+    far_l = [_lanes(c) for c in far]
+    pl = [(_lanes(nrm), Float(d.astype(np.float32))) for nrm, d in planes]
+    act = dr.full(Bool, True, n)
+    lists = []
+    for res in (10, 3):
+        g = grid_mod.build(scene, res)
+        count, lo4, hi4, _ = beams.frustum_candidates(g, near_l, far_l, pl[0], pl[1], UInt32(NONE), 1e-5, True, act)
+        slots = np.concatenate([np.array(lo4).T, np.array(hi4).T], 1)   # (n, 8)
+        lists.append((np.array(count), slots))
+        if res == 10:
+            blocked = np.array(beams.frustum_blocked(g, near_l, far_l, pl[0], pl[1], UInt32(NONE), 1e-5, True,
+                                                     act)[0])
+            assert np.array_equal(blocked, np.array(count) > 0)
+    count, slots = lists[0]
+    assert (count > 1).sum() > 50 and (count <= beams.MAX_CANDIDATES).all()
+    polys = [o.polyhedron for o in scene.objects]
+    # A few frusta of the generator have a near corner behind the apex or beyond the far one (0.25%
+    # here): not beams the tracer builds (their six planes do not bound the hull); left out.
+    valid = np.ones(n, bool)
+    for c in range(4):
+        a, b = near[c] - apex, far[c] - apex
+        valid &= (np.sum(a * b, 1) > 0) & (np.linalg.norm(a, axis=1) < np.linalg.norm(b, axis=1))
+    assert valid.mean() > 0.99
+    missed = checked = 0
+    for k in range(n):
+        listed = set(slots[k][:count[k]].tolist())
+        assert len(listed) == count[k] and (slots[k][count[k]:] == NONE).all()
+        if not valid[k]:
+            continue
+        try:   # a flat beam (degenerate hull) is left out too: hull_intersects calls it "meets everything"
+            hull = ph.convex_hull(np.array([c[k] for c in near] + [c[k] for c in far], np.float64))
+        except ph.PolyhedronError:
+            continue
+        checked += 1
+        missed += sum(1 for i, p in enumerate(polys) if i not in listed and ph.penetration(hull, p) > 0)
+    assert missed == 0 and checked > 0.98 * n
+    # A coarser grid's voxels hold more objects: the same list, plus maybe objects that intersect no
+    # voxel of the fine walk but that no plane separates (false positives of the plane test).
+    c3, s3 = lists[1]
+    same = sum(set(s3[k][:c3[k]]) == set(slots[k][:count[k]]) for k in range(n))
+    assert all(set(s3[k][:c3[k]]) >= set(slots[k][:count[k]]) for k in range(n) if c3[k] <= beams.MAX_CANDIDATES)
+    assert same > 0.9 * n, same

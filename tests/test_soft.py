@@ -281,15 +281,19 @@ def _mc_fraction(g, p, obj, light, tmin, M=64, seed=5):
     return np.array(vis) / (M * M)
 
 
+def _floor_points(s, n=400, seed=1):
+    """``n`` random points of the `pillars` floor (object 0, its top face y = 0)."""
+    rng = np.random.default_rng(seed)
+    return np.stack([rng.uniform(-6, 6, n), np.zeros(n), rng.uniform(-1, 8, n)], 1), np.zeros(n, np.uint32)
+
+
 def test_light_fraction_matches_monte_carlo(load_scene):
-    """On the `pillars` floor: the fraction of the recursive split of P′ (solid-angle weights)
-    against 4096 stratified samples uniform in the cone's solid angle, at points in penumbra."""
+    """On the `pillars` floor: the fraction of the recursive split of P′ (solid-angle weights; the
+    leaf cells by 4×4 rays) against 4096 stratified samples uniform in the cone's solid angle, at
+    points in penumbra: within 0.02 from the default --light-subdiv 8 on (issue 6)."""
     s = load_scene("pillars")
     g = grid_mod.build(s, 40)
-    rng = np.random.default_rng(1)
-    n = 400
-    p = np.stack([rng.uniform(-6, 6, n), np.zeros(n), rng.uniform(-1, 8, n)], 1)
-    obj = np.zeros(n, np.uint32)   # the floor (its top face is y = 0)
+    p, obj = _floor_points(s)
     tmin = 1e-6 * 16
     mc = _mc_fraction(g, p, obj, s.lights[0], tmin)
     pen = (mc > 0.02) & (mc < 0.98)
@@ -301,5 +305,57 @@ def test_light_fraction_matches_monte_carlo(load_scene):
         gaps[K] = float(np.abs(f - mc)[pen].max())
         print(f"light_subdiv {K}: largest gap {gaps[K]:.4f}, mean {np.abs(f - mc)[pen].mean():.4f} "
               f"over {pen.sum()} penumbra points; {pb.stats}")
-    assert gaps[32] <= 0.02
-    assert gaps[8] <= 0.06 and gaps[16] <= 0.03   # coarser limits: one ray per ambiguous cell
+        assert pb.stats["points_own_list"] == len(p)      # every point on the candidate path
+    assert gaps[8] <= 0.02 and gaps[16] <= 0.02 and gaps[32] <= 0.02
+    # One centre ray per leaf cell (the estimator before issue 6) misses at 8: the bound has teeth.
+    pb1 = soft.PointBeams(g, 8, 2e-6 * 16, True, tmin, leaf_rays=1)
+    f1 = np.array(pb1.fraction(s.lights[0], _f3(p), UInt32(obj), True))
+    assert np.abs(f1 - mc)[pen].max() > 0.02
+
+
+def test_candidate_path_matches_grid_path(load_scene):
+    """The fraction against candidate blockers (silhouettes on P′, 3D tests, J×J leaf rays) equals
+    the grid-walk path's (a beam walk per cell, traced segments and rays) on `pillars` floor points,
+    to 1e-3 (the two weight tables' quadratures: a cell decided whole weighs its table's weight,
+    one decided by rays the sum of its sub-cells'); and a wrong list of candidates is caught."""
+    s = load_scene("pillars")
+    g = grid_mod.build(s, 40)
+    p, obj = _floor_points(s, seed=2)
+    tmin = 1e-6 * 16
+    light = s.lights[0]
+    for K in (8, 16):
+        cand = soft.PointBeams(g, K, 2e-6 * 16, True, tmin)
+        grid = soft.PointBeams(g, K, 2e-6 * 16, True, tmin, candidates=False)
+        fc = np.array(cand.fraction(light, _f3(p), UInt32(obj), True))
+        fg = np.array(grid.fraction(light, _f3(p), UInt32(obj), True))
+        pen = (fg > 0.01) & (fg < 0.99)
+        assert pen.sum() > 100 and cand.stats["points_own_list"] == len(p) and grid.stats["cell_beams"] > 0
+        assert cand.stats["cell_beams"] == 0 and grid.stats["points_grid"] == len(p)
+        np.testing.assert_allclose(fc, fg, atol=1e-3, rtol=0)
+        assert (np.abs(fc - fg) < 1e-4).mean() > 0.95   # most differ by float32 round-off of the sums
+        if K == 8:
+            fc8 = fc
+    # Region lists: every point given one list that holds every object (count 7) matches; a list
+    # that misses the pillars (count 0: "nothing can block") does not.
+    n = len(p)
+    full = np.tile(np.r_[np.arange(1, 8), NONE].astype(np.uint32), n)
+    for count, ok in ((7, True), (0, False)):
+        lists = soft.CandidateLists(UInt32(full), UInt32(np.full(n, count, np.uint32)), UInt32(obj))
+        pb = soft.PointBeams(g, 8, 2e-6 * 16, True, tmin)
+        f = np.array(pb.fraction(light, _f3(p), UInt32(obj), True, (lists, dr.arange(UInt32, n))))
+        assert pb.stats["points_region_list"] == n and pb.stats["point_walks"] == 0
+        assert (np.abs(f - fc8).max() <= 1e-3) == ok, np.abs(f - fc8).max()
+
+
+def test_render_with_candidates_matches_grid_walks(load_scene):
+    """`pillars` at 64²: the beam tracer with candidate blockers (region lists carried to the corner
+    records) renders the image of the grid-walk path, and penumbra samples do use region lists."""
+    s = load_scene("pillars").with_resolution(64, 64)
+    cfg = bt.BTSettings(grid=20, subdiv=1, tile=8, chunk=32)
+    a = bt.render(s, cfg, progress=False)
+    b = bt.render(s, dataclasses.replace(cfg, soft_candidates=False), progress=False)
+    st = a.stats["soft"]
+    # (27% here; 61% at 1024², where regions are larger: the rest walk their own pyramid)
+    assert st["sample_points"] > 500 and st["points_region_list"] > 0.2 * st["sample_points"]
+    assert st["points_grid"] == 0 and b.stats["soft"]["points_grid"] == b.stats["soft"]["sample_points"]
+    np.testing.assert_allclose(a.image, b.image, atol=2e-3 * float(b.image.max()), rtol=0)
