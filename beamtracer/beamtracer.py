@@ -606,7 +606,7 @@ class _BeamTracer:
                     dr.scatter(c_known, 2, ci)
                 pix_regions.append((X0, Y0, S, level, cls, None))
             else:
-                sub_samples.append((X0, Y0, S, level, cls, None, None, None, None))
+                sub_samples.append((X0, Y0, S, level, cls, None, None, None, rows))
         self._chunk_lists = [soft.CandidateLists.concat(parts) for parts in self._lists]
         # Evaluate every marked pixel corner once.
         corner_L = dr.zeros(Array3f, cside * cside)
@@ -659,7 +659,7 @@ class _BeamTracer:
                 ids = obj
             else:
                 rec = {}
-                L = self._shade_full(centre, spread, Bool(True), key=key, records=rec)
+                L = self._shade_full(centre, spread, Bool(True), key=key, records=rec, rows=rows)
                 ids = rec["object"]
             px = UInt32(dr.floor(centre.x))
             py = UInt32(dr.floor(centre.y))
@@ -707,12 +707,28 @@ class _BeamTracer:
         self.stats.known_rays += _count(act) if dr.width(act) > 1 else n
         return L
 
-    def _shade_full(self, raster: Array2f, spread: float, active, key: UInt32, records=None) -> Array3f:
+    def _shade_full(self, raster: Array2f, spread: float, active, key: UInt32, records=None, rows=None) -> Array3f:
+        """Shade fully traced samples; ``rows``: per sphere light the samples' rows of candidate
+        blockers (their region's, valid where the first hit is its receiver), for the light
+        fraction at the first hit."""
         o, d = generate_rays(self.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                     dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
         act = Bool(active)
+
+        def first(sel=None):
+            """Per light, the first hits' visibility: the fraction with the rows for sphere lights."""
+            if rows is None or not self.sphere_lights:
+                return None
+            out = [None] * len(self.scene.lights)
+            for j, k in enumerate(self.sphere_lights):
+                rw = dr.zeros(UInt32, n) + rows[j]
+                rw = rw if sel is None else dr.gather(UInt32, rw, sel)
+                light, table = self.scene.lights[k], self._chunk_lists[j]
+                out[k] = lambda ctx, k_, p, nrm, obj, sample, act_, light=light, table=table, rw=rw: \
+                    self.point_beams.fraction(light, p, obj, act_, (table, rw))
+            return out
         if dr.width(act) > 1:
             sel = dr.compress(act)
             out = dr.zeros(Array3f, n)
@@ -720,10 +736,10 @@ class _BeamTracer:
                 sub = rays.gather(sel)
                 sub.sample = dr.arange(UInt32, dr.width(sel))
                 rec = {}
-                Ls = radiance(self.ctx, sub, dr.width(sel), self.visibility, rec)
+                Ls = radiance(self.ctx, sub, dr.width(sel), self.visibility, rec, first_visibility=first(sel))
                 dr.scatter(out, Ls, sel)
                 self.stats.full_rays += dr.width(sel)
             return out
-        L = radiance(self.ctx, rays, n, self.visibility, records)
+        L = radiance(self.ctx, rays, n, self.visibility, records, first_visibility=first())
         self.stats.full_rays += n
         return L

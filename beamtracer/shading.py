@@ -359,7 +359,8 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             intersection, no traversal.
         first_visibility: per light, the known visibility at the first hits
             (no shadow rays at depth 1), or ``None`` for a light whose shadow
-            rays are still to be traced.
+            rays are still to be traced, or a :data:`VisibilityFn` used at
+            depth 1 only (its lanes are the camera rays, in order).
 
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
@@ -414,7 +415,7 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         if depth == 1 and first_visibility is not None:
             def vis(ctx_, k, *args):
                 v = first_visibility[k]
-                return visibility(ctx_, k, *args) if v is None else v
+                return visibility(ctx_, k, *args) if v is None else v(ctx_, k, *args) if callable(v) else v
         Ld = direct(ctx, p, n_out, obj, alb, rays.key, vis, diffuse)
         dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * Ld, rays.sample, diffuse)
         dr.eval(L)
