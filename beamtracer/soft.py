@@ -41,19 +41,52 @@ Mitsuba reference's cone sampling; the receiver itself never blocks). The
 beam from a point ``p`` is the pyramid ``p``–``P′``, ``P′`` the square
 circumscribing the circle the sphere's cone cuts from ``P`` (``P ⊥ p→C``).
 ``P′`` is split recursively into four quads of equal area through its centre
-(Fig. 12) down to ``K×K`` cells (``K = --light-subdiv``); per level, each cell's
-four edge segments (to the cell's corners on ``Q``, the plane parallel to
-``P`` tangent to the sphere's near side) blocked by one object → dark (tried
-first: four rays cost less than a beam); else its pyramid is tested
-(:func:`beams.blocked`): no object → lit; otherwise split. Cells still ambiguous at the limit are decided by one
-shadow ray through their centre. The fraction is the sum of the lit cells'
-weights, each cell's weight the solid angle of the sphere's cone inside the
-cell's pyramid over the cone's (a table over ``sin α = ρ/|C − p|``,
-:func:`cell_weights`): the lit *area* of ``P′`` measured in solid angle, which
-is what "the lit area of P′" must mean for the fraction to be the light
-received. At the limit the pyramid test is skipped: its verdict (lit:
-the centre ray is free; dark: it is blocked) never differs from the centre
-ray's.
+(Fig. 12) down to ``K×K`` cells (``K = --light-subdiv``): per level each cell
+is dark (blocked whole), lit (no object in its pyramid) or split. The
+fraction is the sum of the lit cells' weights, each cell's weight the solid
+angle of the sphere's cone inside the cell's pyramid over the cone's (a table
+over ``sin α = ρ/|C − p|``, :func:`cell_weights`): the lit *area* of ``P′``
+measured in solid angle, which is what "the lit area of P′" must mean for the
+fraction to be the light received. A ``K×K`` cell still ambiguous is decided
+by ``J×J`` rays through the centres of its sub-cells (``J = 4`` at ``K ≤ 16``,
+fewer so that ``K J ≤ 64``), each weighted by its own solid angle (the table
+of ``K J``): the error of one centre ray per leaf cell was the largest gap to
+Monte Carlo (0.050 at ``K = 8``; now 0.012, issue 6).
+
+*Candidate blockers* (DESIGN §5.6, issue 6). Every segment from a point of a
+region's base ABCD to the sphere lies in the region's soft-shadow beam, so
+the objects that beam may hold (all of them, not only the first:
+:func:`beams.frustum_candidates`, up to :data:`M`) are the only possible
+blockers of all of its samples. :func:`classify_regions` returns them as one
+row of :class:`CandidateLists` per region; the beam tracer carries the row to
+the corner records of the region's samples (and of its sub-regions', whose
+bases lie in it), and checks that a sample's first hit is the row's
+receiver. A sample without a row (its region's beam invalid, or not on one
+face) collects its own by one walk of its whole-light pyramid ``p``–``P′``
+(:func:`beams.pyramid_candidates`, through a coarser grid); one with more than
+:data:`M` candidates takes the grid path below. Each candidate is then tested
+against every cell, in one wavefront per level with a symbolic loop per cell
+over its candidate slots (no Python loop over objects or slots):
+
+- *2D, exact*: a convex candidate entirely in front of ``p`` and before ``Q``
+  (the plane parallel to ``P`` tangent to the sphere's near side) blocks
+  exactly the directions of the cone over the convex hull of its vertices'
+  central projections onto ``P`` (:class:`Silhouettes`: gift wrapping, then
+  checked against every vertex). The cell is lit for it iff the square and
+  the hull are disjoint, dark iff the hull contains the square (both with a
+  margin of :data:`SIL_MARGIN`), and a leaf ray is blocked iff its point of
+  ``P`` is inside.
+- *3D, conservative* (other candidates): dark if it blocks the four edge
+  segments of the cell (to the cell's corners on ``Q``: the blocked directions
+  of a convex object are convex); lit unless the separating planes of
+  :func:`beams._separated` fail (the beam's and the object's planes; the edge
+  planes of Fig. 4.d only with ``edge_planes``); leaf rays clipped against it.
+
+*Grid path* (``candidates=False``, the reference; the fallback of crowded
+points): the four edge segments traced through the grid, all blocked by one
+object → dark; else the cell's pyramid walks the grid (:func:`beams.blocked`):
+no object → lit. At the limit every ``K×K`` cell gets the ``J×J`` rays
+(traced). Both paths give the same fraction to 1e-3 (tests/test_soft.py).
 
 The paper splits the region's base together with ``P′`` (Fig. 12). Here a
 penumbra sample's base is the sample point itself (a pixel corner at
