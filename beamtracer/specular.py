@@ -502,8 +502,8 @@ def classify(tr, lat, ids, dirs, obj: UInt32, face: UInt32, active: Bool):
         # Sphere lights: the soft-shadow beam of the far quad (§3.2; valid for any convex quad that
         # holds the hits of the region's rays: the far quad does, by the node beam).
         for k_s, li in enumerate(tr.sphere_lights):
-            st, sok = soft.classify_regions(tr.beam_grid, tr.scene.lights[li], F, n_face, d_face, tgt, diffuse, eps,
-                                            s.face_normals, float(ctx.tmin), tr.stats.soft)
+            st, sok, _lists = soft.classify_regions(tr.beam_grid, tr.scene.lights[li], F, n_face, d_face, tgt,
+                                                    diffuse, eps, s.face_normals, float(ctx.tmin), tr.stats.soft)
             dr.scatter(pen, 1, r, diffuse & ~sok)
             dr.scatter(states[len(tr.point_lights) + k_s], st, r * K + node, diffuse)
         # ---------------------------------------- next depth: specular hits
