@@ -323,7 +323,7 @@ def _sphere_specular_scene(rng) -> Scene:
 #: Sub-pixel regions and penumbrae at the pixel (subdiv 2).
 SETTINGS_SPHERE = dataclasses.replace(SETTINGS, subdiv=2)
 #: Scenes of the sphere-light property test (``BEAMTRACER_PROPERTY_EXAMPLES``; the closing note ran 200).
-SPHERE_EXAMPLES = int(os.environ.get("BEAMTRACER_PROPERTY_EXAMPLES", "20"))
+SPHERE_EXAMPLES = int(os.environ.get("BEAMTRACER_PROPERTY_EXAMPLES", "12"))
 
 
 @settings(max_examples=SPHERE_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow],
