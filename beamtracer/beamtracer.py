@@ -44,6 +44,9 @@ pixel's own quad ABCD instead (§2.2.2, Fig. 9; :func:`texture.lookup_footprint`
 pixel = filtered texture × mean of the corners' untextured radiance. The mean
 of four lookups, each over a pixel-sized quad around its corner (the paper's
 rule, ``corners``), is a filter two pixels wide that blurs the texture.
+On a mirror or glass the same holds for every textured diffuse node of the
+(uniform) ray tree: its texture is filtered over the quad of the pixel's four
+corner rays' hits at that node (:meth:`_BeamTracer._node_textures`).
 A region smaller than a pixel contributes one ray through its middle (known
 object where uniform, fully traced where ambiguous at the limit), weighted by
 its area, to the pixel that holds it (box filter).
@@ -66,7 +69,7 @@ from .camera import Frame, generate_rays
 from .errors import SettingsError
 from .raytracer import Render, _bar, _ids_to_numpy, _to_numpy, validate_common
 from .scene import Scene
-from .shading import DIFFUSE, KIND, Rays, ShadingContext, radiance, shadow_ray_visibility
+from .shading import DIFFUSE, KIND, Rays, ShadingContext, concat, radiance, shadow_ray_visibility
 from .trace import NONE, hit, light_blockers, plane_of
 
 #: Region classes (the ``class`` AOV): uniform, or which beam made it ambiguous.
@@ -627,6 +630,7 @@ class _BeamTracer:
         split = self.split_texture
         corner_L = dr.zeros(Array3f, cside * cside)
         corner_T = dr.full(Array3f, 1.0, cside * cside) if split else None
+        nodes = None        # the textured diffuse nodes of the corners' ray trees (split only)
         marked = dr.compress(c_known != 0)
         if dr.width(marked):
             Yc = marked // cside
@@ -642,6 +646,8 @@ class _BeamTracer:
             dr.scatter(corner_L, L, marked)
             if split:
                 dr.scatter(corner_T, rec["texture"], marked)
+                if rec.get("nodes"):
+                    nodes = self._node_table(rec["nodes"], marked, cside)
             dr.eval(corner_L, corner_T)
         # Pixels of regions >= 1 pixel: mean of the four corners.
         for (X0, Y0, S, level, cls, obj, face) in pix_regions:
@@ -669,6 +675,9 @@ class _BeamTracer:
                     o_r, f_r = dr.gather(UInt32, obj, r), dr.gather(UInt32, face, r)
                     T, textured = self._pixel_texture(px, py, o_r, f_r)
                     L = dr.select(textured, T * ((Lc[0] + Lc[1] + Lc[2] + Lc[3]) * 0.25), L)
+                    if nodes is not None:
+                        # On a mirror or glass: the textures seen through it, filtered the same way.
+                        L += self._node_textures(nodes, quad, px, py, o_r)
             pix = (px + self.cx) + W * (py + self.cy)
             dr.scatter(image, L, pix, valid)
             dr.scatter_reduce(dr.ReduceOp.Max, depth_aov, UInt32(level), pix, valid)
@@ -728,6 +737,78 @@ class _BeamTracer:
             pts.append(o + d * t)
             depth.append(t * dr.dot(d, fwd))
         return ctx.pixel_texture(obj, face, mat, pts, depth, textured), textured
+
+    def _node_table(self, recs: list, marked: UInt32, cside: int) -> dict:
+        """Per pixel corner with a ray tree, its textured diffuse nodes (``radiance``'s ``nodes``
+        records, one wavefront per depth): a dense table of ``K`` heap nodes per such corner."""
+        K = specular_mod.tree_nodes(self.ctx.max_depth)
+        cat = {key: (concat([r[key] for r in recs]) if len(recs) > 1 else recs[0][key]) for key in recs[0]}
+        keep = dr.compress(cat["node"] < K)
+        cat = {key: dr.gather(type(v), v, keep) for key, v in cat.items()}
+        n_marked = dr.width(marked)
+        has = dr.zeros(UInt32, n_marked)
+        dr.scatter(has, 1, cat["sample"])
+        with_tree = dr.compress(has != 0)
+        row_of = dr.full(UInt32, NONE, n_marked)
+        dr.scatter(row_of, dr.arange(UInt32, dr.width(with_tree)), with_tree)
+        corner_row = dr.full(UInt32, NONE, cside * cside)
+        dr.scatter(corner_row, dr.gather(UInt32, row_of, with_tree), dr.gather(UInt32, marked, with_tree))
+        slot = dr.gather(UInt32, row_of, cat["sample"]) * K + cat["node"]
+        size = dr.width(with_tree) * K
+        tab = {"row": corner_row, "K": K, "code": dr.full(UInt32, NONE, size)}
+        dr.scatter(tab["code"], specular_mod.pack(cat["obj"], cat["face"]), slot)
+        for key, T in (("C", Array3f), ("T", Array3f), ("p", Array3f), ("length", Float)):
+            tab[key] = dr.zeros(T, size)
+            dr.scatter(tab[key], cat[key], slot)
+        dr.eval(*(v for v in tab.values() if not isinstance(v, int)))
+        return tab
+
+    def _node_textures(self, tab: dict, quad, px: UInt32, py: UInt32, obj: UInt32) -> Array3f:
+        """For pixels of uniform regions on mirrors and glass: per textured diffuse node of their
+        (uniform) ray tree, the texture filtered over the quad of the four corner rays' hits there
+        instead of the mean of the corners' own lookups. Returns the change of the pixels' colour.
+
+        The node's hits lie on one face (the tree is uniform); inverse depths are those of the
+        unfolded path (exact through mirrors: a virtual camera; close through glass)."""
+        ctx = self.ctx
+        n = dr.width(px)
+        out = dr.zeros(Array3f, n)
+        spec = (obj != NONE) & (ctx.kind(ctx.material(obj, obj != NONE), obj != NONE) != DIFFUSE)
+        pix = dr.compress(spec)
+        if dr.width(pix) == 0:
+            return out
+        K = tab["K"]
+        lane = dr.arange(UInt32, dr.width(pix) * K)
+        pi = dr.gather(UInt32, pix, lane // K)
+        nd = lane % K
+        rows = [dr.gather(UInt32, tab["row"], dr.gather(UInt32, c, pi)) for c in quad]
+        ok = (rows[0] != NONE) & (rows[1] != NONE) & (rows[2] != NONE) & (rows[3] != NONE)
+        slots = [rw * K + nd for rw in rows]
+        codes = [dr.gather(UInt32, tab["code"], sl, ok) for sl in slots]
+        ok &= (codes[0] == codes[1]) & (codes[0] == codes[2]) & (codes[0] == codes[3]) & (codes[0] != NONE)
+        sel = dr.compress(ok)
+        if dr.width(sel) == 0:
+            return out
+        pi = dr.gather(UInt32, pi, sel)
+        slots = [dr.gather(UInt32, sl, sel) for sl in slots]
+        code = dr.gather(UInt32, codes[0], sel)
+        C = [dr.gather(Array3f, tab["C"], sl) for sl in slots]
+        T = [dr.gather(Array3f, tab["T"], sl) for sl in slots]
+        pts = [dr.gather(Array3f, tab["p"], sl) for sl in slots]
+        fwd = Array3f(*map(float, self.frame.forward))
+        depth = []
+        for (dx, dy), sl in zip(((0, 0), (1, 0), (1, 1), (0, 1)), slots):
+            raster = Array2f(Float(dr.gather(UInt32, px, pi) + dx) + float(self.cx),
+                             Float(dr.gather(UInt32, py, pi) + dy) + float(self.cy))
+            _, d = generate_rays(self.frame, raster)
+            depth.append(dr.gather(Float, tab["length"], sl) * dr.dot(d, fwd))
+        n_obj, n_face = code // specular_mod.FACE_CODES, code % specular_mod.FACE_CODES
+        mat = ctx.material(n_obj, Bool(True))
+        Tpix = ctx.pixel_texture(n_obj, n_face, mat, pts, depth, Bool(True))
+        delta = Tpix * ((C[0] + C[1] + C[2] + C[3]) * 0.25) - \
+            (T[0] * C[0] + T[1] * C[1] + T[2] * C[2] + T[3] * C[3]) * 0.25
+        dr.scatter_reduce(dr.ReduceOp.Add, out, delta, pi)
+        return out
 
     def _shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
                      key: UInt32, rows=None, records: dict | None = None) -> Array3f:

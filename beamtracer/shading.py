@@ -396,7 +396,11 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             put it in ``records["texture"]`` instead (1 where untextured or not
             diffuse). A diffuse first hit ends its path, so the sample's
             radiance is exactly ``texture · L`` (the beam tracer filters the
-            texture over a uniform pixel instead).
+            texture over a uniform pixel instead). Deeper textured diffuse hits
+            stay in the radiance and are listed in ``records["nodes"]`` (per
+            depth: sample, heap node, untextured contribution ``C``, texture
+            ``T``, hit point, path length, object, face), so that the beam
+            tracer can filter them over the pixel too.
 
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
@@ -446,11 +450,15 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             footprint = pixel_quad_area(ctx, rays.d, rays.spread, n_out, d_out, diffuse) * dr.maximum(dr.abs(cos_i), 1e-4)
         else:
             footprint = width * width
-        if depth == 1 and split_texture:
+        if split_texture:
+            # direct() is linear in the albedo: shade untextured, multiply by the texture after.
             alb = dr.gather(Array3f, ctx.mat_albedo, mat, diffuse)
             tex = ctx.texture(obj, face, mat, p, footprint, cos_i, diffuse)
-            records["texture"] = dr.zeros(Array3f, n_samples) + 1.0
-            dr.scatter(records["texture"], tex, rays.sample, diffuse)
+            if depth == 1:
+                records["texture"] = dr.zeros(Array3f, n_samples) + 1.0
+                dr.scatter(records["texture"], tex, rays.sample, diffuse)
+                root_key = dr.zeros(UInt32, n_samples)
+                dr.scatter(root_key, rays.key, rays.sample)
         else:
             alb = ctx.albedo(obj, face, mat, p, footprint, cos_i, diffuse)
         vis = visibility
@@ -459,6 +467,19 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
                 v = first_visibility[k]
                 return visibility(ctx_, k, *args) if v is None else v(ctx_, k, *args) if callable(v) else v
         Ld = direct(ctx, p, n_out, obj, alb, rays.key, vis, diffuse)
+        if split_texture and depth > 1:
+            # Textured diffuse nodes of the ray tree: their untextured contribution, texture and
+            # hit, by heap node (keys are root · 2^(depth−1) + node, modulo 2^32).
+            nodal = diffuse & ctx.textured(mat, diffuse)
+            idx = dr.compress(nodal)
+            if dr.width(idx):
+                g = lambda v: dr.gather(type(v), v, idx)  # noqa: E731
+                smp = g(rays.sample)
+                node = g(rays.key) - dr.gather(UInt32, root_key, smp) * (1 << (depth - 1))
+                records.setdefault("nodes", []).append(dict(
+                    sample=smp, node=node, C=g(rays.weight * Ld), T=g(tex), p=g(p),
+                    length=g(width / dr.maximum(rays.spread, 1e-30)), obj=g(obj), face=g(face)))
+            Ld = Ld * tex
         dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * Ld, rays.sample, diffuse)
         dr.eval(L)
         if depth == ctx.max_depth:

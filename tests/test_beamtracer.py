@@ -35,14 +35,16 @@ def _corner_mean(scene, grid_res):
 @pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), ("room", 96, 16), ("cubes", 96, 32)])
 def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_scene):
     """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays. With the pixel
-    texture filter (the default) this still holds for every pixel but the uniform textured ones."""
+    texture filter (the default) this still holds for every pixel but the uniform ones on textured
+    faces or on mirrors and glass (whose trees may see a texture)."""
     s = load_scene(name).with_resolution(res, res)
     settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners")
     r = bt.render(s, settings, progress=False)
     want = _corner_mean(s, 16)
     np.testing.assert_allclose(r.image, want, atol=1e-6, rtol=0)
     p = bt.render(s, dataclasses.replace(settings, texture_filter="pixel"), progress=False)
-    textured = np.array([s.materials[o.material].texture is not None for o in s.objects] + [False])
+    textured = np.array([s.materials[o.material].texture is not None or s.materials[o.material].type != "diffuse"
+                         for o in s.objects] + [False])
     ids = p.layers["object"].astype(np.int64)
     obj = np.where((ids < 0) | (ids >= len(s.objects)), len(s.objects), ids)
     same = ~(textured[obj] & (p.layers["class"] == bt.UNIFORM))

@@ -8,6 +8,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from beamtracer import beamtracer as bt
+from beamtracer import raytracer
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
 from beamtracer import soft, specular
@@ -352,3 +353,23 @@ def test_sphere_light_trees_are_checked_and_weakening_is_caught():
     assert spec > 200 and _violations.sphere_nodes > 200 and soft_beams > 0
     weak = dataclasses.replace(SETTINGS_SPHERE, weaken_for_testing=0.05)
     assert sum(_violations(_sphere_specular_scene(np.random.default_rng(seed)), weak)[0] for seed in range(8)) > 0
+
+
+def test_textures_seen_in_a_mirror_are_filtered_over_the_pixel(load_scene):
+    """``room`` at 160², bt --subdiv 4: on uniform mirror pixels the checkerboard seen in the mirror is
+    filtered over the quad of the pixel's four corner rays at that node of the ray tree, not the mean
+    of the corners' own lookups. Against a 16×16 supersampled ray-traced reference (measured RMSE on
+    those pixels: 0.00027, the corner mean 0.0091, rt 8×8 0.00048)."""
+    s = load_scene("room").with_resolution(160, 160)
+    ref = raytracer.render(s, raytracer.RTSettings(grid=32, subdiv=16), progress=False).image
+    kinds = np.array([s.materials[o.material].type for o in s.objects] + ["none"])
+    err = {}
+    for lab in bt.TEXTURE_FILTERS:
+        r = bt.render(s, bt.BTSettings(grid=32, subdiv=4, texture_filter=lab), progress=False)
+        ids = r.layers["object"].astype(np.int64)
+        ids = np.where((ids < 0) | (ids >= len(s.objects)), len(s.objects), ids)
+        on = (kinds[ids] == "mirror") & (r.layers["class"] == bt.UNIFORM)
+        err[lab] = float(np.sqrt(((r.image - ref) ** 2)[on].mean()))
+    rt8 = raytracer.render(s, raytracer.RTSettings(grid=32, subdiv=8), progress=False).image
+    assert on.sum() > 1000
+    assert err["pixel"] < float(np.sqrt(((rt8 - ref) ** 2)[on].mean())) and 5 * err["pixel"] < err["corners"]
