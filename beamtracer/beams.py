@@ -228,14 +228,18 @@ class _SlabWalk:
         self.st_a, self.st_b, self.st_c = st_a, st_b, st_c
         self.lo_b, self.lo_c, self.cell_b, self.cell_c, self.res_b, self.res_c = lo_b, lo_c, cell_b, cell_c, res_b, res_c
 
+    def cells(self, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float):
+        """The voxel index ranges ``[u0, u1] × [w0, w1]`` of a slab's cross-section box (clamped to the grid)."""
+        def index(x, lo, cell, res):
+            return Int32(dr.clip(dr.floor((x - lo) / cell), 0, Float(res - 1)))
+        return (index(b_lo, self.lo_b, self.cell_b, self.res_b), index(b_hi, self.lo_b, self.cell_b, self.res_b),
+                index(c_lo, self.lo_c, self.cell_c, self.res_c), index(c_hi, self.lo_c, self.cell_c, self.res_c))
+
     @dr.syntax
     def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32,
              blocker: UInt32):
         grid, beam, exclude, exclude2 = self.grid, self.beam, self.exclude, self.exclude2
-        u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
-        u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
-        w0 = Int32(dr.clip(dr.floor((c_lo - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
-        w1 = Int32(dr.clip(dr.floor((c_hi - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
+        u0, u1, w0, w1 = self.cells(b_lo, b_hi, c_lo, c_hi)
         u = Int32(u0)
         while (u <= u1) & ~blocked & (b_lo <= b_hi):
             w = Int32(w0)
@@ -358,10 +362,7 @@ class _CollectWalk(_SlabWalk):
     def collect(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, count: UInt32,
                 lo4: Array4u, hi4: Array4u, tests: UInt32):
         grid, beam, exclude, exclude2 = self.grid, self.beam, self.exclude, self.exclude2
-        u0 = Int32(dr.clip(dr.floor((b_lo - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
-        u1 = Int32(dr.clip(dr.floor((b_hi - self.lo_b) / self.cell_b), 0, Float(self.res_b - 1)))
-        w0 = Int32(dr.clip(dr.floor((c_lo - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
-        w1 = Int32(dr.clip(dr.floor((c_hi - self.lo_c) / self.cell_c), 0, Float(self.res_c - 1)))
+        u0, u1, w0, w1 = self.cells(b_lo, b_hi, c_lo, c_hi)
         u = Int32(u0)
         while (u <= u1) & (count <= MAX_CANDIDATES) & (b_lo <= b_hi):
             w = Int32(w0)
