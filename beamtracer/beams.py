@@ -34,8 +34,8 @@ from __future__ import annotations
 import drjit as dr
 
 from .backend import Array2u, Array3f, Array3i, Array4f, Array4u, Bool, Float, Int32, UInt32
+from .common import NONE
 from .grid import Grid
-from .trace import NONE
 
 INF = float("inf")
 
@@ -107,7 +107,7 @@ class Beam:
 
 
 @dr.syntax
-def _separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bool, active: Bool,
+def separated(grid: Grid, beam: Beam, obj: UInt32, eps: float, face_normals: bool, active: Bool,
                edge_planes: bool = True) -> Bool:
     """Whether one of the separating planes proves object ``obj`` outside the beam (``edge_planes``:
     also the planes through a lateral edge, Fig. 4.d)."""
@@ -252,7 +252,7 @@ class _SlabWalk:
                     obj = dr.gather(UInt32, grid.indices, i)
                     if (obj != exclude) & (obj != exclude2) & (obj != last):
                         tests += 1
-                        blocked = ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
+                        blocked = ~separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
                         blocker = dr.select(blocked, obj, blocker)
                         last = obj
                     i += 1
@@ -376,7 +376,7 @@ class _CollectWalk(_SlabWalk):
                     known = dr.any(lo4 == obj) | dr.any(hi4 == obj)
                     if (obj != exclude) & (obj != exclude2) & (obj != last) & ~known:
                         tests += 1
-                        if ~_separated(grid, beam, obj, self.eps, self.face_normals, Bool(True), self.edge_planes):
+                        if ~separated(grid, beam, obj, self.eps, self.face_normals, Bool(True), self.edge_planes):
                             for q in range(4):
                                 lo4[q] = dr.select(count == q, obj, lo4[q])
                                 hi4[q] = dr.select(count == q + 4, obj, hi4[q])

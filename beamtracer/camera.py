@@ -93,8 +93,22 @@ def raster_grid(width: int, height: int, offset: float = 0.5) -> Array2f:
     return Array2f(Float(i) + offset, Float(j) + offset)
 
 
+def tile_order(q: UInt32, width: int, height: int, tile: int):
+    """Pixel ``(i, j)`` of slot ``q`` when pixels are ordered in ``tile × tile`` packets, row-major
+    packets (coherent rays trace faster); ``valid`` is false past the image's edge."""
+    tiles_x = (width + tile - 1) // tile
+    t = q // (tile * tile)
+    k = q - t * (tile * tile)
+    ty = t // tiles_x
+    tx = t - ty * tiles_x
+    ky = k // tile
+    i = tx * tile + (k - ky * tile)
+    j = ty * tile + ky
+    return i, j, (i < width) & (j < height)
+
+
 def raster_tiles(width: int, height: int, tile: int = 4, offset: float = 0.5) -> tuple[Array2f, UInt32]:
-    """Pixel positions ordered in ``tile × tile`` packets (coherent rays trace faster).
+    """Pixel positions ordered in ``tile × tile`` packets (:func:`tile_order`).
 
     Returns:
         ``(raster, pixel)``: positions ``(i + offset, j + offset)`` and the
@@ -102,15 +116,7 @@ def raster_tiles(width: int, height: int, tile: int = 4, offset: float = 0.5) ->
     """
     tiles_x = (width + tile - 1) // tile
     tiles_y = (height + tile - 1) // tile
-    idx = dr.arange(UInt32, tiles_x * tiles_y * tile * tile)
-    t = idx // (tile * tile)
-    k = idx - t * (tile * tile)
-    ty = t // tiles_x
-    tx = t - ty * tiles_x
-    ky = k // tile
-    i = tx * tile + (k - ky * tile)
-    j = ty * tile + ky
-    keep = (i < width) & (j < height)
+    i, j, keep = tile_order(dr.arange(UInt32, tiles_x * tiles_y * tile * tile), width, height, tile)
     sel = dr.compress(keep)
     i = dr.gather(UInt32, i, sel)
     j = dr.gather(UInt32, j, sel)

@@ -122,7 +122,7 @@ def _cmd_render(args) -> int:
                                         seed=args.seed, max_depth=args.max_depth).validate()
         r = raytracer.render(s, settings, progress=not args.no_progress)
     else:
-        from . import beamtracer as bt
+        from . import bt
         settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
                                  face_normals=not args.paper_planes, max_depth=args.max_depth,
                                  specular_beams=not args.no_specular_beams,

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BeamtracerError
-from .scene import atomic_write_bytes, atomic_write_text
+from .common import atomic_write_bytes, atomic_write_text
 
 
 def linear_to_srgb(x: np.ndarray) -> np.ndarray:

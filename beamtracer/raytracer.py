@@ -29,11 +29,12 @@ import numpy as np
 
 from . import grid as grid_mod
 from .backend import Array2f, Array3f, Float, UInt32
-from .camera import Frame, generate_rays
+from .camera import Frame, generate_rays, tile_order
+from .common import NONE, Render, concat, ids_to_numpy, image_to_numpy, progress_bar
 from .errors import SettingsError
+from .pipeline import prepare, validate_common
 from .scene import Scene
-from .shading import Rays, ShadingContext, concat, radiance, shadow_ray_visibility
-from .trace import NONE
+from .shading import Rays, ShadingContext, radiance, shadow_ray_visibility
 
 TILE = 4  # pixels per packet side: 4×4 = 16 rays, one AVX-512 vector (measured faster than 8×8)
 
@@ -60,52 +61,20 @@ class RTSettings:
         return self
 
 
-def validate_common(settings) -> None:
-    """The settings both renderers share: grid, subdivision limit, ray-tree depth."""
-    grid_mod.parse_resolution(settings.grid)
-    if settings.subdiv not in (1, 2, 4, 8, 16):
-        raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {settings.subdiv}")
-    if settings.max_depth is not None and settings.max_depth < 1:
-        raise SettingsError(f"--max-depth must be >= 1, got {settings.max_depth}")
-
-
-@dataclass
-class Render:
-    """A finished render: image, AOV layers and statistics."""
-
-    image: np.ndarray               # (H, W, 3) linear RGB
-    layers: dict[str, np.ndarray]   # (H, W) AOVs
-    stats: dict
-    regions: list | None = None     # beam tracer with record_regions: its uniform regions
-    seen: dict | None = None        # ids of objects hit by samples / blocking their shadow rays
-
-
-def _pixel_of(q: UInt32, width: int, height: int):
-    """Pixel (i, j) of slot q in TILE×TILE-tile order; ``valid`` is false past the image edge."""
-    tiles_x = (width + TILE - 1) // TILE
-    t = q // (TILE * TILE)
-    k = q - t * (TILE * TILE)
-    ty = t // tiles_x
-    tx = t - ty * tiles_x
-    ky = k // TILE
-    i = tx * TILE + (k - ky * TILE)
-    j = ty * TILE + ky
-    return i, j, (i < width) & (j < height)
-
-
 def trace_points(ctx: ShadingContext, frame: Frame, raster: Array2f, spread: float, visibility,
-                 records: dict | None = None, key: UInt32 | None = None) -> Array3f:
+                 records: dict | None = None, key: UInt32 | None = None, stats: dict | None = None) -> Array3f:
     """Radiance through raster points (each its own camera sample).
 
     ``key`` identifies each point globally (seeds its light samples); by
-    default the lane index.
+    default the lane index. ``stats``: ray counts are added to it
+    (:func:`.shading.radiance`).
     """
     o, d = generate_rays(frame, raster)
     n = dr.width(o)
     key = dr.arange(UInt32, n) if key is None else key
     rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n),
                 dr.full(UInt32, NONE, n), dr.zeros(Float, n), dr.full(Float, spread, n), key)
-    return radiance(ctx, rays, n, visibility, records)
+    return radiance(ctx, rays, n, visibility, records, stats=stats)
 
 
 def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = True,
@@ -120,13 +89,9 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
     """
     settings.validate()
     W, H = scene.camera.width, scene.camera.height
-    t0 = time.perf_counter()
-    g = grid if grid is not None else grid_mod.build(scene, settings.grid)
-    ctx = ShadingContext.build(scene, g, settings.max_depth)
-    frame = Frame.of(scene.camera)
+    prep = prepare(scene, settings, grid)
+    ctx, frame = prep.ctx, prep.frame
     visibility = shadow_ray_visibility(settings.light_samples, settings.seed)
-    dr.sync_thread()
-    build_s = time.perf_counter() - t0
 
     t1 = time.perf_counter()
     pixel_angle = 2.0 * frame.tan_half / H
@@ -141,8 +106,8 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
     stats = {
         "seen": {"objects": len(seen), "blockers": len(seen_blk)},
         "method": "rt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
-        "scene_hash": scene.content_hash(), "build_s": build_s, "render_s": render_s,
-        "grid": g.stats, "rays": counts,
+        "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s,
+        "grid": prep.grid.stats, "rays": counts,
         "rays_per_pixel": counts["camera"] / (W * H),
     }
     return Render(image, {"object": obj_aov}, stats, seen={"objects": seen, "blockers": seen_blk})
@@ -160,13 +125,13 @@ def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
     counts = {"camera": 0, "traced": 0}
     centre = (N // 2) * N + N // 2  # the sub-sample whose object id is the pixel's AOV
     chunks = range(0, slots, per_chunk)
-    bar = _bar(len(chunks), progress, f"rt {N}x{N}")
+    bar = progress_bar(len(chunks), progress, f"rt {N}x{N}")
     for start in chunks:
         count = min(per_chunk, slots - start)
         lane = dr.arange(UInt32, count * spp)
         q = lane // spp + dr.opaque(UInt32, start)
         sub = lane % spp
-        i, j, valid = _pixel_of(q, W, H)
+        i, j, valid = tile_order(q, W, H, TILE)
         sel = dr.compress(valid)
         i, j, sub = (dr.gather(UInt32, v, sel) for v in (i, j, sub))
         a = sub // N
@@ -174,15 +139,14 @@ def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
         raster = Array2f(Float(i) + (Float(b) + 0.5) / N, Float(j) + (Float(a) + 0.5) / N)
         rec = {}
         pix = i + W * j
-        L = trace_points(ctx, frame, raster, pixel_angle / N, visibility, rec, key=pix * spp + sub)
+        L = trace_points(ctx, frame, raster, pixel_angle / N, visibility, rec, key=pix * spp + sub, stats=counts)
         dr.scatter_reduce(dr.ReduceOp.Add, image, L * (1.0 / spp), pix)
         dr.scatter(obj_aov, rec["object"], pix, sub == centre)
         dr.eval(image, obj_aov)
         counts["camera"] += dr.width(raster)
-        counts["traced"] += radiance.last_stats["traced"]
         bar.update(1)
     bar.close()
-    return _to_numpy(image, W, H), _ids_to_numpy(obj_aov, W, H), counts
+    return image_to_numpy(image, W, H), ids_to_numpy(obj_aov, W, H), counts
 
 
 def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
@@ -245,7 +209,7 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
                               concat([left, mid, c01, bottom]), concat([mid, right, bottom, c11]))
         size = h
     obj_aov = dr.full(UInt32, NONE, W * H)
-    return _to_numpy(image, W, H), _ids_to_numpy(obj_aov, W, H), counts
+    return image_to_numpy(image, W, H), ids_to_numpy(obj_aov, W, H), counts
 
 
 def _trace_chunked(ctx, frame, raster: Array2f, spread, visibility, chunk, counts, progress, label,
@@ -254,41 +218,15 @@ def _trace_chunked(ctx, frame, raster: Array2f, spread, visibility, chunk, count
     out = dr.zeros(Array3f, n)
     dr.eval(raster)
     starts = range(0, n, chunk)
-    bar = _bar(len(starts), progress and len(starts) > 1, label)
+    bar = progress_bar(len(starts), progress and len(starts) > 1, label)
     for start in starts:
         c = min(chunk, n - start)
         idx = dr.arange(UInt32, c) + dr.opaque(UInt32, start)
         L = trace_points(ctx, frame, dr.gather(Array2f, raster, idx), spread, visibility,
-                         key=idx + dr.opaque(UInt32, key_base))
+                         key=idx + dr.opaque(UInt32, key_base), stats=counts)
         dr.scatter(out, L, idx)
         dr.eval(out)
         counts["camera"] += c
-        counts["traced"] += radiance.last_stats["traced"]
         bar.update(1)
     bar.close()
     return out
-
-
-class _NoBar:
-    def update(self, n=1):
-        pass
-
-    def close(self):
-        pass
-
-
-def _bar(total: int, enabled: bool, label: str):
-    if not enabled or total <= 1:
-        return _NoBar()
-    from tqdm import tqdm
-    return tqdm(total=total, desc=label, unit="chunk", leave=False)
-
-
-def _to_numpy(img: Array3f, W: int, H: int) -> np.ndarray:
-    return np.stack([np.array(img[k]) for k in range(3)], axis=-1).reshape(H, W, 3).astype(np.float32)
-
-
-def _ids_to_numpy(ids: UInt32, W: int, H: int) -> np.ndarray:
-    a = np.array(ids).astype(np.int64)
-    a[a == NONE] = -1
-    return a.reshape(H, W).astype(np.float32)

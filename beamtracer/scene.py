@@ -23,13 +23,13 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .common import atomic_write_text
 from .errors import SceneError
 from .polyhedra import Polyhedron, PolyhedronError, penetration
 
@@ -209,28 +209,6 @@ def dumps(scene: Scene) -> str:
     head = json.dumps(d, indent=2)
     body = ",\n".join("    " + json.dumps(o, separators=(",", ":")) for o in objects)
     return head[:-2] + ',\n  "objects": [\n' + body + "\n  ]\n}\n"
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it."""
-    atomic_write_bytes(path, text.encode())
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def save(scene: Scene, path: str | os.PathLike) -> None:

@@ -40,10 +40,10 @@ import numpy as np
 
 from . import texture as texture_mod
 from . import trace
+from .common import INF, NONE, concat, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .scene import Scene
-from .trace import INF, NONE
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 KIND = {"diffuse": DIFFUSE, "mirror": MIRROR, "dielectric": DIELECTRIC}
@@ -73,6 +73,36 @@ def refract(d: Array3f, n: Array3f, eta: Float, cos_i: Float, cos_t: Float) -> A
     """Refracted direction of unit ``d`` through a surface of normal ``n``
     (facing the incoming side, ``cos_i = −d·n``), relative index ``eta``."""
     return d / eta + (cos_i / eta - cos_t) * n
+
+
+@dataclass
+class Interface:
+    """A ray meeting a glass (or mirror) face: the set-up of both branches (Fresnel, §2.1.2)."""
+
+    n_in: Array3f   # The face normal on the ray's side (flipped from inside the glass)
+    eta: Float      # Relative index across the face (inverted from inside)
+    cos_i: Float    # |cos| of the angle of incidence
+    F: Float        # Fresnel reflectance (1 under total internal reflection)
+    cos_t: Float    # cos of the refraction angle (0 under total internal reflection)
+
+
+def interface(d: Array3f, n_out: Array3f, ior: Float, in_glass: Bool) -> Interface:
+    """The interface a ray of direction ``d`` meets on a face of outward normal ``n_out``.
+
+    From inside the glass the normal faces away from the ray: it is flipped and
+    ``eta`` inverted. The one set-up of the shading's branches, the ray-tree
+    records and the reflection and refraction beams, so all three agree.
+    """
+    n_in = dr.select(in_glass, -n_out, n_out)
+    eta = dr.select(in_glass, dr.rcp(ior), ior)
+    cos_i = dr.abs(dr.dot(d, n_out))
+    F, cos_t = fresnel(cos_i, eta)
+    return Interface(n_in, eta, cos_i, F, cos_t)
+
+
+def refracted(d: Array3f, itf: Interface) -> Array3f:
+    """The unit refracted direction of ``d`` through ``itf``."""
+    return dr.normalize(refract(d, itf.n_in, itf.eta, itf.cos_i, itf.cos_t))
 
 
 @dataclass(eq=False)
@@ -280,7 +310,7 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sam
         dist = dr.norm(to_c)
         w = to_c / dist
         cos_max = dr.safe_sqrt(1.0 - (light.radius / dr.maximum(dist, light.radius * 1.0001)) ** 2)
-        fs, ft = _frame(w)
+        fs, ft = orthonormal_frame(w)
         a = Float(stratum // K)
         b = Float(stratum % K)
         u1 = (a + _hash01(smp, k, 2 * stratum, seed)) / K
@@ -298,7 +328,7 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sam
     return vis / (K * K)
 
 
-def _frame(w: Array3f) -> tuple[Array3f, Array3f]:
+def orthonormal_frame(w: Array3f) -> tuple[Array3f, Array3f]:
     """Two unit vectors orthogonal to unit ``w`` (Duff et al. 2017)."""
     sign = dr.select(w.z >= 0, 1.0, -1.0)
     a = -1.0 / (sign + w.z)
@@ -352,20 +382,6 @@ class Rays:
         return Rays(*[dr.gather(type(v), v, idx) for v in (getattr(self, f) for f in Rays.FIELDS)])
 
 
-def concat(vals: list):
-    """Concatenate Dr.Jit arrays of one type (flat or 3-vectors) end to end."""
-    t = type(vals[0])
-    if dr.size_v(t) == 3:
-        return t(*[concat([v[k] for v in vals]) for k in range(3)])
-    sizes = [dr.width(v) for v in vals]
-    out = dr.empty(t, sum(sizes))
-    off = 0
-    for v, n in zip(vals, sizes):
-        dr.scatter(out, v, dr.arange(UInt32, n) + dr.opaque(UInt32, off))
-        off += n
-    return out
-
-
 def _concat(parts: list[Rays]) -> Rays:
     parts = [r for r in parts if r is not None and dr.width(r.sample) > 0]
     if len(parts) == 1:
@@ -375,7 +391,7 @@ def _concat(parts: list[Rays]) -> Rays:
 
 def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: VisibilityFn,
              records: dict | None = None, first_hit=None, first_visibility=None,
-             split_texture: bool = False) -> Array3f:
+             split_texture: bool = False, stats: dict | None = None) -> Array3f:
     """Radiance of every camera sample: the ray tree traced as wavefronts per depth.
 
     Args:
@@ -402,12 +418,16 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             ``T``, hit point, path length, object, face), so that the beam
             tracer can filter them over the pixel too.
 
+        stats: if given, ray counts are added to it: ``traced`` (rays that
+            walked the grid), ``known`` (known-object camera rays).
+
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
     """
     L = dr.zeros(Array3f, n_samples)
     bg = Array3f(*ctx.background)
-    stats = {"traced": 0, "shadow": 0}
+    stats = {} if stats is None else stats
+    stats.setdefault("traced", 0)
     for depth in range(1, ctx.max_depth + 1):
         n = dr.width(rays.sample)
         if n == 0:
@@ -418,8 +438,7 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             obj, face = first_hit
             known = obj != NONE
             n_k, d_k = trace.plane_of(ctx.grid, obj, face, known)
-            # The same expression as the clipping in trace.clip: bit-identical t.
-            t = dr.select(known, (d_k - dr.dot(n_k, rays.o)) / dr.dot(n_k, rays.d), INF)
+            t = dr.select(known, plane_t(n_k, d_k, rays.o, rays.d), INF)
             stats["known"] = stats.get("known", 0) + n
         else:
             t_air, obj_air, face_air = trace.hit(ctx.grid, rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
@@ -489,14 +508,11 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         glass = found & (kind == DIELECTRIC)
         refl = dr.gather(Array3f, ctx.mat_reflectance, mat, mirror)
         ior = dr.gather(Float, ctx.mat_ior, mat, glass)
-        # From inside the glass the normal faces away from the ray: flip it and invert eta.
-        n_in = dr.select(in_glass, -n_out, n_out)
-        eta = dr.select(in_glass, dr.rcp(ior), ior)
-        cosi = dr.abs(cos_i)
-        F, cos_t = fresnel(cosi, eta)
+        itf = interface(rays.d, n_out, ior, in_glass)
+        F = itf.F
         w_refl = dr.select(mirror, refl, Array3f(F))
-        d_refl = reflect(rays.d, n_in)
-        d_refr = dr.normalize(refract(rays.d, n_in, eta, cosi, cos_t))
+        d_refl = reflect(rays.d, itf.n_in)
+        d_refr = refracted(rays.d, itf)
         # Reflection: leaves the object (from outside) or stays inside it.
         do_refl = mirror | glass
         refl_rays = Rays(p, d_refl, rays.weight * w_refl, rays.sample,
@@ -514,5 +530,4 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         if not nxt:
             break
         rays = _concat(nxt)
-    radiance.last_stats = stats
     return L

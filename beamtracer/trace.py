@@ -22,11 +22,8 @@ from __future__ import annotations
 import drjit as dr
 
 from .backend import Array2u, Array3f, Array3i, Array4f, Bool, Float, UInt32
+from .common import INF, NONE
 from .grid import Grid
-
-#: "No object" / "no face".
-NONE = 0xFFFFFFFF
-INF = float("inf")
 
 
 def _vec(v) -> Array3f:

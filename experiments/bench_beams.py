@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from beamtracer import beamtracer as bt
+from beamtracer import bt
 from beamtracer import grid as grid_mod
 from beamtracer import raytracer, scene
 

@@ -33,7 +33,7 @@ import time
 
 import drjit as dr
 
-from beamtracer import beamtracer as bt
+from beamtracer import bt
 from beamtracer import grid as grid_mod
 from beamtracer import raytracer, scene
 

@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from beamtracer import film, scene as scene_mod
-from beamtracer.scene import Scene, atomic_write_text
+from beamtracer.common import atomic_write_text
+from beamtracer.scene import Scene
 
 from . import metrics
 from .paths import REFERENCES, scene_file
@@ -106,7 +107,7 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
         from beamtracer import raytracer
         r = raytracer.render(scene, raytracer.RTSettings(**st), progress=progress, grid=grid)
     elif m == "bt":
-        from beamtracer import beamtracer as bt
+        from beamtracer import bt
         r = bt.render(scene, bt.BTSettings(**st), progress=progress, grid=grid)
     elif m == "mitsuba":
         from reference import render as ref

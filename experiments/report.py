@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from beamtracer import provenance
-from beamtracer.scene import atomic_write_text
+from beamtracer.common import atomic_write_text
 
 from .paths import RESULTS
 

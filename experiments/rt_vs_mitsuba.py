@@ -69,7 +69,8 @@ from pathlib import Path
 import numpy as np
 
 from beamtracer import provenance, scene as scene_mod
-from beamtracer.scene import Scene, atomic_write_text
+from beamtracer.common import atomic_write_text
+from beamtracer.scene import Scene
 
 from .paths import result_dir, scene_file
 
@@ -307,7 +308,7 @@ def diff_figure(path_stem: Path, name: str, rt: np.ndarray, ref: np.ndarray, gla
                  + ("; cyan: glass pixels (any sample meets a dielectric)" if glass is not None and glass.any()
                     else ""), fontsize=10)
     fig.tight_layout()
-    from beamtracer.scene import atomic_write_bytes
+    from beamtracer.common import atomic_write_bytes
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
@@ -338,7 +339,7 @@ def panels_figure(path: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass:
         a.set_axis_off()
     fig.suptitle(name)
     fig.tight_layout()
-    from beamtracer.scene import atomic_write_bytes
+    from beamtracer.common import atomic_write_bytes
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import json
 
-from beamtracer import beamtracer as bt
+from beamtracer import bt
 from beamtracer import film, provenance, scene
-from beamtracer.scene import atomic_write_text
+from beamtracer.common import atomic_write_text
 
 from .paths import result_dir, scene_file
 

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from beamtracer import provenance
-from beamtracer.scene import atomic_write_text
+from beamtracer.common import atomic_write_text
 
 
 def write_rows(out: Path, stem: str, rows: list[dict], settings: dict) -> None:

@@ -239,6 +239,6 @@ def write_xml(scene: Scene, path: str | os.PathLike, spp: int = 64) -> Path:
     except BaseException:
         shutil.rmtree(tmp_dir, ignore_errors=True)
         raise
-    from beamtracer.scene import atomic_write_text
+    from beamtracer.common import atomic_write_text
     atomic_write_text(path, xml)
     return path

@@ -20,7 +20,8 @@ RESOLUTION = 512
 def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
     """Render or reuse the ground truths and write the summary; return it."""
     from beamtracer import provenance
-    from beamtracer.scene import atomic_write_text, load
+    from beamtracer.common import atomic_write_text
+    from beamtracer.scene import load
     from experiments.paths import RESULTS, scene_file
 
     from . import render

@@ -7,7 +7,7 @@ from beamtracer import beams
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
 from beamtracer.backend import Array3f, Bool, Float, UInt32
-from beamtracer.trace import NONE
+from beamtracer.common import NONE
 
 from test_beamtracer import _random_scene
 

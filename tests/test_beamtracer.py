@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from beamtracer import beamtracer as bt
+from beamtracer import bt
 from beamtracer import catalog
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
@@ -16,7 +16,8 @@ from beamtracer.backend import Array2f, Array3f, Float, UInt32
 from beamtracer.camera import Frame, generate_rays
 from beamtracer.scene import Camera, Light, Material, Object, Scene
 from beamtracer.shading import ShadingContext, shadow_ray_visibility
-from beamtracer.trace import NONE, hit, occluded, plane_of
+from beamtracer.common import NONE
+from beamtracer.trace import hit, occluded, plane_of
 
 
 def _corner_mean(scene, grid_res):

@@ -11,16 +11,17 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from beamtracer import beamtracer as bt
+from beamtracer import bt
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
-from beamtracer import soft
+from beamtracer.bt import fraction, softbeam
 from beamtracer.backend import Array2f, Array3f, Float, UInt32
 from beamtracer.camera import Frame, generate_rays
 from beamtracer.errors import SettingsError
 from beamtracer.scene import Light, Scene
-from beamtracer.shading import ShadingContext, _frame
-from beamtracer.trace import NONE, hit, occluded, plane_of
+from beamtracer.shading import ShadingContext, orthonormal_frame
+from beamtracer.common import NONE
+from beamtracer.trace import hit, occluded, plane_of
 
 from test_beamtracer import _random_scene
 
@@ -114,9 +115,9 @@ def _soft_violations(scene, settings, rays_per_side=16):
             behind = h <= -light.radius
             in_front = h > light.radius
             st_f = state[found]
-            # soft.UNKNOWN (a penumbra at the pixel): no claim, the samples compute their fraction.
+            # bt.UNKNOWN (a penumbra at the pixel): no claim, the samples compute their fraction.
             good = np.where(st_f == bt.LIT, free & in_front,
-                            np.where(st_f == bt.SHADOW, blocked | behind, st_f == soft.UNKNOWN))
+                            np.where(st_f == bt.SHADOW, blocked | behind, st_f == bt.UNKNOWN))
             bad_light += int((~good & ok[found]).sum())   # on the right face, the wrong light state
             ok[found] &= good
             lit_pts += int((st_f == bt.LIT).sum())
@@ -185,12 +186,12 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
     for k in range(4):
         c = np.array([rng.uniform(-2, 2), rng.uniform(1.5, 4), rng.uniform(-2, 2)])
         rho = rng.uniform(0.05, 1.2)
-        beam = soft.soft_shadow_beam([_f3(X) for X in (A, B, C, D)], Array3f(*map(float, c)), float(rho))
-        valid = np.array(beam["valid"])
-        for nrm, d in beam["sides"]:
+        beam = softbeam.soft_shadow_beam([_f3(X) for X in (A, B, C, D)], Array3f(*map(float, c)), float(rho))
+        valid = np.array(beam.valid)
+        for nrm, d in beam.sides:
             nn, dd = np.array(nrm).T, np.array(d)
             np.testing.assert_allclose(nn @ c - dd, -rho, atol=1e-4)     # tangent, sphere inside
-        far = [np.array(v).T for v in beam["far"]]
+        far = [np.array(v).T for v in beam.far]
         for i in np.flatnonzero(valid)[:25]:
             quad = np.stack([A[i], B[i], C[i], D[i]])
             verts = np.vstack([quad, [f[i] for f in far]])
@@ -199,7 +200,7 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
             s = c + rho * _sphere_points(300) * rng.uniform(0, 1, (300, 1))
             x = w + rng.uniform(0, 1, (300, 1)) * (s - w)
             inside = hull.contains(x, margin=-1e-4)    # the hull of ABCD and P′ (the slab walk's body), 0.1 mm slack
-            for nrm, d in beam["sides"]:
+            for nrm, d in beam.sides:
                 inside &= x @ np.array(nrm).T[i] - np.array(d)[i] <= 1e-4
             m, dP = beam["top"]
             inside &= x @ np.array(m).T[i] - np.array(dP)[i] <= 1e-4
@@ -211,10 +212,10 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
 def test_cell_weights_are_solid_angle_fractions():
     """Weights sum to 1; against Monte Carlo in the cone (uniform in solid angle), per level."""
     K = 8
-    tables = soft.cell_weights(K)
+    tables = fraction.cell_weights(K)
     rng = np.random.default_rng(0)
     for row in (0, 64, 120):
-        sin_a = row / (soft.WEIGHT_ROWS - 1) * soft.SIN_MAX
+        sin_a = row / (fraction.WEIGHT_ROWS - 1) * fraction.SIN_MAX
         cos_a = math.sqrt(1 - sin_a ** 2)
         ct = 1 - rng.random(400000) * (1 - cos_a)
         phi = rng.random(400000) * 2 * math.pi
@@ -266,7 +267,7 @@ def _mc_fraction(g, p, obj, light, tmin, M=64, seed=5):
     dist = dr.norm(to_c)
     w = to_c / dist
     cos_max = dr.safe_sqrt(1 - (light.radius / dist) ** 2)
-    fs, ft = _frame(w)
+    fs, ft = orthonormal_frame(w)
     rnd = np.random.default_rng(seed)
     u1 = (Float(stt // M) + Float(rnd.random(n * M * M).astype(np.float32))) / M
     u2 = (Float(stt % M) + Float(rnd.random(n * M * M).astype(np.float32))) / M
@@ -300,7 +301,7 @@ def test_light_fraction_matches_monte_carlo(load_scene):
     assert pen.sum() > 100
     gaps = {}
     for K in (8, 16, 32):
-        pb = soft.PointBeams(g, K, 2e-6 * 16, True, tmin)
+        pb = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin)
         f = np.array(pb.fraction(s.lights[0], _f3(p), UInt32(obj), True))
         gaps[K] = float(np.abs(f - mc)[pen].max())
         print(f"light_subdiv {K}: largest gap {gaps[K]:.4f}, mean {np.abs(f - mc)[pen].mean():.4f} "
@@ -308,7 +309,7 @@ def test_light_fraction_matches_monte_carlo(load_scene):
         assert pb.stats["points_own_list"] == len(p)      # every point on the candidate path
     assert gaps[8] <= 0.02 and gaps[16] <= 0.02 and gaps[32] <= 0.02
     # One centre ray per leaf cell (the estimator before issue 6) misses at 8: the bound has teeth.
-    pb1 = soft.PointBeams(g, 8, 2e-6 * 16, True, tmin, leaf_rays=1)
+    pb1 = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, leaf_rays=1)
     f1 = np.array(pb1.fraction(s.lights[0], _f3(p), UInt32(obj), True))
     assert np.abs(f1 - mc)[pen].max() > 0.02
 
@@ -324,8 +325,8 @@ def test_candidate_path_matches_grid_path(load_scene):
     tmin = 1e-6 * 16
     light = s.lights[0]
     for K in (8, 16):
-        cand = soft.PointBeams(g, K, 2e-6 * 16, True, tmin)
-        grid = soft.PointBeams(g, K, 2e-6 * 16, True, tmin, candidates=False)
+        cand = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin)
+        grid = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin, candidates=False)
         fc = np.array(cand.fraction(light, _f3(p), UInt32(obj), True))
         fg = np.array(grid.fraction(light, _f3(p), UInt32(obj), True))
         pen = (fg > 0.01) & (fg < 0.99)
@@ -340,8 +341,8 @@ def test_candidate_path_matches_grid_path(load_scene):
     n = len(p)
     full = np.tile(np.r_[np.arange(1, 8), NONE].astype(np.uint32), n)
     for count, ok in ((7, True), (0, False)):
-        lists = soft.CandidateLists(UInt32(full), UInt32(np.full(n, count, np.uint32)), UInt32(obj))
-        pb = soft.PointBeams(g, 8, 2e-6 * 16, True, tmin)
+        lists = softbeam.CandidateLists(UInt32(full), UInt32(np.full(n, count, np.uint32)), UInt32(obj))
+        pb = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin)
         f = np.array(pb.fraction(light, _f3(p), UInt32(obj), True, (lists, dr.arange(UInt32, n))))
         assert pb.stats["points_region_list"] == n and pb.stats["point_walks"] == 0
         assert (np.abs(f - fc8).max() <= 1e-3) == ok, np.abs(f - fc8).max()

@@ -1,4 +1,4 @@
-"""Reflection and refraction beams (paper §2.1.2, Figs. 7–8; DESIGN §5.4; ``beamtracer/specular.py``)."""
+"""Reflection and refraction beams (paper §2.1.2, Figs. 7–8; DESIGN §5.4; ``beamtracer/bt/raytree.py``, ``beamtracer/bt/reflection.py``)."""
 
 import dataclasses
 import os
@@ -7,16 +7,17 @@ import drjit as dr
 import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from beamtracer import beamtracer as bt
+from beamtracer import bt
 from beamtracer import raytracer
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
-from beamtracer import soft, specular
+from beamtracer.bt import fraction, raytree, softbeam
 from beamtracer.backend import Array2f, Array3f, Float, UInt32
 from beamtracer.camera import Frame, generate_rays
 from beamtracer.scene import Light, Material, Object, Scene
 from beamtracer.shading import ShadingContext
-from beamtracer.trace import NONE, hit, occluded, plane_of
+from beamtracer.common import NONE
+from beamtracer.trace import hit, occluded, plane_of
 from test_beamtracer import CAM, FLOOR, LIGHTS, RED, _corner_mean
 from test_soft import _segments_free
 
@@ -107,16 +108,16 @@ def _violations(scene, settings, rays_per_side=16):
         K = tree.shape[1]
         sel = UInt32(idx.astype(np.uint32))
         pts = {}
-        code, blk, beyond = specular.trace_tree(ctx, dr.gather(Array3f, o, sel), dr.gather(Array3f, d, sel),
+        code, blk, beyond = raytree.trace_tree(ctx, dr.gather(Array3f, o, sel), dr.gather(Array3f, d, sel),
                                                 dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel), lights,
                                                 points=pts)
         code = np.array(code).reshape(-1, K)
         region = idx // m
         tree_ok = np.all(code == tree[region], axis=1) & (np.array(beyond) == 0)
         # Shadow state at diffuse nodes: lit = front-facing and unblocked.
-        hitn = (code != specular.NO_NODE) & (code != specular.MISS)
-        n_obj = np.where(hitn, code // specular.FACE_CODES, 0)
-        n_face = np.where(hitn, code % specular.FACE_CODES, 0)
+        hitn = (code != raytree.NO_NODE) & (code != raytree.MISS)
+        n_obj = np.where(hitn, code // raytree.FACE_CODES, 0)
+        n_face = np.where(hitn, code % raytree.FACE_CODES, 0)
         diffuse = hitn & ~kinds[n_obj]
         nrm, off = _face_planes(scene, n_obj, n_face)
         for k, pos in enumerate(lights):
@@ -140,7 +141,7 @@ def _violations(scene, settings, rays_per_side=16):
             want = tree_states[k_s][region[rows], nodes]
             good = np.where(want == bt.LIT, free & (h > light.radius),
                             np.where(want == bt.SHADOW, blocked | (h <= -light.radius),
-                                     (want == soft.UNKNOWN) & (S_reg[rows] <= N)))
+                                     (want == bt.UNKNOWN) & (S_reg[rows] <= N)))
             np.logical_and.at(tree_ok, rows, good)
             _violations.sphere_nodes = getattr(_violations, "sphere_nodes", 0) + len(rows)
         ok[idx] &= tree_ok
@@ -158,7 +159,7 @@ def _violations(scene, settings, rays_per_side=16):
         h = n_np @ np.asarray(light.position) - np.einsum("ij,ij->i", n_np, p_np)
         want = np.repeat(states[k_s], m)[dif]
         good = np.where(want == bt.LIT, free & (h > light.radius),
-                        np.where(want == bt.SHADOW, blocked | (h <= -light.radius), want == soft.UNKNOWN))
+                        np.where(want == bt.SHADOW, blocked | (h <= -light.radius), want == bt.UNKNOWN))
         ok[dif] &= good
     return int((~ok).sum()), ok.size, len(idx), r
 
@@ -247,7 +248,7 @@ def _numpy_tree(scene, o, d, max_depth):
     """Ray trees by brute force in float64 (``oracle.first_hit``, exits by the glass's planes), heap order."""
     from oracle import first_hit
     K = 2 ** max_depth - 1
-    code = np.full((len(o), K), specular.NO_NODE, np.int64)
+    code = np.full((len(o), K), raytree.NO_NODE, np.int64)
     planes = [ob.polyhedron.planes for ob in scene.objects]
     mats = [scene.materials[ob.material] for ob in scene.objects]
     size = float(np.max(scene.bounds[1] - scene.bounds[0]))
@@ -261,7 +262,7 @@ def _numpy_tree(scene, o, d, max_depth):
                 dn = pl[:, :3] @ rd[i]
                 tt = np.where(dn > 0, (pl[:, 3] - pl[:, :3] @ ro[i]) / np.where(dn > 0, dn, 1), np.inf)
                 t[i], obj[i], face[i] = tt.min(), inside[i], tt.argmin()
-            code[rows, node] = np.where(obj < 0, specular.MISS, obj * specular.FACE_CODES + face)
+            code[rows, node] = np.where(obj < 0, raytree.MISS, obj * raytree.FACE_CODES + face)
             if depth == max_depth:
                 continue
             for j in np.flatnonzero(obj >= 0):
@@ -288,7 +289,7 @@ def _numpy_tree(scene, o, d, max_depth):
 
 
 def test_ray_tree_records_match_brute_force(load_scene):
-    """``specular.trace_tree`` (grid, float32) against a brute-force float64 tree on tiny_effects' mirror and glass."""
+    """``raytree.trace_tree`` (grid, float32) against a brute-force float64 tree on tiny_effects' mirror and glass."""
     s = _glass_scene(load_scene)
     g = grid_mod.build(s, 16)
     ctx = ShadingContext.build(s, g)
@@ -301,16 +302,16 @@ def test_ray_tree_records_match_brute_force(load_scene):
     sel = np.flatnonzero(kinds[np.where(ob == NONE, -1, ob)])
     assert len(sel) > 200
     idx = UInt32(sel.astype(np.uint32))
-    code, _, _ = specular.trace_tree(ctx, dr.gather(Array3f, o, idx), dr.gather(Array3f, d, idx),
+    code, _, _ = raytree.trace_tree(ctx, dr.gather(Array3f, o, idx), dr.gather(Array3f, d, idx),
                                      dr.gather(UInt32, obj, idx), dr.gather(UInt32, face, idx), ())
-    K = specular.tree_nodes(s.max_depth)
+    K = raytree.tree_nodes(s.max_depth)
     got = np.array(code).reshape(-1, K).astype(np.int64)
     o64 = np.stack([np.array(o[k]) for k in range(3)], -1).astype(np.float64)[sel]
     d64 = np.stack([np.array(d[k]) for k in range(3)], -1).astype(np.float64)[sel]
-    want = _numpy_tree(s, o64, d64 / np.linalg.norm(d64, axis=1, keepdims=True), specular.tree_depth(s.max_depth))
+    want = _numpy_tree(s, o64, d64 / np.linalg.norm(d64, axis=1, keepdims=True), raytree.tree_depth(s.max_depth))
     agree = np.all(got == want, axis=1).mean()
     assert agree > 0.99, f"only {agree:.4f} of the ray trees agree"  # float32 vs float64 at face edges
-    assert (want[:, 2] != specular.NO_NODE).sum() > 50  # refracted branches are there
+    assert (want[:, 2] != raytree.NO_NODE).sum() > 50  # refracted branches are there
 
 
 def _sphere_specular_scene(rng) -> Scene:

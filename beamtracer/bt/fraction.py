@@ -1,37 +1,8 @@
-"""Soft shadows from sphere lights: soft-shadow beams and the received light fraction (paper §3, Figs. 10–13; DESIGN §5.6).
+"""The received light fraction of a sphere light at a point (paper §3.3, Figs. 12–13; DESIGN §5.6).
 
-Two parts, both one Dr.Jit wavefront per step (Python loops over split levels,
-never over samples or regions):
-
-**Soft-shadow beam of a region** (§3.2, Figs. 10–11; :func:`soft_shadow_beam`).
-For the quad ABCD of a uniform region on a diffuse face and a sphere light
-(centre ``C``, radius ``ρ``): four side planes, each through an edge of ABCD and
-tangent to the sphere with the sphere and the quad on its inner side; the top
-plane ``P`` tangent to the sphere on its far side, normal toward the centre
-``e`` of ABCD (Fig. 11: ``e`` is where the lines joining opposite edge midpoints
-meet; the midpoints form a parallelogram whose diagonals bisect each other, so
-``e`` is the mean of A, B, C, D); ``P′`` the quad the side planes cut from ``P``.
-The beam is the convex body with the eight vertices ABCD, P′: not a pyramid.
-It contains every segment from the region to the light (the convex hull of
-ABCD and the sphere). Configurations where the six planes do not bound that
-body (a corner line leaving through another side plane, a base corner beyond
-the sphere's near tangent plane) are *invalid* and the region is called
-ambiguous: conservative.
-
-Classification (:func:`classify_regions`): sphere entirely behind the face
-plane: attached shadow (dark); partly behind: penumbra; no object but the
-receiver in the beam: lit (shaded as a point light of the same intensity at
-``C``); all **32** segments from the corners of ABCD to the corners of ``P′``
-*and* of ``Q′`` (the section of the beam by ``Q``, the plane parallel to ``P``
-tangent to the sphere's near side) blocked by one object: umbra; otherwise
-penumbra (ambiguous, subdivide). The paper names the 16 segments to ``P′``;
-the 16 to ``Q′`` make the rule exact: for a fixed base point the blocked
-points form a convex set (the shadow volume of a convex blocker), so the eight
-corners of ``P′`` and ``Q′`` make it contain ``conv(P′ ∪ Q′)``, which holds
-the sphere; and for a fixed light point the blocked base points are convex,
-so the four corners of ABCD decide. ``P′`` alone does not hold the sphere's
-rim (a light point near a side plane's tangent point projects outside
-``P′`` from an interior base point).
+One Dr.Jit wavefront per split level (Python loops over levels, never over
+samples or cells). The region's soft-shadow beam (§3.2) is in :mod:`.softbeam`,
+the silhouettes of candidates on ``P′`` in :mod:`.silhouettes`.
 
 **Received light fraction at a point** (§3.3, Figs. 12–13;
 :func:`point_fraction`), for the samples that stay in penumbra at the
@@ -51,19 +22,19 @@ fraction to be the light received. A ``K×K`` cell still ambiguous is decided
 by ``J×J`` rays through the centres of its sub-cells (``J = 4`` at ``K ≤ 16``,
 fewer so that ``K J ≤ 64``), each weighted by its own solid angle (the table
 of ``K J``): the error of one centre ray per leaf cell was the largest gap to
-Monte Carlo (0.050 at ``K = 8``; now 0.012, issue 6).
+Monte Carlo (0.050 at ``K = 8``; 0.012 with the leaf rays).
 
-*Candidate blockers* (DESIGN §5.6, issue 6). Every segment from a point of a
+*Candidate blockers* (DESIGN §5.6). Every segment from a point of a
 region's base ABCD to the sphere lies in the region's soft-shadow beam, so
 the objects that beam may hold (all of them, not only the first:
-:func:`beams.frustum_candidates`, up to :data:`M`) are the only possible
-blockers of all of its samples. :func:`classify_regions` returns them as one
-row of :class:`CandidateLists` per region; the beam tracer carries the row to
+:func:`.beams.frustum_candidates`, up to :data:`M`) are the only possible
+blockers of all of its samples. :func:`.softbeam.classify_regions` returns them as one
+row of :class:`.softbeam.CandidateLists` per region; the beam tracer carries the row to
 the corner records of the region's samples (and of its sub-regions', whose
 bases lie in it), and checks that a sample's first hit is the row's
 receiver. A sample without a row (its region's beam invalid, or not on one
 face) collects its own by one walk of its whole-light pyramid ``p``–``P′``
-(:func:`beams.pyramid_candidates`, through a coarser grid); one with more than
+(:func:`.beams.pyramid_candidates`, through a coarser grid); one with more than
 :data:`M` candidates takes the grid path below. Each candidate is then tested
 against every cell, in one wavefront per level with a symbolic loop per cell
 over its candidate slots (no Python loop over objects or slots):
@@ -79,12 +50,12 @@ over its candidate slots (no Python loop over objects or slots):
 - *3D, conservative* (other candidates): dark if it blocks the four edge
   segments of the cell (to the cell's corners on ``Q``: the blocked directions
   of a convex object are convex); lit unless the separating planes of
-  :func:`beams._separated` fail (the beam's and the object's planes; the edge
+  :func:`.beams.separated` fail (the beam's and the object's planes; the edge
   planes of Fig. 4.d only with ``edge_planes``); leaf rays clipped against it.
 
 *Grid path* (``candidates=False``, the reference; the fallback of crowded
 points): the four edge segments traced through the grid, all blocked by one
-object → dark; else the cell's pyramid walks the grid (:func:`beams.blocked`):
+object → dark; else the cell's pyramid walks the grid (:func:`.beams.blocked`):
 no object → lit. At the limit every ``K×K`` cell gets the ``J×J`` rays
 (traced). Both paths give the same fraction to 1e-3 (tests/test_soft.py).
 
@@ -106,30 +77,19 @@ from functools import lru_cache
 import drjit as dr
 import numpy as np
 
-from . import beams, trace
-from .backend import Array3f, Array4f, Bool, Float, UInt32
-from .errors import SettingsError
-from .shading import _frame
-from .trace import NONE
+from .. import beams, trace
+from ..backend import Array3f, Array4f, Bool, Float, UInt32
+from ..common import NONE, n_true
+from ..shading import orthonormal_frame
+from .settings import validate_light_subdiv
+from .silhouettes import MAX_HULL, Silhouettes, silhouettes
+from .softbeam import M, CandidateLists, light_constants, one_blocker
 
-INF_F = float("inf")
-
-#: Light state of a region or record per sphere light: dark, lit, or still to
-#: be computed (penumbra at the limit: the fraction of :func:`point_fraction`).
-SHADOW, LIT, UNKNOWN = 0, 1, 2
 #: Rows of the cell-weight table, uniform in ``sin α`` over [0, SIN_MAX].
 WEIGHT_ROWS = 129
 SIN_MAX = 0.995
-#: Largest ``--light-subdiv``.
-MAX_LIGHT_SUBDIV = 64
-
-
-def validate_light_subdiv(n) -> int:
-    """``--light-subdiv``: a power of two from 1 to :data:`MAX_LIGHT_SUBDIV`."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or n & (n - 1) or \
-            n > MAX_LIGHT_SUBDIV:
-        raise SettingsError(f"--light-subdiv must be a power of two from 1 to {MAX_LIGHT_SUBDIV}, got {n}")
-    return int(n)
+#: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
+MAX_LEAF_SIDE = 64
 
 
 # ------------------------------------------------------------ cell weights
@@ -187,53 +147,35 @@ def _weight(table: Float, cells: int, sin_a: Float, cell: UInt32, active: Bool) 
 
 
 # ------------------------------------------------------ the point's beam
-#: Candidate slots per list (:data:`beams.MAX_CANDIDATES`).
-M = beams.MAX_CANDIDATES
-#: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
-MAX_LEAF_SIDE = 64
+@dataclass
+class LightCone:
+    """Per penumbra point, the sphere light's cone seen from it (the beam from ``p`` to ``P′``)."""
+
+    p: Array3f          # The point
+    receiver: UInt32    # The object it lies on (never a blocker)
+    u: Array3f          # Unit axis p → C
+    s: Array3f          # First axis of P′ (orthogonal to u)
+    t: Array3f          # Second axis of P′
+    dist: Float         # |C − p| (at least ρ · 1.0001)
+    sin_a: Float        # sin of the cone's half-angle, ρ / dist
+    tan_a: Float        # its tangent
+    c: Array3f          # The sphere's centre, per point
+    rho: Float          # Its radius, per point
+
+    def gather(self, idx: UInt32) -> "LightCone":
+        """The cones of points ``idx``."""
+        return LightCone(*(dr.gather(type(v), v, idx) for v in (self.p, self.receiver, self.u, self.s, self.t,
+                                                                 self.dist, self.sin_a, self.tan_a, self.c,
+                                                                 self.rho)))
 
 
 @dataclass
-class CandidateLists:
-    """Candidate blockers of sphere-light samples: rows of up to :data:`M` object ids (DESIGN §5.6).
-
-    Row ``r`` lists ``count[r]`` objects (``slots[r M : r M + count[r]]``),
-    every object but ``receiver[r]`` that may block a segment from a point of
-    some region's base to the light. ``count`` is :data:`NONE` for a row with no
-    list (invalid beam, more than :data:`M` objects).
-    """
+class Candidates:
+    """Per point its candidate blockers (``M`` slots a point, ``count`` used) and their silhouettes."""
 
     slots: UInt32
     count: UInt32
-    receiver: UInt32
-
-    @staticmethod
-    def from_beams(count: UInt32, lo4, hi4, receiver: UInt32, valid: Bool) -> "CandidateLists":
-        """Rows from :func:`beams.frustum_candidates` (``count > M``: too many, no list)."""
-        n = dr.width(count)
-        k = dr.arange(UInt32, n * M)
-        r = k // M
-        q = k - r * M
-        slot = UInt32(NONE)
-        for i in range(4):
-            slot = dr.select(q == i, dr.gather(UInt32, lo4[i], r), slot)
-            slot = dr.select(q == i + 4, dr.gather(UInt32, hi4[i], r), slot)
-        ok = Bool(valid) & (count <= M)
-        out = CandidateLists(slot, dr.select(ok, count, UInt32(NONE)), UInt32(receiver))
-        dr.eval(out.slots, out.count, out.receiver)
-        return out
-
-    @staticmethod
-    def concat(parts: list) -> "CandidateLists":
-        """The rows of ``parts`` one after the other (row ids offset by the earlier parts' rows)."""
-        if not parts:
-            return CandidateLists(UInt32(NONE), UInt32(NONE), UInt32(NONE))
-        return CandidateLists(*(UInt32(np.concatenate([np.array(getattr(x, f)) for x in parts]))
-                                for f in ("slots", "count", "receiver")))
-
-    @property
-    def rows(self) -> int:
-        return dr.width(self.count)
+    sil: Silhouettes
 
 
 class PointBeams:
@@ -243,7 +185,7 @@ class PointBeams:
         candidates: test a point's cells against its candidate blockers (a list
             from its region's soft-shadow beam, else one collected by walking its
             whole-light pyramid); ``False``: every cell's pyramid walks the grid
-            (:func:`beams.blocked`) and every segment is traced through it (the
+            (:func:`.beams.blocked`) and every segment is traced through it (the
             reference path; also the fallback of points with more than :data:`M`
             candidates).
         leaf_rays: ``J``: a cell still ambiguous at ``K×K`` is decided by
@@ -328,164 +270,9 @@ def _cell_vs_candidates(grid, sil, beam, segments, square, slots: UInt32, base: 
                 every &= (t_in <= t_out) & (t_out > tmin) & (t_in < L)
             dark |= every
             if ~dark & ~blocked:
-                blocked = ~beams._separated(grid, beam, obj, eps, face_normals, Bool(True), edge_planes)
+                blocked = ~beams.separated(grid, beam, obj, eps, face_normals, Bool(True), edge_planes)
         j += 1
     return dark, blocked
-
-
-#: Silhouettes (:func:`_silhouettes`): objects of at most ``MAX_SIL_VERTS`` vertices, hulls of at most
-#: ``MAX_HULL`` edges; a candidate beyond either is tested in 3D.
-MAX_SIL_VERTS, MAX_HULL = 32, 16
-#: Margin of the silhouette tests, in units of ``P′``'s half side.
-SIL_MARGIN = 1e-4
-
-
-@dataclass
-class Silhouettes:
-    """Per (point, candidate) pair, the candidate's silhouette seen from the point, on ``P′``'s plane.
-
-    A convex object entirely in front of ``p`` (depths along ``p → C`` positive)
-    and before ``Q`` (the plane tangent to the sphere's near side) blocks
-    exactly the directions of the cone over the convex hull of its vertices'
-    central projections onto ``P``: there, a cell is lit for that object iff
-    the square does not meet the hull, dark iff the hull contains it, and a
-    ray is blocked iff its point of ``P`` is inside. ``edges``: ``MAX_HULL``
-    rows ``(n_a, n_b, off, 0)`` per pair (inside: ``n · x ≤ off``, ``P′`` is
-    ``[−1, 1]²``), ``hull``: the number of edges, 0 where the pair is tested in
-    3D (object partly behind ``p`` or beyond ``Q``, too many vertices or
-    edges, a hull that does not check out); ``box``: the hull's bounds.
-    """
-
-    base: UInt32      # per point: its first pair (the points' candidates, in slot order)
-    hull: UInt32      # per pair: edges of the hull (0: test in 3D)
-    edges: Float      # per pair: MAX_HULL rows (n_a, n_b, off, 0)
-    box: Array4f      # per pair: (a_lo, a_hi, b_lo, b_hi), grown by the margin
-    mu: Float         # per pair: the margin
-
-
-def _silhouettes(pb: PointBeams, geo, slots: UInt32, count: UInt32) -> Silhouettes:
-    """The silhouettes of every point's candidates (see :class:`Silhouettes`): three wavefronts, over
-    (pair, vertex) for the projections, over pairs for the hull (gift wrapping) and its check."""
-    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
-    m = dr.width(P0)
-    cnt = dr.select(count == NONE, 0, count)
-    base = dr.prefix_sum(cnt)
-    k = dr.arange(UInt32, m * M)
-    r = k // M
-    pair_src = dr.compress(k - r * M < dr.gather(UInt32, cnt, r))     # (point, slot) of each pair, in order
-    n_pairs = dr.width(pair_src)
-    if n_pairs == 0:
-        return Silhouettes(base, dr.zeros(UInt32, 1), dr.zeros(Float, 4 * MAX_HULL), dr.zeros(Array4f, 1),
-                           dr.zeros(Float, 1))
-    pt = pair_src // M
-    obj = dr.gather(UInt32, slots, pair_src)
-    k0 = dr.gather(UInt32, pb.grid.first_vertex, obj)
-    nv = dr.gather(UInt32, pb.grid.first_vertex, obj + 1) - k0
-    # ---- projections of the vertices onto P: (pair, vertex) lanes ----
-    V = MAX_SIL_VERTS
-    kv = dr.arange(UInt32, n_pairs * V)
-    pr = kv // V
-    i = kv - pr * V
-    live = i < dr.gather(UInt32, nv, pr)
-    ptv = dr.gather(UInt32, pt, pr)
-    pp, uu, ss, tt, dd, ta, rho = (dr.gather(type(x), x, ptv) for x in (P0, u, s_ax, t_ax, dist, tan_a, rho))
-    v = dr.gather(Array3f, pb.grid.vertices, dr.gather(UInt32, k0, pr) + i, live) - pp
-    depth = dr.dot(uu, v)
-    scale = dr.rcp(depth * ta)
-    proj_a = dr.select(live, dr.dot(ss, v) * scale, 0.0)
-    proj_b = dr.select(live, dr.dot(tt, v) * scale, 0.0)
-    bad = live & ~((depth > 1e-3 * dd) & (depth < dd - rho))
-    flat = dr.full(UInt32, 1, n_pairs)
-    dr.scatter_reduce(dr.ReduceOp.Min, flat, dr.select(bad, UInt32(0), UInt32(1)), pr)
-    flat = dr.select(nv <= V, flat, UInt32(0))
-    va = Float(proj_a)
-    vb = Float(proj_b)
-    dr.eval(va, vb, flat)
-    hull, edges, box, mu = _gift_wrap(va, vb, nv, flat, n_pairs)
-    dr.eval(hull, edges, box, mu)
-    hull = _check_hull(va, vb, nv, hull, edges, mu, n_pairs)
-    dr.eval(hull)
-    return Silhouettes(base, hull, edges, box, mu)
-
-
-@dr.syntax
-def _check_hull(va: Float, vb: Float, nv: UInt32, hull: UInt32, edges: Float, mu: Float, n_pairs: int) -> UInt32:
-    """``hull``, or 0 where a vertex lies outside an edge by more than the margin (round-off)."""
-    V = MAX_SIL_VERTS
-    pair = dr.arange(UInt32, n_pairs)
-    ok = hull > 0
-    e = UInt32(0)
-    while ok & (e < hull):
-        ln = dr.gather(Array4f, edges, pair * MAX_HULL + e)
-        j = UInt32(0)
-        while ok & (j < nv):
-            x = ln.x * dr.gather(Float, va, pair * V + j) + ln.y * dr.gather(Float, vb, pair * V + j)
-            ok &= x <= ln.z + mu
-            j += 1
-        e += 1
-    return dr.select(ok, hull, 0)
-
-
-@dr.syntax
-def _gift_wrap(va: Float, vb: Float, nv: UInt32, flat: UInt32, n_pairs: int):
-    """Convex hull (counter-clockwise) of each pair's projected vertices ``va, vb`` (``MAX_SIL_VERTS``
-    a pair), as edge lines, then checked: every vertex inside every edge (within the margin)."""
-    V = MAX_SIL_VERTS
-    pair = dr.arange(UInt32, n_pairs)
-    row = pair * V
-    ok = flat != 0
-    # ---- start: the leftmost vertex; the bounds ----
-    start = UInt32(0)
-    a_lo, a_hi, b_lo, b_hi = Float(INF_F), Float(-INF_F), Float(INF_F), Float(-INF_F)
-    j = UInt32(0)
-    while ok & (j < nv):
-        qa = dr.gather(Float, va, row + j)
-        qb = dr.gather(Float, vb, row + j)
-        if qa < a_lo:
-            start = UInt32(j)
-        a_lo = dr.minimum(a_lo, qa)
-        a_hi = dr.maximum(a_hi, qa)
-        b_lo = dr.minimum(b_lo, qb)
-        b_hi = dr.maximum(b_hi, qb)
-        j += 1
-    mu = SIL_MARGIN * (1.0 + dr.maximum(dr.maximum(dr.abs(a_lo), dr.abs(a_hi)), dr.maximum(dr.abs(b_lo), dr.abs(b_hi))))
-    edges = dr.zeros(Float, n_pairs * MAX_HULL * 4)
-    # ---- gift wrapping: from the current vertex, the next one with every vertex on its left ----
-    cur = UInt32(start)
-    ca = dr.gather(Float, va, row + start)
-    cb = dr.gather(Float, vb, row + start)
-    h = UInt32(0)
-    closed = Bool(False)
-    while ok & ~closed & (h < MAX_HULL):
-        nxt = dr.select(cur + 1 < nv, cur + 1, 0)
-        na = dr.gather(Float, va, row + nxt)
-        nb = dr.gather(Float, vb, row + nxt)
-        j = UInt32(0)
-        while j < nv:
-            qa = dr.gather(Float, va, row + j)
-            qb = dr.gather(Float, vb, row + j)
-            cr = (na - ca) * (qb - cb) - (nb - cb) * (qa - ca)
-            far = (qa - ca) * (qa - ca) + (qb - cb) * (qb - cb) > (na - ca) * (na - ca) + (nb - cb) * (nb - cb)
-            if (cr < 0) | ((cr == 0) & far):
-                nxt = UInt32(j)
-                na = Float(qa)
-                nb = Float(qb)
-            j += 1
-        ea = na - ca
-        eb = nb - cb
-        ln = dr.sqrt(ea * ea + eb * eb)
-        ok &= ln > 0
-        n_a = eb / ln                          # outward normal (the hull is on the left of cur → nxt)
-        n_b = -ea / ln
-        dr.scatter(edges, Array4f(n_a, n_b, n_a * ca + n_b * cb, 0.0), pair * MAX_HULL + h, ok)
-        h += 1
-        cur = UInt32(nxt)
-        ca = Float(na)
-        cb = Float(nb)
-        closed = cur == start
-    ok &= closed & (h >= 3)
-    return dr.select(ok, h, 0), edges, Array4f(a_lo - mu, a_hi + mu, b_lo - mu, b_hi + mu), mu
-
 
 def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
     """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded).
@@ -505,7 +292,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     if m == 0:
         return out
     pb.stats["points"] += m
-    c, rho = _light_constants(light)
+    c, rho = light_constants(light)
     P0 = dr.gather(Array3f, p, sel)
     O0 = dr.gather(UInt32, dr.zeros(UInt32, n) + obj, sel)
     to_c = c - P0
@@ -513,19 +300,19 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     u = to_c / dist
     sin_a = rho / dist
     tan_a = sin_a / dr.safe_sqrt(1.0 - sin_a * sin_a)
-    s_ax, t_ax = _frame(u)
+    s_ax, t_ax = orthonormal_frame(u)
     dr.eval(P0, O0, u, sin_a, tan_a, s_ax, t_ax, dist)
     frac = dr.zeros(Float, m)
     # The sphere per point too (gathered with the rest).
     C = dr.zeros(Array3f, m) + c
     R = dr.zeros(Float, m) + rho
     dr.eval(C, R)
-    geo = (P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R)
+    geo = LightCone(P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R)
     if pb.candidates:
         slots, count = _point_candidates(pb, geo, sel, lists)
         has = count != NONE
-        sil = _silhouettes(pb, geo, slots, count)
-        _split(pb, geo, frac, dr.compress(has), (slots, count, sil))
+        sil = silhouettes(pb.grid, geo, slots, count)
+        _split(pb, geo, frac, dr.compress(has), Candidates(slots, count, sil))
         _split(pb, geo, frac, dr.compress(~has), None)
     else:
         pb.stats["points_grid"] += m
@@ -538,8 +325,8 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
     """Per point ``(slots, count)``: ``M`` slots a point, from its region's list where it has one
     (same receiver), else collected from its whole-light pyramid ``p``–``P′``; ``count`` is
     :data:`NONE` where more than :data:`M` objects may block (those points walk the grid)."""
-    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
-    m = dr.width(P0)
+    O0 = geo.receiver
+    m = dr.width(geo.p)
     count = dr.full(UInt32, NONE, m)
     slots = dr.full(UInt32, NONE, m * M)
     k = dr.arange(UInt32, m * M)
@@ -557,15 +344,16 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
         slots = dr.select(dr.gather(Bool, has, r), dr.gather(UInt32, table.slots, rr * M + q, dr.gather(Bool, has, r)),
                           slots)
         dr.eval(count, slots)
-        pb.stats["points_region_list"] += _count(has)
+        pb.stats["points_region_list"] += n_true(has)
     need = dr.compress(count == NONE)
     nn = dr.width(need)
     if nn:
         # ---- collected: the objects in the pyramid p–P′ (it holds every segment to the sphere) ----
-        pp, uu, ss, tt, dd, ta, rr = (dr.gather(type(x), x, need) for x in (P0, u, s_ax, t_ax, dist, tan_a, rho))
-        far = dd + rr
-        R_P = far * ta
-        corners = [pp + uu * far + (ss * a + tt * b) * R_P for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        g = geo.gather(need)
+        pp, uu = g.p, g.u
+        far = g.dist + g.rho
+        R_P = far * g.tan_a
+        corners = [pp + uu * far + (g.s * a + g.t * b) * R_P for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
         cnt, lo4, hi4, _tests = beams.pyramid_candidates(pb.walk_grid, pp, corners, uu, dr.dot(uu, pp) + far,
                                                          dr.gather(UInt32, O0, need), pb.eps, pb.face_normals,
                                                          dr.full(Bool, True, nn))
@@ -575,20 +363,19 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
         kk = dr.arange(UInt32, nn * M)
         dr.scatter(slots, own.slots, dr.gather(UInt32, need, kk // M) * M + kk % M)
         dr.eval(count, slots)
-        pb.stats["points_own_list"] += _count(own.count != NONE)
-    pb.stats["points_grid"] += _count(count == NONE)
+        pb.stats["points_own_list"] += n_true(own.count != NONE)
+    pb.stats["points_grid"] += n_true(count == NONE)
     return slots, count
 
 
 def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
     """The recursive split of ``P′`` for the points ``start``, adding the lit weights to ``frac``.
 
-    ``cand``: ``(slots, count, silhouettes)`` per point (every test against the
+    ``cand``: the points' :class:`Candidates` (every test against the
     point's candidates, down to the ``K×K`` cells, whose ambiguous ones get the
-    leaf rays), or ``None`` (the grid: :func:`beams.blocked`, traced segments;
+    leaf rays), or ``None`` (the grid: :func:`.beams.blocked`, traced segments;
     every ``K×K`` cell gets the leaf rays).
     """
-    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
     # Cells of the current level: (sample, i, j); level 0 is the whole P′.
     smp = UInt32(start)
     ci = dr.zeros(UInt32, dr.width(smp))
@@ -604,13 +391,11 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
         skip = lvl == 0 and not pb.test_whole_light
         if cand is not None:
             # ---- against the point's candidates: umbra (one blocks all of the cell), pyramid ----
-            slots, count, sil = cand
-            w, dark, blocked = _level_cells(pb.grid, sil, geo, pb.tables[lvl], smp, ci, cj, side, slots, count,
-                                            pb.eps_o, bool(pb.face_normals), pb.tmin_o, bool(pb.edge_planes))
+            w, dark, blocked = _level_cells(pb, geo, cand, pb.tables[lvl], smp, ci, cj, side)
             live = w > 0
             if skip:
                 blocked = Bool(True)
-            pb.stats["candidate_cells"] += _count(live)
+            pb.stats["candidate_cells"] += n_true(live)
             test = live & ~dark
         else:
             w, pp, ob, uu, corners, near, cap_d = _cell(geo, pb.tables[lvl], smp, ci, cj, side)
@@ -618,14 +403,14 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
             # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
             # cell's corners on Q, all blocked by one object ----
             dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
-            pb.stats["umbra_segments"] += 4 * _count(live)
+            pb.stats["umbra_segments"] += 4 * n_true(live)
             test = live & ~dark
             if skip:   # split the whole light without testing it: a penumbra sample's is always blocked
                 blocked = Bool(True)
             else:
                 blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
                                                       test)
-                pb.stats["cell_beams"] += _count(test)
+                pb.stats["cell_beams"] += n_true(test)
         lit = test & ~blocked
         dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
         split = test & blocked
@@ -656,15 +441,13 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     Against candidates, one lane per cell tests all its ``J×J`` rays (a bit
     each) against each candidate; through the grid, one lane per ray.
     """
-    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
     J = pb.J
     fs = side * J
     k = dr.width(smp)
     pb.stats["leaf_rays"] += k * J * J
     pb.stats["leaf_cells"] += k
     if cand is not None:
-        slots, count, sil = cand
-        lit = _leaf_cells(pb.grid, sil, geo, pb.leaf_table, smp, ci, cj, fs, J, slots, count, pb.tmin_o)
+        lit = _leaf_cells(pb, geo, cand, smp, ci, cj, fs)
         dr.scatter_reduce(dr.ReduceOp.Add, frac, lit, smp)
         dr.eval(frac)
         return
@@ -674,29 +457,29 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     smp_r = dr.gather(UInt32, smp, r)
     fi = dr.gather(UInt32, ci, r) * J + sub % J
     fj = dr.gather(UInt32, cj, r) * J + sub // J
-    pp, ob, uu, ss, tt, dd, ta, cc, rr = (dr.gather(type(x), x, smp_r)
-                                          for x in (P0, O0, u, s_ax, t_ax, dist, tan_a, c, rho))
-    w = _weight(pb.leaf_table, fs * fs, dr.gather(Float, sin_a, smp_r), fi + fs * fj, Bool(True))
-    far = dd + rr
+    g = geo.gather(smp_r)
+    pp = g.p
+    w = _weight(pb.leaf_table, fs * fs, g.sin_a, fi + fs * fj, Bool(True))
+    far = g.dist + g.rho
     a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
     b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
-    target = pp + uu * far + (ss * a + tt * b) * (far * ta)
+    target = pp + g.u * far + (g.s * a + g.t * b) * (far * g.tan_a)
     d = dr.normalize(target - pp)
-    tmax = _sphere_length(pp, d, cc, rr)
-    blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=ob, active=w > 0) != NONE
+    tmax = _sphere_length(pp, d, g.c, g.rho)
+    blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=g.receiver, active=w > 0) != NONE
     dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
     dr.eval(frac)
 
 
-def _leaf_cells(grid, sil, geo, table, smp, ci, cj, fs, J, slots, count, tmin):
+def _leaf_cells(pb: PointBeams, geo: LightCone, cand: Candidates, smp, ci, cj, fs: int):
     """The lit weight of each leaf cell: its ``J×J`` sub-cell rays against its point's candidates
     (:func:`_leaf_vs_candidates`), the free ones' weights summed."""
-    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
-    pp, uu, ss, tt, dd, ta, cc, rr = (dr.gather(type(x), x, smp) for x in (P0, u, s_ax, t_ax, dist, tan_a, c, rho))
-    sa = dr.gather(Float, sin_a, smp)
+    J, table, sil = pb.J, pb.leaf_table, cand.sil
+    g = geo.gather(smp)
+    sa = g.sin_a
     fi0, fj0 = ci * J, cj * J
-    bits = _leaf_vs_candidates(grid, sil, pp, uu, ss, tt, dd + rr, ta, cc, rr, fi0, fj0, fs, J, slots, smp * M,
-                               dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, count, smp), tmin)
+    bits = _leaf_vs_candidates(pb.grid, sil, g, fi0, fj0, fs, J, cand.slots, smp * M,
+                               dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, cand.count, smp), pb.tmin_o)
     lit = Float(0.0)
     for qj in range(J):
         for qi in range(J):
@@ -707,11 +490,13 @@ def _leaf_cells(grid, sil, geo, table, smp, ci, cj, fs, J, slots, count, tmin):
 
 
 @dr.syntax
-def _leaf_vs_candidates(grid, sil, pp: Array3f, uu: Array3f, ss: Array3f, tt: Array3f, far: Float, ta: Float,
-                        c: Array3f, rho, fi0: UInt32, fj0: UInt32, fs: int, J: int, slots: UInt32, base: UInt32,
-                        pbase: UInt32, count: UInt32, tmin: float) -> UInt32:
-    """Per leaf cell, a bit per sub-cell ray (``q = qi + J qj``) blocked by one of the candidates:
-    inside its silhouette's hull (2D, all ``J×J`` points at once), or clipped in 3D."""
+def _leaf_vs_candidates(grid, sil, g: LightCone, fi0: UInt32, fj0: UInt32, fs: int, J: int, slots: UInt32,
+                        base: UInt32, pbase: UInt32, count: UInt32, tmin: float) -> UInt32:
+    """Per leaf cell (its point's cone ``g``), a bit per sub-cell ray (``q = qi + J qj``) blocked by
+    one of the candidates: inside its silhouette's hull (2D, all ``J×J`` points at once), or clipped
+    in 3D."""
+    pp, uu, ss, tt, ta, c, rho = g.p, g.u, g.s, g.t, g.tan_a, g.c, g.rho
+    far = g.dist + g.rho
     JJ = J * J
     full = (1 << JJ) - 1
     pts = [((Float(fi0 + qi) + 0.5) * (2.0 / fs) - 1.0, (Float(fj0 + qj) + 0.5) * (2.0 / fs) - 1.0)
@@ -758,9 +543,9 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
     """Cell ``(ci, cj)`` of ``side × side`` for point ``smp``: its weight, the point, its receiver and
     axis, the cell's corners on ``P``, the fraction of the way to ``Q`` (the edge segments to the
     corners on ``Q``) and the cap plane's offset."""
-    P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, c, rho = geo
-    pp, ob, uu, ss, tt, dd, ta, rho = (dr.gather(type(x), x, smp) for x in (P0, O0, u, s_ax, t_ax, dist, tan_a, rho))
-    w = _weight(table, side * side, dr.gather(Float, sin_a, smp), ci + side * cj, Bool(True))
+    g = geo.gather(smp)
+    pp, ob, uu, ss, tt, dd, ta, rho = g.p, g.receiver, g.u, g.s, g.t, g.dist, g.tan_a, g.rho
+    w = _weight(table, side * side, g.sin_a, ci + side * cj, Bool(True))
     a0 = Float(ci) * (2.0 / side) - 1.0
     b0 = Float(cj) * (2.0 / side) - 1.0
     a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
@@ -773,7 +558,7 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
     return w, pp, ob, uu, corners, (dd - rho) / far, dr.dot(uu, pp) + far
 
 
-def _level_cells(grid, sil, geo, table, smp, ci, cj, side, slots, count, eps, face_normals, tmin, edge_planes):
+def _level_cells(pb: PointBeams, geo: LightCone, cand: Candidates, table, smp, ci, cj, side: int):
     """The cells of one level against their points' candidates: ``(weight, dark, blocked)``
     (:func:`_cell_vs_candidates`).
 
@@ -790,62 +575,11 @@ def _level_cells(grid, sil, geo, table, smp, ci, cj, side, slots, count, eps, fa
         L = dr.norm(v)
         segs.append((pp, v / L, L))
     beam = beams.Beam.pyramid(pp, *corners, uu, cap_d)
-    dark, blocked = _cell_vs_candidates(grid, sil, beam, segs, square, slots, smp * M,
-                                        dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, count, smp), eps,
-                                        face_normals, tmin, edge_planes, w > 0)
+    sil = cand.sil
+    dark, blocked = _cell_vs_candidates(pb.grid, sil, beam, segs, square, cand.slots, smp * M,
+                                        dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, cand.count, smp),
+                                        pb.eps_o, bool(pb.face_normals), pb.tmin_o, bool(pb.edge_planes), w > 0)
     return w, dark, blocked
-
-
-def one_blocker(grid, segments, exclude: UInt32, active: Bool, tmin: float) -> Bool:
-    """Whether every segment ``(a, b)`` of a lane is blocked, all by the same object (not ``exclude``).
-
-    All segments of all lanes are traced in one wavefront (lane × segment) and
-    reduced per lane by the smallest and largest blocker id (:data:`NONE` is the
-    largest): one blocker iff both agree and are not ``NONE``.
-    """
-    n = dr.width(active)
-    k = len(segments)
-    if n == 0:
-        return Bool(active)
-    act = dr.full(Bool, True, n) & Bool(active)
-    sel = dr.compress(act)
-    m = dr.width(sel)
-    out = dr.zeros(Bool, n)
-    if m == 0:
-        return out
-    lane = dr.arange(UInt32, m * k)
-    r = lane // k
-    j = lane - r * k
-    src = dr.gather(UInt32, sel, r)
-    a = dr.zeros(Array3f, m * k)
-    b = dr.zeros(Array3f, m * k)
-    for i, (pa, pb_) in enumerate(segments):
-        pa = dr.zeros(Array3f, n) + pa
-        pb_ = dr.zeros(Array3f, n) + pb_
-        a = dr.select(j == i, dr.gather(Array3f, pa, src), a)
-        b = dr.select(j == i, dr.gather(Array3f, pb_, src), b)
-    v = b - a
-    L = dr.norm(v)
-    ex = dr.gather(UInt32, dr.zeros(UInt32, n) + exclude, src)
-    blk = trace.occluded(grid, a, v / L, L, tmin=tmin, exclude=ex)
-    lo = dr.full(UInt32, NONE, m)
-    hi = dr.zeros(UInt32, m)
-    dr.scatter_reduce(dr.ReduceOp.Min, lo, blk, r)
-    dr.scatter_reduce(dr.ReduceOp.Max, hi, blk, r)
-    dr.scatter(out, (lo == hi) & (hi != NONE), sel)
-    dr.eval(out)
-    return out
-
-
-def _light_constants(light):
-    """The sphere's centre and radius as opaque values: one compiled kernel serves every light."""
-    x, y, z = map(float, light.position)
-    return Array3f(dr.opaque(Float, x), dr.opaque(Float, y), dr.opaque(Float, z)), dr.opaque(Float, float(light.radius))
-
-
-def _count(mask) -> int:
-    return int(np.array(dr.count(mask)).ravel()[0]) if dr.width(mask) else 0
-
 
 def fraction_visibility(pb: PointBeams, base):
     """A :data:`shading.VisibilityFn`: sphere lights by :func:`point_fraction`, point lights by ``base``."""
@@ -857,100 +591,3 @@ def fraction_visibility(pb: PointBeams, base):
         return pb.fraction(light, p, obj, active)
 
     return visibility
-
-
-# ------------------------------------------------ the region's soft-shadow beam
-def _tangent_side(p: Array3f, q: Array3f, e: Array3f, c: Array3f, rho: float):
-    """Side plane through the edge ``p q``, tangent to the sphere, with the sphere and ``e`` inside.
-
-    In the plane perpendicular to the edge, the outward normal ``n`` has
-    ``n · (C − p) = −ρ`` (tangent, sphere inside); of the two such planes the one
-    with the quad's interior (toward ``e``) inside bounds the hull of quad and sphere.
-    """
-    u = dr.normalize(q - p)
-    w = c - p
-    wp = w - u * dr.dot(w, u)
-    h = dr.norm(wp)
-    wh = wp / h
-    v = dr.cross(u, wh)
-    x = rho / h
-    sigma = dr.select(dr.dot(v, e - p) > 0, -1.0, 1.0)
-    n = wh * (-x) + v * (sigma * dr.safe_sqrt(1.0 - x * x))
-    return n, dr.dot(n, p)
-
-
-def soft_shadow_beam(corners, c: Array3f, rho: float):
-    """The soft-shadow beam of quad ABCD and the sphere (``c``, ``rho``) (Figs. 10–11).
-
-    Returns:
-        ``dict`` with ``sides`` (four ``(n, d)``, outward), ``top`` (``P``:
-        ``(m, d_P)``, outward ``m`` from ``e`` toward the light), ``far`` (``P′``,
-        four corners), ``near_section`` (``Q′``: the corners on the plane
-        parallel to ``P`` tangent to the sphere's near side) and ``valid``
-        (the six planes bound the body with the eight vertices ABCD, ``P′``,
-        and ABCD lies before ``Q``).
-    """
-    A = tuple(corners)
-    e = (A[0] + A[1] + A[2] + A[3]) * 0.25   # Fig. 11: the midpoints' parallelogram's centre
-    sides = [_tangent_side(A[i], A[(i + 1) % 4], e, c, rho) for i in range(4)]
-    m = dr.normalize(c - e)
-    d_P = dr.dot(m, c) + rho
-    d_Q = d_P - 2.0 * rho
-    valid = Bool(True)
-    far, near_sec = [], []
-    for i in range(4):
-        n1, n2 = sides[(i + 3) % 4][0], sides[i][0]        # the two sides meeting at corner i
-        line = dr.cross(n1, n2)
-        line = dr.select(dr.dot(line, m) < 0, -line, line)
-        lm = dr.dot(line, m)
-        valid &= lm > 1e-6 * dr.norm(line)
-        h = dr.dot(m, A[i])
-        valid &= h < d_Q
-        far.append(A[i] + line * ((d_P - h) / lm))
-        near_sec.append(A[i] + line * ((d_Q - h) / lm))
-    # The far corners inside the two sides that do not meet there: then P ∩ (side half-spaces) is P′.
-    size = dr.norm(far[2] - far[0]) + dr.norm(far[3] - far[1])
-    for i in range(4):
-        for j in ((i + 1) % 4, (i + 2) % 4):
-            n, d = sides[j]
-            valid &= dr.dot(n, far[i]) - d <= 1e-5 * size
-    return {"sides": sides, "top": (m, d_P), "far": far, "near_section": near_sec, "valid": valid, "e": e}
-
-
-def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32, active: Bool, eps: float,
-                     face_normals: bool, tmin: float, stats: dict):
-    """Light state of uniform regions ABCD (on the face ``n_f · x = d_f`` of ``obj``) under a sphere light (§3.2).
-
-    Returns:
-        ``(state, ok, lists)``: :data:`LIT`, :data:`SHADOW` or :data:`UNKNOWN`
-        per region; whether the region is uniform for this light (lit or dark);
-        and per region its candidate blockers (:class:`CandidateLists`, one row
-        per region): the objects its soft-shadow beam may hold, the only ones
-        that can block a segment from a point of ABCD to the light (no list for
-        an invalid beam, a sphere partly behind the face, or more than
-        :data:`M` objects).
-    """
-    c, rho = _light_constants(light)
-    active = Bool(active)
-    h = dr.dot(n_f, c) - d_f
-    behind = active & (h <= -rho)                  # attached shadow: the whole sphere behind the face
-    front = active & (h > rho * (1.0 + 1e-4))      # the whole sphere in front (partly: penumbra)
-    beam = soft_shadow_beam(corners, c, rho)
-    need = front & beam["valid"]
-    m, d_P = beam["top"]
-    # Every object the beam may hold (not only the first): the region's samples test these alone.
-    count, lo4, hi4, tests = beams.frustum_candidates(grid, corners, beam["far"], (n_f, d_f), (m, d_P), obj, eps,
-                                                      face_normals, need)
-    blocked = need & (count > 0)
-    lists = CandidateLists.from_beams(count, lo4, hi4, obj, need)
-    stats["beams"] += _count(need)
-    stats["object_tests"] += int(np.array(dr.sum(tests)).ravel()[0]) if dr.width(tests) else 0
-    lit = need & ~blocked
-    # ---- umbra: 32 segments from ABCD to the corners of P′ and Q′, one blocker ----
-    cand = need & blocked
-    ends = [(a, q) for a in corners for q in (*beam["far"], *beam["near_section"])]
-    umbra = one_blocker(grid, ends, obj, cand, tmin)
-    stats["umbra_segments"] += 32 * _count(cand)
-    dark = behind | umbra
-    state = dr.select(lit, UInt32(LIT), dr.select(dark, UInt32(SHADOW), UInt32(UNKNOWN)))
-    return state, lit | dark, lists

@@ -1,0 +1,403 @@
+"""Rendering of classified regions: pixels from corner rays, sub-pixel samples, texture filters (paper §2.2; DESIGN §5.5).
+
+A region of a pixel or more colours each of its pixels by the mean of the
+pixel's four corner rays, whose object, face and shadow state are known
+(uniform) or were traced (ambiguous at the ``--subdiv 1`` limit): a ray–plane
+intersection, no traversal, no shadow rays. On mirrors and glass the first
+hit is known the same way and the secondary rays are traced, so colours come
+from the rays (refraction exact).
+
+On a textured diffuse face (``--texture-filter pixel``, the default) the
+texture is left out of the corner rays' radiance and filtered over the
+pixel's own quad ABCD instead (§2.2.2, Fig. 9; :func:`.texture.lookup_footprint`):
+pixel = filtered texture × mean of the corners' untextured radiance. The mean
+of four lookups, each over a pixel-sized quad around its corner (the paper's
+rule, ``corners``), is a filter two pixels wide that blurs the texture. On a
+mirror or glass the same holds for every textured diffuse node of the
+(uniform) ray tree: its texture is filtered over the quad of the pixel's four
+corner rays' hits at that node (:meth:`Developer.node_textures`).
+
+A region smaller than a pixel contributes one ray through its middle (known
+object where uniform, fully traced where ambiguous at the limit), weighted by
+its area, to the pixel that holds it (box filter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+
+from ..backend import Array2f, Array3f, Bool, Float, UInt32
+from ..camera import generate_rays
+from ..common import NONE, cat, concat, expand, n_true, plane_t
+from ..shading import DIFFUSE, Rays, radiance
+from ..trace import plane_of
+from . import raytree
+from .env import BeamEnv
+from .lattice import Lattice
+from .regions import LIT, SHADOW, UNIFORM, UNKNOWN, Regions, Stats
+
+
+@dataclass
+class Film:
+    """The render's image and AOVs (whole image, row-major), written chunk by chunk."""
+
+    image: Array3f      # Linear RGB
+    depth: UInt32       # Deepest quadtree level that touched the pixel
+    cls: UInt32         # Highest region class that touched the pixel
+    obj: UInt32         # First-hit object (NONE: background)
+
+    @staticmethod
+    def empty(n: int) -> "Film":
+        return Film(dr.zeros(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
+
+
+@dataclass
+class CornerTable:
+    """One record per pixel corner of the chunk's regions of a pixel or more (``cside²`` entries)."""
+
+    cside: int          # Pixel corners per row (C + 1)
+    obj: UInt32         # Known or traced first hit
+    face: UInt32
+    states: list        # Per light (point, then sphere): LIT, SHADOW or UNKNOWN (the fraction)
+    known: UInt32       # 0: not a corner of such a region; 1: known object (uniform); 2: traced record
+    rows: list          # Per sphere light: the smallest candidate row of a region with the corner as a sample
+
+
+class Developer:
+    """Shades one chunk's classified regions into the film (one wavefront per list of regions)."""
+
+    def __init__(self, env: BeamEnv, lat: Lattice, lists: list, stats: Stats):
+        self.env, self.lat, self.stats = env, lat, stats
+        self.lists = lists          # Per sphere light: the chunk's CandidateLists
+        self.cx, self.cy = lat.cx, lat.cy
+
+    def develop(self, uniform: list, leaves: list, film: Film) -> None:
+        """Shade the uniform regions and the leaves of the chunk into ``film``."""
+        N = self.env.N
+        table, pixel_regions = self.corner_table(uniform, leaves)
+        sub_samples = [reg for reg in uniform + leaves if reg.S < N]
+        corner_L, corner_T, nodes = self.shade_corners(table)
+        for reg in pixel_regions:
+            self.pixels(reg, table, corner_L, corner_T, nodes, film)
+        for reg in sub_samples:
+            self.sub_pixel(reg, film)
+        dr.eval(film.image, film.depth, film.cls, film.obj)
+
+    # ------------------------------------------------------ corner records
+    def corner_table(self, uniform: list, leaves: list) -> tuple:
+        """The records of the pixel corners of regions of a pixel or more, and those regions."""
+        env, lat, N = self.env, self.lat, self.env.N
+        C = (lat.side - 1) // N
+        cside = C + 1
+        n = cside * cside
+        t = CornerTable(cside, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                        [dr.full(UInt32, SHADOW, n) for _ in env.state_lights], dr.zeros(UInt32, n),
+                        [dr.full(UInt32, NONE, n) for _ in env.sphere_lights])
+        pixel_regions = []
+        for reg in uniform:
+            if reg.S < N:
+                continue
+            P = reg.S // N
+            lanes = expand(reg.n, (P + 1) * (P + 1))
+            r, q = lanes.r, lanes.q
+            qy = q // (P + 1)
+            qx = q - qy * (P + 1)
+            ci = (dr.gather(UInt32, reg.X0, r) // N + qx) + cside * (dr.gather(UInt32, reg.Y0, r) // N + qy)
+            dr.scatter(t.obj, dr.gather(UInt32, reg.obj, r), ci)
+            dr.scatter(t.face, dr.gather(UInt32, reg.face, r), ci)
+            for k_l in range(len(env.state_lights)):
+                dr.scatter(t.states[k_l], dr.gather(UInt32, reg.states[k_l], r), ci)
+            for k_s, rw in enumerate(reg.rows):
+                # Any such row holds the corner's blockers; the smallest wins, so a list beats none.
+                dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], dr.gather(UInt32, rw, r), ci)
+            dr.scatter(t.known, 1, ci)
+            pixel_regions.append(reg)
+        for reg in leaves:
+            if reg.S < N:
+                continue
+            # N = 1: the pixel is the mean of its four traced corners.
+            for dx, dy in ((0, 0), (reg.S, 0), (0, reg.S), (reg.S, reg.S)):
+                li = (reg.X0 + dx) + lat.side * (reg.Y0 + dy)
+                ci = (reg.X0 + dx) // N + cside * ((reg.Y0 + dy) // N)
+                # The corner's own record: its hit and its shadow rays are known.
+                dr.scatter(t.obj, dr.gather(UInt32, lat.obj, li), ci)
+                dr.scatter(t.face, dr.gather(UInt32, lat.face, li), ci)
+                for k_l in range(len(env.point_lights)):
+                    b = dr.gather(UInt32, lat.blockers[k_l], li)
+                    dr.scatter(t.states[k_l], dr.select(b == NONE, UInt32(LIT), UInt32(SHADOW)), ci)
+                for k_l in range(len(env.point_lights), len(env.state_lights)):
+                    dr.scatter(t.states[k_l], UInt32(UNKNOWN), ci)  # the fraction, at the corner
+                for k_s, rw in enumerate(reg.rows):
+                    dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci)
+                dr.scatter(t.known, 2, ci)
+            pixel_regions.append(reg)
+        return t, pixel_regions
+
+    def shade_corners(self, t: CornerTable) -> tuple:
+        """Evaluate every marked pixel corner once: ``(corner_L, corner_T, nodes)``.
+
+        With the pixel texture filter the corners' textures are kept apart
+        (``corner_T``; a diffuse first hit's radiance is texture × L), and the
+        textured diffuse nodes of their ray trees tabulated (``nodes``).
+        """
+        split = self.env.split_texture
+        cside = t.cside
+        corner_L = dr.zeros(Array3f, cside * cside)
+        corner_T = dr.full(Array3f, 1.0, cside * cside) if split else None
+        nodes = None
+        marked = dr.compress(t.known != 0)
+        if dr.width(marked):
+            Yc = marked // cside
+            Xc = marked - Yc * cside
+            raster = Array2f(Float(Xc) + float(self.cx), Float(Yc) + float(self.cy))
+            # Known object (uniform regions) or traced record (corners of
+            # regions ambiguous at the N = 1 limit): no traversal either way.
+            rec = {} if split else None
+            N = self.env.N
+            L = self.shade_known(raster, dr.gather(UInt32, t.obj, marked), dr.gather(UInt32, t.face, marked),
+                                 [dr.gather(UInt32, st, marked) for st in t.states],
+                                 self.env.pixel_angle, Bool(True), key=self.global_key(Xc * N, Yc * N),
+                                 rows=[dr.gather(UInt32, rw, marked) for rw in t.rows], records=rec)
+            dr.scatter(corner_L, L, marked)
+            if split:
+                dr.scatter(corner_T, rec["texture"], marked)
+                if rec.get("nodes"):
+                    nodes = self.node_table(rec["nodes"], marked, cside)
+            dr.eval(corner_L, corner_T)
+        return corner_L, corner_T, nodes
+
+    # -------------------------------------------------------------- pixels
+    def pixels(self, reg: Regions, t: CornerTable, corner_L, corner_T, nodes, film: Film) -> None:
+        """Pixels of regions of a pixel or more: the mean of their four corners (textures filtered)."""
+        env, N = self.env, self.env.N
+        W, H = env.frame.width, env.frame.height
+        cside = t.cside
+        P = reg.S // N
+        lanes = expand(reg.n, P * P)
+        r, q = lanes.r, lanes.q
+        qy = q // P
+        qx = q - qy * P
+        px = dr.gather(UInt32, reg.X0, r) // N + qx
+        py = dr.gather(UInt32, reg.Y0, r) // N + qy
+        valid = (px + self.cx < W) & (py + self.cy < H)
+        ci = px + cside * py
+        quad = (ci, ci + 1, ci + cside + 1, ci + cside)         # A B C D
+        Lc = [dr.gather(Array3f, corner_L, i) for i in quad]
+        if not env.split_texture:
+            L = (Lc[0] + Lc[1] + Lc[2] + Lc[3]) * 0.25
+        else:
+            Tc = [dr.gather(Array3f, corner_T, i) for i in quad]
+            L = (Tc[0] * Lc[0] + Tc[1] * Lc[1] + Tc[2] * Lc[2] + Tc[3] * Lc[3]) * 0.25
+            if reg.known:
+                # A uniform pixel on a textured diffuse face: the texture filtered over the
+                # pixel's own ABCD times the mean of the corners' untextured radiance.
+                o_r, f_r = dr.gather(UInt32, reg.obj, r), dr.gather(UInt32, reg.face, r)
+                T, textured = self.pixel_texture(px, py, o_r, f_r)
+                L = dr.select(textured, T * ((Lc[0] + Lc[1] + Lc[2] + Lc[3]) * 0.25), L)
+                if nodes is not None:
+                    # On a mirror or glass: the textures seen through it, filtered the same way.
+                    L += self.node_textures(nodes, quad, px, py, o_r)
+        pix = (px + self.cx) + W * (py + self.cy)
+        dr.scatter(film.image, L, pix, valid)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid)
+        klass = UInt32(reg.cls) if isinstance(reg.cls, int) else dr.gather(UInt32, reg.cls, r)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, klass, pix, valid)
+        if reg.known:
+            ids = dr.gather(UInt32, reg.obj, r)
+        else:  # the traced record of the pixel's top-left corner
+            ids = dr.gather(UInt32, self.lat.obj, px * N + self.lat.side * (py * N))
+        dr.scatter(film.obj, ids, pix, valid)
+
+    def sub_pixel(self, reg: Regions, film: Film) -> None:
+        """Sub-pixel regions: one ray through the middle, weighted by area (box filter)."""
+        env, N = self.env, self.env.N
+        W, H = env.frame.width, env.frame.height
+        X0, Y0, S = reg.X0, reg.Y0, reg.S
+        centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + float(self.cx),
+                         Float(Y0) * (1.0 / N) + (S * 0.5 / N) + float(self.cy))
+        key = self.global_key(X0 + S // 2, Y0 + S // 2) if S > 1 else self.global_key(X0, Y0) * 2 + 1
+        spread = env.pixel_angle * S / N
+        if reg.known:
+            L = self.shade_known(centre, reg.obj, reg.face, reg.states, spread, Bool(True), key=key, rows=reg.rows)
+            ids = reg.obj
+        else:
+            rec = {}
+            L = self.shade_full(centre, spread, Bool(True), key=key, records=rec, rows=reg.rows)
+            ids = rec["object"]
+        px = UInt32(dr.floor(centre.x))
+        py = UInt32(dr.floor(centre.y))
+        valid = (px < W) & (py < H)
+        pix = px + W * py
+        w = (S / N) ** 2
+        dr.scatter_reduce(dr.ReduceOp.Add, film.image, L * w, pix, valid)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, UInt32(reg.cls), pix, valid)
+        dr.scatter(film.obj, ids, pix, valid)
+
+    def global_key(self, X: UInt32, Y: UInt32) -> UInt32:
+        """A global id of lattice point (X, Y) of this chunk (seeds random numbers)."""
+        N = self.env.N
+        row = self.env.frame.width * N + 1
+        return (X + dr.opaque(UInt32, self.cx * N)) + row * (Y + dr.opaque(UInt32, self.cy * N))
+
+    def pixel_texture(self, px: UInt32, py: UInt32, obj: UInt32, face: UInt32):
+        """The texture of pixels ``(px, py)`` of this chunk, all on face ``face`` of ``obj``, filtered over
+        each pixel's quad ABCD (``ShadingContext.pixel_texture``); and which of them are textured."""
+        ctx = self.env.ctx
+        hit_ = obj != NONE                      # uniform background regions have no object
+        mat = ctx.material(obj, hit_)
+        textured = ctx.textured(mat, hit_) & (ctx.kind(mat, hit_) == DIFFUSE)
+        if not n_true(textured):
+            return Array3f(1.0), textured
+        n_k, d_k = plane_of(ctx.grid, obj, face, textured)
+        fwd = Array3f(*map(float, self.env.frame.forward))
+        pts, depth = [], []
+        for dx, dy in ((0, 0), (1, 0), (1, 1), (0, 1)):
+            raster = Array2f(Float(px + dx) + float(self.cx), Float(py + dy) + float(self.cy))
+            o, d = generate_rays(self.env.frame, raster)
+            t = plane_t(n_k, d_k, o, d)
+            pts.append(o + d * t)
+            depth.append(t * dr.dot(d, fwd))
+        return ctx.pixel_texture(obj, face, mat, pts, depth, textured), textured
+
+    def node_table(self, recs: list, marked: UInt32, cside: int) -> dict:
+        """Per pixel corner with a ray tree, its textured diffuse nodes (``radiance``'s ``nodes``
+        records, one wavefront per depth): a dense table of ``K`` heap nodes per such corner."""
+        K = raytree.tree_nodes(self.env.ctx.max_depth)
+        nd = {key: cat([r[key] for r in recs]) for key in recs[0]}
+        keep = dr.compress(nd["node"] < K)
+        nd = {key: dr.gather(type(v), v, keep) for key, v in nd.items()}
+        n_marked = dr.width(marked)
+        has = dr.zeros(UInt32, n_marked)
+        dr.scatter(has, 1, nd["sample"])
+        with_tree = dr.compress(has != 0)
+        row_of = dr.full(UInt32, NONE, n_marked)
+        dr.scatter(row_of, dr.arange(UInt32, dr.width(with_tree)), with_tree)
+        corner_row = dr.full(UInt32, NONE, cside * cside)
+        dr.scatter(corner_row, dr.gather(UInt32, row_of, with_tree), dr.gather(UInt32, marked, with_tree))
+        slot = dr.gather(UInt32, row_of, nd["sample"]) * K + nd["node"]
+        size = dr.width(with_tree) * K
+        tab = {"row": corner_row, "K": K, "code": dr.full(UInt32, NONE, size)}
+        dr.scatter(tab["code"], raytree.pack(nd["obj"], nd["face"]), slot)
+        for key, T in (("C", Array3f), ("T", Array3f), ("p", Array3f), ("length", Float)):
+            tab[key] = dr.zeros(T, size)
+            dr.scatter(tab[key], nd[key], slot)
+        dr.eval(*(v for v in tab.values() if not isinstance(v, int)))
+        return tab
+
+    def node_textures(self, tab: dict, quad, px: UInt32, py: UInt32, obj: UInt32) -> Array3f:
+        """For pixels of uniform regions on mirrors and glass: per textured diffuse node of their
+        (uniform) ray tree, the texture filtered over the quad of the four corner rays' hits there
+        instead of the mean of the corners' own lookups. Returns the change of the pixels' colour.
+
+        The node's hits lie on one face (the tree is uniform); inverse depths are those of the
+        unfolded path (exact through mirrors: a virtual camera; close through glass)."""
+        ctx = self.env.ctx
+        n = dr.width(px)
+        out = dr.zeros(Array3f, n)
+        spec = (obj != NONE) & (ctx.kind(ctx.material(obj, obj != NONE), obj != NONE) != DIFFUSE)
+        pix = dr.compress(spec)
+        if dr.width(pix) == 0:
+            return out
+        K = tab["K"]
+        lane = dr.arange(UInt32, dr.width(pix) * K)
+        pi = dr.gather(UInt32, pix, lane // K)
+        nd = lane % K
+        rows = [dr.gather(UInt32, tab["row"], dr.gather(UInt32, c, pi)) for c in quad]
+        ok = (rows[0] != NONE) & (rows[1] != NONE) & (rows[2] != NONE) & (rows[3] != NONE)
+        slots = [rw * K + nd for rw in rows]
+        codes = [dr.gather(UInt32, tab["code"], sl, ok) for sl in slots]
+        ok &= (codes[0] == codes[1]) & (codes[0] == codes[2]) & (codes[0] == codes[3]) & (codes[0] != NONE)
+        sel = dr.compress(ok)
+        if dr.width(sel) == 0:
+            return out
+        pi = dr.gather(UInt32, pi, sel)
+        slots = [dr.gather(UInt32, sl, sel) for sl in slots]
+        code = dr.gather(UInt32, codes[0], sel)
+        C = [dr.gather(Array3f, tab["C"], sl) for sl in slots]
+        T = [dr.gather(Array3f, tab["T"], sl) for sl in slots]
+        pts = [dr.gather(Array3f, tab["p"], sl) for sl in slots]
+        fwd = Array3f(*map(float, self.env.frame.forward))
+        depth = []
+        for (dx, dy), sl in zip(((0, 0), (1, 0), (1, 1), (0, 1)), slots):
+            raster = Array2f(Float(dr.gather(UInt32, px, pi) + dx) + float(self.cx),
+                             Float(dr.gather(UInt32, py, pi) + dy) + float(self.cy))
+            _, d = generate_rays(self.env.frame, raster)
+            depth.append(dr.gather(Float, tab["length"], sl) * dr.dot(d, fwd))
+        n_obj, n_face = code // raytree.FACE_CODES, code % raytree.FACE_CODES
+        mat = ctx.material(n_obj, Bool(True))
+        Tpix = ctx.pixel_texture(n_obj, n_face, mat, pts, depth, Bool(True))
+        delta = Tpix * ((C[0] + C[1] + C[2] + C[3]) * 0.25) - \
+            (T[0] * C[0] + T[1] * C[1] + T[2] * C[2] + T[3] * C[3]) * 0.25
+        dr.scatter_reduce(dr.ReduceOp.Add, out, delta, pi)
+        return out
+
+    def shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
+                     key: UInt32, rows=None, records: dict | None = None) -> Array3f:
+        """Shade samples whose first hit and light states are known; ``rows``: per sphere light the
+        samples' rows of candidate blockers (``self.lists``), for the light fraction;
+        ``records``: if given, the first hits' textures are kept apart in ``records["texture"]``
+        (``radiance(split_texture=True)``)."""
+        o, d = generate_rays(self.env.frame, raster)
+        n = dr.width(o)
+        rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                    dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
+        act = Bool(active)
+        vis = [None] * len(self.env.scene.lights)
+        for k_s, k in enumerate(self.env.state_lights):
+            vis[k] = dr.select(states[k_s] == LIT, 1.0, 0.0)
+        if self.env.sphere_lights:
+            # Penumbra at the limit (UNKNOWN): the light fraction at the known hit point.
+            known = act & (obj != NONE)
+            n_k, d_k = plane_of(self.env.ctx.grid, obj, face, known)
+            p = o + d * plane_t(n_k, d_k, o, d)
+            for k_s, k in enumerate(self.env.state_lights):
+                if self.env.scene.lights[k].type == "sphere":
+                    unknown = known & (states[k_s] == UNKNOWN) & (dr.dot(n_k, Array3f(*self.env.scene.lights[k].position) - p) > 0)
+                    j = k_s - len(self.env.point_lights)
+                    lists = None if rows is None else (self.lists[j], dr.zeros(UInt32, n) + rows[j])
+                    f = self.env.point_beams.fraction(self.env.scene.lights[k], p, obj, unknown, lists)
+                    vis[k] = dr.select(unknown, f, vis[k])
+        L = radiance(self.env.ctx, rays, n, self.env.visibility, first_hit=(dr.select(act, obj, NONE), face),
+                     first_visibility=vis, records=records, split_texture=records is not None)
+        self.stats.known_rays += n_true(act) if dr.width(act) > 1 else n
+        return L
+
+    def shade_full(self, raster: Array2f, spread: float, active, key: UInt32, records=None, rows=None) -> Array3f:
+        """Shade fully traced samples; ``rows``: per sphere light the samples' rows of candidate
+        blockers (their region's, valid where the first hit is its receiver), for the light
+        fraction at the first hit."""
+        o, d = generate_rays(self.env.frame, raster)
+        n = dr.width(o)
+        rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                    dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
+        act = Bool(active)
+
+        def first(sel=None):
+            """Per light, the first hits' visibility: the fraction with the rows for sphere lights."""
+            if rows is None or not self.env.sphere_lights:
+                return None
+            out = [None] * len(self.env.scene.lights)
+            for j, k in enumerate(self.env.sphere_lights):
+                rw = dr.zeros(UInt32, n) + rows[j]
+                rw = rw if sel is None else dr.gather(UInt32, rw, sel)
+                light, table = self.env.scene.lights[k], self.lists[j]
+                out[k] = lambda ctx, k_, p, nrm, obj, sample, act_, light=light, table=table, rw=rw: \
+                    self.env.point_beams.fraction(light, p, obj, act_, (table, rw))
+            return out
+        if dr.width(act) > 1:
+            sel = dr.compress(act)
+            out = dr.zeros(Array3f, n)
+            if dr.width(sel):
+                sub = rays.gather(sel)
+                sub.sample = dr.arange(UInt32, dr.width(sel))
+                rec = {}
+                Ls = radiance(self.env.ctx, sub, dr.width(sel), self.env.visibility, rec, first_visibility=first(sel))
+                dr.scatter(out, Ls, sel)
+                self.stats.full_rays += dr.width(sel)
+            return out
+        L = radiance(self.env.ctx, rays, n, self.env.visibility, records, first_visibility=first())
+        self.stats.full_rays += n
+        return L

@@ -1,0 +1,234 @@
+"""The beam tracer's driver: the image quadtree over chunks and levels (paper §2, Fig. 1; DESIGN §5.1).
+
+The paper's recursion runs breadth-first, one Dr.Jit wavefront per level;
+Python loops over chunks of the image and over levels, never over regions.
+:func:`render` reads top-down: prepare (:func:`.pipeline.prepare`, the render's
+constants :class:`.env.BeamEnv`), then per chunk the quadtree
+(:func:`_chunk`: trace corners, classify, split), then the regions' pixels
+(:class:`.develop.Developer`), then the statistics.
+
+**Regions and the lattice** (Fig. 1). Every region corner lies on the lattice
+of the finest level, spacing ``1/N`` pixel (``N = --subdiv``). Level 0 splits
+the image into ``T×T``-pixel tiles (``--tile``); a region at level ℓ has side
+``S = T N / 2^ℓ`` lattice units, the same for the whole level. Corner records
+live in a dense per-chunk lattice (:mod:`.lattice`): a lattice point is traced
+once, the first time a region needs it, and children reuse their parent's
+corners, tracing only the new edge midpoints and centres.
+
+Per level: every region is classified at once (:mod:`.classify`); uniform
+regions are done; ambiguous regions larger than the limit split into four
+(``dr.compress``, then gathers) and inherit their parent's candidate rows;
+ambiguous regions at the limit (and regions too small for beams to pay) are
+the leaves, whose samples are traced.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict
+
+import drjit as dr
+import numpy as np
+
+from .. import grid as grid_mod
+from ..backend import UInt32
+from ..common import NONE, Render, ceil_to, expand, ids_to_numpy, image_to_numpy, n_true, progress_bar
+from ..pipeline import prepare
+from ..scene import Scene
+from . import raytree
+from .classify import Classified, classify
+from .develop import Developer, Film
+from .env import BeamEnv
+from .lattice import Lattice, trace_corners
+from .regions import AMBIGUOUS_VISION, CLASS_NAMES, UNIFORM, Regions, Stats
+from .settings import BTSettings
+from .softbeam import CandidateTable
+
+
+def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = True,
+           grid: grid_mod.Grid | None = None) -> Render:
+    """Render a scene with the beam tracer.
+
+    Args:
+        scene: the scene (its camera sets the resolution).
+        settings: the beam tracer's settings (validated first).
+        progress: show a progress bar (tqdm) over chunks.
+        grid: a prebuilt ray grid of the right resolution (else built here).
+    """
+    settings.validate()
+    W, H = scene.camera.width, scene.camera.height
+    prep = prepare(scene, settings, grid)
+
+    t1 = time.perf_counter()
+    env = BeamEnv.build(scene, prep, settings)
+    stats = Stats()
+    film = Film.empty(W * H)
+    regions = []
+    # Chunks hold whole tiles: a tile as large as the image is the paper's single root.
+    C = min(ceil_to(settings.chunk, settings.tile), ceil_to(max(W, H), settings.tile))
+    chunks = [(x, y) for y in range(0, H, C) for x in range(0, W, C)]
+    bar = progress_bar(len(chunks), progress, f"bt {settings.subdiv}x{settings.subdiv}")
+    for cx, cy in chunks:
+        _chunk(env, Lattice.empty(env, cx, cy, C), film, stats, regions)
+        bar.update(1)
+    bar.close()
+    dr.sync_thread()
+    render_s = time.perf_counter() - t1
+
+    seen, seen_blk = prep.ctx.seen_ids()
+    out = Render(image_to_numpy(film.image, W, H),
+                 {"object": ids_to_numpy(film.obj, W, H),
+                  "depth": np.array(film.depth).reshape(H, W).astype(np.float32),
+                  "class": np.array(film.cls).reshape(H, W).astype(np.float32)},
+                 _statistics(env, prep, stats, render_s, seen, seen_blk))
+    out.regions = regions
+    out.seen = {"objects": seen, "blockers": seen_blk}
+    return out
+
+
+def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) -> dict:
+    """The render's ``OUT.json`` statistics."""
+    s, scene = env.s, env.scene
+    W, H = env.frame.width, env.frame.height
+    pb = env.point_beams.stats
+    stats = {
+        "method": "bt", "settings": asdict(s), "width": W, "height": H, "scene": scene.name,
+        "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s, "grid": prep.grid.stats,
+        "regions_per_level": st.levels,
+        "beams": st.beams, "object_tests": st.object_tests,
+        "separating_planes": {**st.fp, "rate": st.fp["false_positives"] / max(st.fp["checked"], 1),
+                              "planes": "paper + face normals" if s.face_normals else "paper"},
+        "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
+                 "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
+                 "corner_tree_secondary": st.tree_rays,
+                 "camera": st.traced_points + st.full_rays + st.known_rays},
+        # Sphere lights (§3): region beams and their umbra segments; per penumbra sample the cells of
+        # P′ tested against its candidate blockers (its region's list, else one walk of its whole-light
+        # pyramid: point_walks) or through the grid (points_grid: more than M candidates; the
+        # grid path's cell_beams and cell_umbra_segments), and the J×J rays of each leaf cell.
+        "soft": {"region_beams": st.soft["beams"], "region_object_tests": st.soft["object_tests"],
+                 "region_umbra_segments": st.soft["umbra_segments"],
+                 "sample_points": pb["points"], "cell_beams": pb["cell_beams"],
+                 "cell_umbra_segments": pb["umbra_segments"], "cell_leaf_rays": pb["leaf_rays"],
+                 "cell_leaf_cells": pb["leaf_cells"], "candidate_cells": pb["candidate_cells"],
+                 "points_region_list": pb["points_region_list"], "points_own_list": pb["points_own_list"],
+                 "points_grid": pb["points_grid"], "point_walks": pb["point_walks"],
+                 "leaf_rays_per_side": env.point_beams.J, "light_subdiv": s.light_subdiv},
+        "time": st.time,
+    }
+    stats["seen"] = {"objects": len(seen), "blockers": len(seen_blk)}
+    stats["rays_per_pixel"] = stats["rays"]["camera"] / (W * H)
+    stats["traversals_per_pixel"] = stats["rays"]["traced"] / (W * H)
+    return stats
+
+
+# ------------------------------------------------------------------ chunk
+def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) -> None:
+    """The quadtree of one chunk, level by level, then its pixels."""
+    s, N, T = env.s, env.N, env.s.tile
+    W, H = env.frame.width, env.frame.height
+    C = (lat.side - 1) // N
+    table = CandidateTable.empty(len(env.sphere_lights))
+    # Level 0: the tiles of this chunk that overlap the image.
+    tx = (min(C, W - lat.cx) + T - 1) // T
+    ty = (min(C, H - lat.cy) + T - 1) // T
+    idx = dr.arange(UInt32, tx * ty)
+    ry = idx // tx
+    S = T * N
+    level = Regions((idx - ry * tx) * S, ry * S, S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
+                    [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights])
+    uniform, leaves = [], []
+    trace_corners(env, lat, level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)), stats)
+    while level is not None and level.n:
+        row = stats.level(level.level, level.S / N)
+        if 1 < level.S < s.min_beam_cells and not s.classify_limit:
+            # Too small for beams to pay (measured: a beam test costs about
+            # as much as ten traced samples): go straight to the limit.
+            leaves.append(_limit_leaves(env, lat, level, stats))
+            row["regions"] += level.n
+            row["unclassified"] += level.n
+            break
+        if level.S == 1 and not s.classify_limit:
+            # At the limit the render does not depend on the class: a pixel
+            # region (N = 1) is the mean of its four traced corners, a
+            # sub-pixel region gets one fully traced ray either way. The
+            # beam tests would only cost time. (Children keep their parent's class.)
+            row["regions"] += level.n
+            row["unclassified"] += level.n
+            leaves.append(level)
+            break
+        level = _classify_level(env, lat, table, level, row, uniform, leaves, stats, regions)
+    t0 = time.perf_counter()
+    Developer(env, lat, table.tables(), stats).develop(uniform, leaves, film)
+    stats.time["render"] += time.perf_counter() - t0
+
+
+def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Regions, row: dict,
+                    uniform: list, leaves: list, stats: Stats, regions: list) -> Regions | None:
+    """Classify one level: keep its uniform regions, and return the children of the ambiguous ones
+    (``None`` when none is left, or at the limit, where they become leaves)."""
+    t0 = time.perf_counter()
+    c = classify(env, lat, table, level.X0, level.Y0, level.S, stats)
+    # A region without a list of its own keeps its parent's (its base lies in the parent's).
+    rows = [dr.select(rw != NONE, rw, pr) for rw, pr in zip(c.rows, level.rows)]
+    dr.eval(c.cls, c.obj, c.face, *c.states)
+    stats.time["classify"] += time.perf_counter() - t0
+    row["regions"] += level.n
+    for k, name in enumerate(CLASS_NAMES):
+        row[name] += n_true(c.cls == k)
+    is_u = c.cls == UNIFORM
+    sel = dr.compress(is_u)
+    if dr.width(sel):
+        g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
+        uniform.append(Regions(g(level.X0), g(level.Y0), level.S, level.level, UNIFORM, [g(rw) for rw in rows],
+                               g(c.obj), g(c.face), [g(st) for st in c.states]))
+        if env.s.record_regions:
+            regions.append(_region_record(env, lat, uniform[-1], c, sel))
+    sel = dr.compress(~is_u)
+    if dr.width(sel) == 0:
+        return None
+    g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
+    amb = Regions(g(level.X0), g(level.Y0), level.S, level.level, g(c.cls), [g(rw) for rw in rows])
+    if level.S == 1:
+        leaves.append(amb)
+        return None
+    return _children(env, lat, amb, stats)
+
+
+def _children(env: BeamEnv, lat: Lattice, amb: Regions, stats: Stats) -> Regions:
+    """The four children (0,0), (1,0), (0,1), (1,1) of ambiguous regions, their new corners traced."""
+    h = amb.S // 2
+    lanes = expand(amb.n, 4)
+    r, q = lanes.r, lanes.q
+    children = Regions(dr.gather(UInt32, amb.X0, r) + (q & 1) * h, dr.gather(UInt32, amb.Y0, r) + (q >> 1) * h,
+                       h, amb.level + 1, dr.gather(UInt32, amb.cls, r), [dr.gather(UInt32, rw, r) for rw in amb.rows])
+    trace_corners(env, lat, amb.X0, amb.Y0, ((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)), stats)
+    return children
+
+
+def _limit_leaves(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> Regions:
+    """Regions too small for beams, cut into their finest cells (pixels when ``N = 1``, corners
+    traced; sub-pixel cells get one fully traced ray at their centre, as always)."""
+    f = level.S                           # finest cells a side (the finest cell: a pixel when N = 1)
+    lanes = expand(level.n, f * f)
+    r, q = lanes.r, lanes.q
+    qy = q // f
+    X = dr.gather(UInt32, level.X0, r) + (q - qy * f)
+    Y = dr.gather(UInt32, level.Y0, r) + qy
+    if env.N == 1:
+        trace_corners(env, lat, X, Y, ((0, 0), (1, 0), (0, 1), (1, 1)), stats)
+    return Regions(X, Y, 1, level.level + int(math.log2(f)), dr.gather(UInt32, level.cls, r),
+                   [dr.gather(UInt32, pr, r) for pr in level.rows])
+
+
+def _region_record(env: BeamEnv, lat: Lattice, u: Regions, c: Classified, sel: UInt32) -> dict:
+    """A uniform region set as numpy, with its ray-tree records (for tests: ``record_regions``)."""
+    N = env.N
+    K = raytree.tree_nodes(env.ctx.max_depth)
+    lanes = expand(dr.width(sel), K)
+    src = dr.gather(UInt32, sel, lanes.r) * K + lanes.q
+    return {"X0": np.array(u.X0) + lat.cx * N, "Y0": np.array(u.Y0) + lat.cy * N, "S": u.S,
+            "obj": np.array(u.obj), "face": np.array(u.face), "states": [np.array(x) for x in u.states],
+            "tree": np.array(dr.gather(UInt32, c.tree_codes, src)).reshape(-1, K),
+            "tree_states": [np.array(dr.gather(UInt32, st, src)).reshape(-1, K) for st in c.tree_states]}

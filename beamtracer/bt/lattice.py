@@ -1,0 +1,127 @@
+"""Corner records on the lattice of a chunk (paper §2.1, Fig. 1; DESIGN §5.1).
+
+Every region corner lies on the lattice of the finest level, spacing ``1/N``
+pixel (``N = --subdiv``). A lattice point is traced once, the first time a
+region needs it: its nearest hit (object, face), per point light its first
+blocker, and, where the hit is a mirror or glass, the record of its whole ray
+tree (:mod:`.raytree`). Children reuse their parent's corners and trace only
+the new edge midpoints and centres.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..backend import Array2f, Array3f, Bool, Float, UInt32
+from ..camera import generate_rays
+from ..common import NONE, expand
+from ..grid import Grid
+from ..trace import hit, light_blockers, plane_of
+from . import raytree
+from .env import BeamEnv
+from .regions import Stats
+
+
+@dataclass
+class Lattice:
+    """Corner records of one chunk, dense over its lattice points (``side × side``)."""
+
+    side: int                       # Lattice points per row (C N + 1)
+    cx: int                         # The chunk's first pixel column
+    cy: int                         # Its first pixel row
+    obj: UInt32                     # Nearest hit's object (NONE: miss)
+    face: UInt32                    # Its face
+    blockers: list                  # Per point light: the first blocker (NONE: lit)
+    traced: UInt32                  # 1 once traced
+    spec_row: UInt32                # Row of the point's ray-tree record (first hit specular), else NONE
+    trees: raytree.Trees            # The ray-tree records of this chunk
+
+    @staticmethod
+    def empty(env: BeamEnv, cx: int, cy: int, C: int) -> "Lattice":
+        """The lattice of the chunk at pixel ``(cx, cy)`` of side ``C`` pixels, nothing traced."""
+        side = C * env.N + 1
+        n = side * side
+        return Lattice(side, cx, cy, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                       [dr.full(UInt32, NONE, n) for _ in env.point_lights], dr.zeros(UInt32, n),
+                       dr.full(UInt32, NONE, n),
+                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))
+
+    def raster(self, N: int, X: UInt32, Y: UInt32) -> Array2f:
+        """Raster position of lattice points ``(X, Y)`` (pixels, image-relative)."""
+        return Array2f(Float(X) * (1.0 / N) + float(self.cx), Float(Y) * (1.0 / N) + float(self.cy))
+
+    def index(self, X: UInt32, Y: UInt32) -> UInt32:
+        return X + self.side * Y
+
+
+@dr.freeze
+def _corner_records(grid: Grid, o: Array3f, d: Array3f, lights: tuple, tmin: float):
+    """Corner records of rays: nearest hit, and per point light the first blocker.
+
+    Faces turned away from a light get no shadow ray (``NONE``: attached shadow
+    is decided from the face plane, not from the blocker). Frozen: recorded
+    once, replayed for every level and chunk.
+    """
+    t, obj, face = hit(grid, o, d, tmin=tmin)
+    found = obj != NONE
+    p = o + d * t
+    n_f, _ = plane_of(grid, obj, face, found)
+    return obj, face, light_blockers(grid, p, n_f, obj, lights, tmin, found)
+
+
+def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, stats: Stats) -> None:
+    """Trace the lattice points ``(X0 + dx, Y0 + dy)`` (``(dx, dy)`` in ``offsets``) not traced yet."""
+    t0 = time.perf_counter()
+    lanes = expand(dr.width(X0), len(offsets))
+    r, q = lanes.r, lanes.q
+    dx = UInt32(0)
+    dy = UInt32(0)
+    for j, (ox, oy) in enumerate(offsets):
+        dx = dr.select(q == j, ox, dx)
+        dy = dr.select(q == j, oy, dy)
+    X = dr.gather(UInt32, X0, r) + dx
+    Y = dr.gather(UInt32, Y0, r) + dy
+    idx = lat.index(X, Y)
+    # Mark, then take each untraced point once.
+    need = dr.zeros(UInt32, lat.side * lat.side)
+    dr.scatter(need, 1, idx)
+    todo = dr.compress((need == 1) & (lat.traced == 0))
+    n = dr.width(todo)
+    if n:
+        Yt = todo // lat.side
+        Xt = todo - Yt * lat.side
+        o, d = generate_rays(env.frame, lat.raster(env.N, Xt, Yt))
+        obj, face, blockers = _corner_records(env.ctx.grid, o, d, env.point_positions, float(env.ctx.tmin))
+        dr.scatter(lat.obj, obj, todo)
+        dr.scatter(lat.face, face, todo)
+        for k_l, b in enumerate(blockers):
+            dr.scatter(lat.blockers[k_l], b, todo)
+        env.ctx.mark_seen(obj, blockers)
+        stats.tree_rays += record_trees(env, lat, todo, o, d, obj, face)
+        dr.scatter(lat.traced, 1, todo)
+        dr.eval(lat.obj, lat.face, lat.traced, *lat.blockers)
+        stats.traced_points += n
+        stats.shadow_rays += n * len(env.point_lights)
+    stats.time["trace_corners"] += time.perf_counter() - t0
+
+
+def record_trees(env: BeamEnv, lat: Lattice, todo: UInt32, o: Array3f, d: Array3f, obj: UInt32,
+                 face: UInt32) -> int:
+    """The ray trees of the new lattice points ``todo`` on mirrors and glass; returns their secondary rays."""
+    if not env.specular_beams:
+        return 0
+    spec = (obj != NONE) & ~dr.gather(Bool, env.obj_diffuse, obj, obj != NONE)
+    sel = dr.compress(spec)
+    if dr.width(sel) == 0:
+        return 0
+    code, blk, beyond = raytree.trace_tree(env.ctx, dr.gather(Array3f, o, sel), dr.gather(Array3f, d, sel),
+                                           dr.gather(UInt32, obj, sel), dr.gather(UInt32, face, sel),
+                                           env.point_positions)
+    rows = lat.trees.append(code, blk, beyond)
+    dr.scatter(lat.spec_row, rows, dr.gather(UInt32, todo, sel))
+    dr.eval(lat.spec_row)
+    return int(np.count_nonzero(np.array(code) != raytree.NO_NODE)) - dr.width(sel)

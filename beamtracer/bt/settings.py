@@ -1,0 +1,59 @@
+"""Settings of a beam-traced render (saved beside every result; DESIGN §5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SettingsError
+from ..pipeline import validate_common
+
+#: How a uniform pixel's texture is filtered: over the pixel's quad ABCD, or the paper's mean of
+#: the four corner rays' own lookups (each over a pixel-sized quad around its corner; §2.2.1).
+TEXTURE_FILTERS = ("pixel", "corners")
+#: Largest ``--light-subdiv``.
+MAX_LIGHT_SUBDIV = 64
+
+
+def validate_light_subdiv(n) -> int:
+    """``--light-subdiv``: a power of two from 1 to :data:`MAX_LIGHT_SUBDIV`."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or n & (n - 1) or \
+            n > MAX_LIGHT_SUBDIV:
+        raise SettingsError(f"--light-subdiv must be a power of two from 1 to {MAX_LIGHT_SUBDIV}, got {n}")
+    return int(n)
+
+
+@dataclass(frozen=True)
+class BTSettings:
+    """Settings of a beam-traced render (saved beside every result)."""
+
+    grid: int | tuple = 70
+    subdiv: int = 1
+    tile: int = 16
+    face_normals: bool = True     # add the polyhedra's face planes to the paper's separating planes
+    beam_grid: int | tuple | None = None  # grid the beams walk (default: the ray grid)
+    classify_limit: bool = False  # run the beam tests at every level, the limit included (same image, slower)
+    min_beam_cells: int = 8       # regions smaller than this many finest cells a side are not beam-tested
+    record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
+    false_positive_sample: int = 256  # "intersects" verdicts checked by an exact test (statistics)
+    weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
+    chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
+    light_subdiv: int = 8         # sphere lights: P′ split to at most K×K cells per penumbra sample (§3.3)
+    soft_candidates: bool = True  # sphere lights: test the split against candidate blockers (False: the grid walks)
+    specular_beams: bool = True   # reflection and refraction beams (False: mirror and glass regions ambiguous)
+    texture_filter: str = "pixel"  # uniform pixels: texture over the pixel's ABCD ("pixel") or the corner mean
+    seed: int = 0
+    max_depth: int | None = None
+
+    def validate(self) -> "BTSettings":
+        validate_common(self)
+        if self.tile < 1 or self.tile & (self.tile - 1):
+            raise SettingsError(f"--tile must be a power of two, got {self.tile}")
+        if self.chunk < 1:
+            raise SettingsError(f"chunk must be positive, got {self.chunk}")
+        validate_light_subdiv(self.light_subdiv)
+        if self.texture_filter not in TEXTURE_FILTERS:
+            raise SettingsError(f"--texture-filter must be one of {', '.join(TEXTURE_FILTERS)}, "
+                                f"got {self.texture_filter!r}")
+        return self

@@ -1,0 +1,158 @@
+"""What every module shares: sentinels, lane idioms, the render result, files (DESIGN §10).
+
+The lowest layer of the package: it imports nothing of the project but the
+backend, so the substrate (``scene``, ``grid``, ``trace``, ``shading``, …) and
+both renderers can use it. What the two *drivers* share above the substrate
+(settings validation, ``prepare``) is in :mod:`.pipeline`.
+
+- Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`.
+- Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
+  and :func:`total` (a Python int from a mask or an array), :func:`concat`,
+  :func:`plane_t` (the ray–plane distance, the one expression every
+  known-object ray uses, bit-identical to the clipping in :func:`.trace.clip`).
+- The result of a render (:class:`Render`), numpy conversion of images and id
+  AOVs, the progress bar.
+- Atomic file writes (write to a temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import drjit as dr
+import numpy as np
+
+from .backend import Array3f, UInt32
+
+#: "No object" / "no face" / "no row".
+NONE = 0xFFFFFFFF
+INF = float("inf")
+
+
+# ---------------------------------------------------------------- lanes
+@dataclass(frozen=True)
+class Lanes:
+    """``n`` items expanded to ``m`` lanes each (:func:`expand`): lane ``k`` is item ``r``, copy ``q``."""
+
+    r: UInt32   # the item of each lane
+    q: UInt32   # the lane's index within its item, 0 … m − 1
+
+
+def expand(n: int, m: int) -> Lanes:
+    """Lanes ``k = r m + q`` for ``r < n``, ``q < m`` (gather per-item data with ``r``)."""
+    k = dr.arange(UInt32, n * m)
+    r = k // m
+    return Lanes(r, k - r * m)
+
+
+def n_true(mask) -> int:
+    """Number of true lanes (a Python int; synchronises)."""
+    return int(np.array(dr.count(mask)).ravel()[0]) if dr.width(mask) else 0
+
+
+def total(x) -> int:
+    """Sum of an integer array (a Python int; synchronises)."""
+    return int(np.array(dr.sum(x)).ravel()[0]) if dr.width(x) else 0
+
+
+def ceil_to(x: int, m: int) -> int:
+    """``x`` rounded up to a multiple of ``m``."""
+    return (x + m - 1) // m * m
+
+
+def concat(vals: list):
+    """Concatenate Dr.Jit arrays of one type (flat or 3-vectors) end to end."""
+    t = type(vals[0])
+    if dr.size_v(t) == 3:
+        return t(*[concat([v[k] for v in vals]) for k in range(3)])
+    sizes = [dr.width(v) for v in vals]
+    out = dr.empty(t, sum(sizes))
+    off = 0
+    for v, n in zip(vals, sizes):
+        dr.scatter(out, v, dr.arange(UInt32, n) + dr.opaque(UInt32, off))
+        off += n
+    return out
+
+
+def cat(vals: list):
+    """:func:`concat`, or the one array itself."""
+    return vals[0] if len(vals) == 1 else concat(vals)
+
+
+def plane_t(n: Array3f, d, o: Array3f, v: Array3f):
+    """Distance along ``v`` from ``o`` to the plane ``n · x = d``.
+
+    The one expression of every known-object ray (a ray whose face is known:
+    no traversal). It is the same floating-point expression as the clipping in
+    :func:`.trace.clip`, so a known-object ray lands bit-identically where the
+    traced ray would.
+    """
+    return (d - dr.dot(n, o)) / dr.dot(n, v)
+
+
+# --------------------------------------------------------------- results
+@dataclass
+class Render:
+    """A finished render: image, AOV layers and statistics."""
+
+    image: np.ndarray               # (H, W, 3) linear RGB
+    layers: dict[str, np.ndarray]   # (H, W) AOVs
+    stats: dict
+    regions: list | None = None     # beam tracer with record_regions: its uniform regions
+    seen: dict | None = None        # ids of objects hit by samples / blocking their shadow rays
+
+
+def image_to_numpy(img: Array3f, W: int, H: int) -> np.ndarray:
+    """An ``Array3f`` of ``W H`` pixels (row-major) as an ``(H, W, 3)`` float32 image."""
+    return np.stack([np.array(img[k]) for k in range(3)], axis=-1).reshape(H, W, 3).astype(np.float32)
+
+
+def ids_to_numpy(ids: UInt32, W: int, H: int) -> np.ndarray:
+    """Object ids of ``W H`` pixels as an ``(H, W)`` float32 AOV, :data:`NONE` as −1."""
+    a = np.array(ids).astype(np.int64)
+    a[a == NONE] = -1
+    return a.reshape(H, W).astype(np.float32)
+
+
+# -------------------------------------------------------------- progress
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def progress_bar(total_: int, enabled: bool, label: str, unit: str = "chunk"):
+    """A tqdm bar over ``total_`` steps, or a silent stand-in (disabled, or a single step)."""
+    if not enabled or total_ <= 1:
+        return _NoBar()
+    from tqdm import tqdm
+    return tqdm(total=total_, desc=label, unit=unit, leave=False)
+
+
+# ----------------------------------------------------------------- files
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: nothing is half written if the process dies."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
