@@ -8,8 +8,7 @@ from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
 from beamtracer.backend import Array3f, Bool, Float, UInt32
 from beamtracer.common import NONE
-
-from test_beamtracer import _random_scene
+from oracle import random_scene
 
 
 def _lanes(points) -> Array3f:
@@ -48,7 +47,7 @@ def _random_frusta(rng, n):
 def test_frustum_is_conservative_and_not_trivial(load_scene):
     """Whenever the exact test says a beam meets an object, the beam test calls it blocked; and it often says not."""
     rng = np.random.default_rng(3)
-    scene = _random_scene(rng)
+    scene = random_scene(rng)
     g = grid_mod.build(scene, 10)
     n = 4000
     apex, near, far, planes = _random_frusta(rng, n)
@@ -73,7 +72,7 @@ def test_frustum_is_conservative_and_not_trivial(load_scene):
 def test_pyramid_as_frustum_agrees(load_scene):
     """The pyramid path (apex) and the general path (four near corners at the apex) give the same verdicts."""
     rng = np.random.default_rng(5)
-    scene = _random_scene(rng)
+    scene = random_scene(rng)
     g = grid_mod.build(scene, 10)
     n = 2000
     apex, _, far, planes = _random_frusta(rng, n)
@@ -91,7 +90,7 @@ def test_pyramid_as_frustum_agrees(load_scene):
 def test_excluded_objects_are_not_tested(load_scene):
     """A beam that starts on an object's face is blocked by it unless it is excluded (the mirror/glass it leaves)."""
     rng = np.random.default_rng(7)
-    scene = _random_scene(rng)
+    scene = random_scene(rng)
     g = grid_mod.build(scene, 10)
     # A thin beam straight up from the top face of the floor (object 0), well away from the other boxes' tops.
     x, z = 2.5, -2.7
@@ -110,7 +109,7 @@ def test_candidates_list_every_object_in_the_beam(load_scene):
     (or the list overflows), each object at most once; the count agrees with frustum_blocked; and a
     coarser walk grid gives the same lists or longer ones."""
     rng = np.random.default_rng(3)
-    scene = _random_scene(rng)
+    scene = random_scene(rng)
     n = 2000
     apex, near, far, planes = _random_frusta(rng, n)
     near_l = [_lanes(c) for c in near]

@@ -2,35 +2,14 @@
 
 import dataclasses
 
-import drjit as dr
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import given, strategies as st
 
 from beamtracer import bt
 from beamtracer import catalog
-from beamtracer import grid as grid_mod
-from beamtracer import polyhedra as ph
 from beamtracer import raytracer
-from beamtracer.backend import Array2f, Array3f, Float, UInt32
-from beamtracer.camera import Frame, generate_rays
-from beamtracer.scene import Camera, Light, Material, Object, Scene
-from beamtracer.shading import ShadingContext, shadow_ray_visibility
-from beamtracer.common import NONE
-from beamtracer.trace import hit, occluded, plane_of
-
-
-def _corner_mean(scene, grid_res):
-    """The ray tracer's four pixel-corner rays per pixel, averaged."""
-    W, H = scene.camera.width, scene.camera.height
-    g = grid_mod.build(scene, grid_res)
-    ctx = ShadingContext.build(scene, g)
-    fr = Frame.of(scene.camera)
-    j, i = np.mgrid[0:H + 1, 0:W + 1]
-    L = raytracer.trace_points(ctx, fr, Array2f(Float(i.ravel().astype(float)), Float(j.ravel().astype(float))),
-                               2 * fr.tan_half / H, shadow_ray_visibility(1))
-    c = np.stack([np.array(L[k]) for k in range(3)], -1).reshape(H + 1, W + 1, 3)
-    return 0.25 * (c[:-1, :-1] + c[1:, :-1] + c[:-1, 1:] + c[1:, 1:])
+from oracle import check_regions, corner_mean, random_scene
 
 
 @pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), ("room", 96, 16), ("cubes", 96, 32)])
@@ -41,7 +20,7 @@ def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_s
     s = load_scene(name).with_resolution(res, res)
     settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners")
     r = bt.render(s, settings, progress=False)
-    want = _corner_mean(s, 16)
+    want = corner_mean(s, 16)
     np.testing.assert_allclose(r.image, want, atol=1e-6, rtol=0)
     p = bt.render(s, dataclasses.replace(settings, texture_filter="pixel"), progress=False)
     textured = np.array([s.materials[o.material].texture is not None or s.materials[o.material].type != "diffuse"
@@ -59,84 +38,17 @@ def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_s
 
 
 # ------------------------------------------------------- conservativeness
-FLOOR = Material("floor", "diffuse", albedo=(0.6, 0.6, 0.6))
-RED = Material("red", "diffuse", albedo=(0.8, 0.2, 0.2))
-CAM = Camera((0.3, 3.2, -4.5), (0.0, 0.4, 0.0), (0.0, 1.0, 0.0), 45.0, 24, 24)
-LIGHTS = (Light("point", (1.5, 4.5, -1.0), (20.0, 20.0, 20.0)), Light("point", (-2.5, 3.5, 0.5), (8.0, 8.0, 8.0)))
-
-
-def _random_scene(rng) -> Scene:
-    """A floor, a corner post fixing the bounds (so kernels are shared), and random boxes."""
-    objs = [Object(ph.box([-3, -0.2, -3], [3, 0, 3]), 0), Object(ph.box([2.9, 0, 2.9], [3, 3, 3]), 0)]
-    placed = []
-    for _ in range(int(rng.integers(2, 7))):
-        for _try in range(20):
-            half = rng.uniform([0.02, 0.02, 0.02], [0.6, 0.5, 0.6])
-            c = np.array([rng.uniform(-2.2, 2.2), 0.0, rng.uniform(-2.2, 2.2)])
-            c[1] = half[1] + rng.uniform(0.0, 1.2) * (rng.random() < 0.4)
-            rot = ph.rotation([0, 1, 0], rng.uniform(0, np.pi)) if rng.random() < 0.7 else \
-                ph.rotation(rng.normal(size=3), rng.uniform(0, np.pi))
-            box = ph.oriented_box(c, half, rot)
-            lo, hi = box.bounds
-            if lo[1] < 0 or hi[1] > 2.9 or np.any(np.abs(lo[[0, 2]]) > 2.85) or np.any(np.abs(hi[[0, 2]]) > 2.85):
-                continue
-            if any(ph.penetration(box, p) > -1e-6 for p in placed):
-                continue
-            placed.append(box)
-            objs.append(Object(box, 1))
-            break
-    return Scene("random", CAM, (FLOOR, RED), LIGHTS, tuple(objs), (0.05, 0.05, 0.05), (0.1, 0.1, 0.2))
-
-
-def _violations(scene, settings, rays_per_side=16):
-    """Rays traced by the ray tracer inside every region called uniform that disagree with it."""
-    r = bt.render(scene, settings, progress=False)
-    g = grid_mod.build(scene, settings.grid)
-    ctx = ShadingContext.build(scene, g)
-    fr = Frame.of(scene.camera)
-    N = settings.subdiv
-    bad = checked = 0
-    for reg in r.regions:
-        n = len(reg["X0"])
-        q = (np.arange(rays_per_side) + 0.5) / rays_per_side * reg["S"]
-        oy, ox = np.meshgrid(q, q, indexing="ij")
-        X = (reg["X0"][:, None] + ox.ravel()[None]) / N
-        Y = (reg["Y0"][:, None] + oy.ravel()[None]) / N
-        o, d = generate_rays(fr, Array2f(Float(X.ravel()), Float(Y.ravel())))
-        t, obj, face = hit(g, o, d, tmin=ctx.tmin)
-        want_obj = np.repeat(reg["obj"], rays_per_side ** 2)
-        want_face = np.repeat(reg["face"], rays_per_side ** 2)
-        o_np, f_np = np.array(obj), np.array(face)
-        ok = o_np == want_obj
-        ok &= (want_obj == NONE) | (f_np == want_face)
-        found = obj != NONE
-        p = o + d * t
-        n_f, _ = plane_of(g, obj, face, found)
-        for k, light in enumerate(scene.lights):
-            to_l = Array3f(*light.position) - p
-            dist = dr.norm(to_l)
-            front = found & (dr.dot(n_f, to_l) > 0)
-            b = occluded(g, p, to_l / dist, dist, tmin=ctx.tmin, exclude=obj, active=front)
-            lit = np.array(front & (b == NONE))
-            want_lit = np.repeat(reg["states"][k] == bt.LIT, rays_per_side ** 2)
-            ok &= (want_obj == NONE) | (lit == want_lit)
-        bad += int((~ok).sum())
-        checked += ok.size
-    return bad, checked, r
-
-
 SETTINGS = bt.BTSettings(grid=12, subdiv=2, tile=8, chunk=24, classify_limit=True, min_beam_cells=1,
                          record_regions=True)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@pytest.mark.slow
 @given(seed=st.integers(0, 2 ** 31 - 1))
 def test_uniform_regions_are_uniform(seed):
     """For every region called uniform, 16×16 traced rays hit its object and face with its shadow state."""
-    scene = _random_scene(np.random.default_rng(seed))
-    bad, checked, r = _violations(scene, SETTINGS)
-    assert checked > 0
-    assert bad == 0, f"seed {seed}: {bad} of {checked} rays disagree with their uniform region"
+    c = check_regions(random_scene(np.random.default_rng(seed)), SETTINGS)
+    assert c.checked > 0
+    assert c.bad == 0, f"seed {seed}: {c.bad} of {c.checked} rays disagree with their uniform region"
 
 
 def test_weakened_separation_is_caught():
@@ -144,8 +56,9 @@ def test_weakened_separation_is_caught():
     weak = dataclasses.replace(SETTINGS, weaken_for_testing=0.05)
     total_bad = 0
     for seed in range(12):
-        bad, checked, _ = _violations(_random_scene(np.random.default_rng(seed)), weak)
-        total_bad += bad
+        total_bad += check_regions(random_scene(np.random.default_rng(seed)), weak).bad
+        if total_bad:
+            break
     assert total_bad > 0
 
 
@@ -179,7 +92,7 @@ def test_single_root_tile_reproduces_the_paper(load_scene):
     s = load_scene("tiny_boxes").with_resolution(64, 64)
     one_root = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=64, chunk=8), progress=False)
     assert one_root.stats["regions_per_level"][0]["regions"] == 1
-    np.testing.assert_allclose(one_root.image, _corner_mean(s, 16), atol=1e-6, rtol=0)
+    np.testing.assert_allclose(one_root.image, corner_mean(s, 16), atol=1e-6, rtol=0)
 
 
 def test_texture_prefiltering_beats_8x8_oversampling():

@@ -2,23 +2,8 @@ import numpy as np
 import pytest
 
 from beamtracer import grid as grid_mod
-from beamtracer import polyhedra as ph
 from beamtracer.errors import SettingsError
-
-
-def _brute_lists(scene, g):
-    """Voxel lists by brute force: SAT between every voxel box and every polyhedron."""
-    res = g.res
-    lists = [[] for _ in range(int(np.prod(res)))]
-    for k, o in enumerate(scene.objects):
-        for iz in range(res[2]):
-            for iy in range(res[1]):
-                for ix in range(res[0]):
-                    lo = np.array(g.lo) + np.array([ix, iy, iz]) * np.array(g.cell)
-                    box = ph.box(lo, lo + np.array(g.cell))
-                    if ph.penetration(box, o.polyhedron) > 0:
-                        lists[ix + res[0] * (iy + res[1] * iz)].append(k)
-    return lists
+from oracle import voxel_lists
 
 
 @pytest.mark.parametrize("name,res", [("tiny_boxes", 6), ("tiny_effects", (5, 3, 4)), ("pillars", 5)])
@@ -26,7 +11,7 @@ def test_voxel_lists_equal_brute_force_overlap(name, res, load_scene):
     s = load_scene(name)
     g = grid_mod.build(s, res)
     got = grid_mod.voxel_lists_numpy(g)
-    want = _brute_lists(s, g)
+    want = voxel_lists(s, g)
     assert [sorted(a.tolist()) for a in got] == want
 
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from beamtracer import polyhedra as ph
+from oracle import overlap
 
 
 def test_box_planes_edges_and_directions():
@@ -82,14 +83,9 @@ def test_penetration_agrees_with_point_sampling():
         p = ph.penetration(a, b)
         if abs(p) < 0.02:
             continue  # too close to call by sampling
-        assert (p > 0) == _brute_overlap(a, b), p
+        assert (p > 0) == overlap(a, b), p
         checked += 1
     assert checked > 30
-
-
-def _brute_overlap(a, b, n=200000):
-    pts = np.random.default_rng(1).uniform(*a.bounds, size=(n, 3))
-    return bool(np.any(a.contains(pts, 1e-9) & b.contains(pts, 1e-9)))
 
 
 def test_distance():

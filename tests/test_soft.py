@@ -9,139 +9,39 @@ from pathlib import Path
 import drjit as dr
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import given, strategies as st
 
 from beamtracer import bt
 from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
 from beamtracer.bt import fraction, softbeam
-from beamtracer.backend import Array2f, Array3f, Float, UInt32
-from beamtracer.camera import Frame, generate_rays
+from beamtracer.backend import Array3f, UInt32
 from beamtracer.errors import SettingsError
-from beamtracer.scene import Light, Scene
-from beamtracer.shading import ShadingContext, orthonormal_frame
+from beamtracer.scene import Light
 from beamtracer.common import NONE
-from beamtracer.trace import hit, occluded, plane_of
-
-from test_beamtracer import _random_scene
+from oracle import check_regions, f3, light_fraction, random_scene, sphere_points
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _f3(a):
-    a = np.asarray(a, np.float64)
-    return Array3f(*[Float(a[:, k].astype(np.float32)) for k in range(3)])
-
-
-def _sphere_points(M: int = 64) -> np.ndarray:
-    """``M`` points spread over the unit sphere (Fibonacci)."""
-    k = np.arange(M) + 0.5
-    z = 1.0 - 2.0 * k / M
-    r = np.sqrt(1.0 - z * z)
-    phi = k * math.pi * (3.0 - math.sqrt(5.0))
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
-
-
-def _segments_free(g, p: np.ndarray, obj: np.ndarray, light, tmin: float, M: int = 48, rim: int = 16):
-    """Per point: ``(all free, all blocked)`` over segments to ``M`` sphere points, ``rim`` points
-    of the silhouette seen from the point (just inside it) and the centre."""
-    c = np.asarray(light.position, np.float64)
-    rho = float(light.radius)
-    to_c = c - p
-    d = np.linalg.norm(to_c, axis=1, keepdims=True)
-    u = to_c / d
-    sin_a = rho / d
-    # Silhouette: the circle of tangency, centre C − ρ sin α u, radius ρ cos α (shrunk by 1e-3).
-    a = np.where(np.abs(u[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    s = np.cross(u, a)
-    s /= np.linalg.norm(s, axis=1, keepdims=True)
-    t = np.cross(u, s)
-    phi = np.arange(rim) * (2 * math.pi / rim)
-    rc = c - rho * sin_a * u
-    rr = rho * np.sqrt(1.0 - sin_a ** 2) * (1.0 - 1e-3)
-    ring = rc[:, None] + rr[:, :, None] * (np.cos(phi)[None, :, None] * s[:, None] + np.sin(phi)[None, :, None] * t[:, None])
-    sph = c + rho * (1.0 - 1e-3) * _sphere_points(M)
-    targets = np.concatenate([np.broadcast_to(sph, (len(p), M, 3)), ring, np.broadcast_to(c, (len(p), 1, 3))], 1)
-    n_t = targets.shape[1]
-    q = np.repeat(p, n_t, 0)
-    v = targets.reshape(-1, 3) - q
-    L = np.linalg.norm(v, axis=1)
-    b = occluded(g, _f3(q), _f3(v / L[:, None]), Float(L.astype(np.float32)), tmin=tmin,
-                 exclude=UInt32(np.repeat(obj, n_t).astype(np.uint32)))
-    free = (np.array(b) == NONE).reshape(len(p), n_t)
-    return free.all(1), (~free).all(1)
-
-
-def _sphere_scene(rng) -> Scene:
-    """The random boxes of the core property test under one sphere light of random size and place."""
-    base = _random_scene(rng)
-    pos = (rng.uniform(-1.5, 2.0), rng.uniform(3.8, 4.8), rng.uniform(-1.5, 1.0))
-    light = Light("sphere", pos, (30.0, 30.0, 30.0), radius=float(rng.uniform(0.1, 0.8)))
-    return dataclasses.replace(base, lights=(light,)).with_resolution(12, 12)
-
-
-def _soft_violations(scene, settings, rays_per_side=16):
-    """Points traced inside every region called uniform that disagree with it: object, face, and
-    for the sphere light lit (no blocker to any sampled light point) or dark (all blocked, or the
-    sphere wholly behind the face)."""
-    r = bt.render(scene, settings, progress=False)
-    g = grid_mod.build(scene, settings.grid)
-    ctx = ShadingContext.build(scene, g)
-    fr = Frame.of(scene.camera)
-    N = settings.subdiv
-    light = scene.lights[0]
-    bad = checked = lit_pts = dark_pts = bad_light = 0
-    for reg in r.regions:
-        q = (np.arange(rays_per_side) + 0.5) / rays_per_side * reg["S"]
-        oy, ox = np.meshgrid(q, q, indexing="ij")
-        X = (reg["X0"][:, None] + ox.ravel()[None]) / N
-        Y = (reg["Y0"][:, None] + oy.ravel()[None]) / N
-        o, d = generate_rays(fr, Array2f(Float(X.ravel()), Float(Y.ravel())))
-        t, obj, face = hit(g, o, d, tmin=ctx.tmin)
-        want_obj = np.repeat(reg["obj"], rays_per_side ** 2)
-        want_face = np.repeat(reg["face"], rays_per_side ** 2)
-        o_np, f_np = np.array(obj), np.array(face)
-        ok = o_np == want_obj
-        ok &= (want_obj == NONE) | (f_np == want_face)
-        found = o_np != NONE
-        state = np.repeat(reg["states"][0], rays_per_side ** 2)
-        if found.any():
-            p = o + d * t
-            n_f, d_f = plane_of(g, obj, face, obj != NONE)
-            p_np = np.array(p).T[found].astype(np.float64)
-            n_np = np.array(n_f).T[found].astype(np.float64)
-            h = n_np @ np.asarray(light.position) - np.einsum("ij,ij->i", n_np, p_np)
-            free, blocked = _segments_free(g, p_np, o_np[found], light, ctx.tmin)
-            behind = h <= -light.radius
-            in_front = h > light.radius
-            st_f = state[found]
-            # bt.UNKNOWN (a penumbra at the pixel): no claim, the samples compute their fraction.
-            good = np.where(st_f == bt.LIT, free & in_front,
-                            np.where(st_f == bt.SHADOW, blocked | behind, st_f == bt.UNKNOWN))
-            bad_light += int((~good & ok[found]).sum())   # on the right face, the wrong light state
-            ok[found] &= good
-            lit_pts += int((st_f == bt.LIT).sum())
-            dark_pts += int((st_f == bt.SHADOW).sum())
-        bad += int((~ok).sum())
-        checked += ok.size
-    _soft_violations.light = bad_light
-    return bad, checked, lit_pts, dark_pts, r
+def _sphere_scene(seed: int):
+    """The random boxes of the core property test under one sphere light of random size and place, at 12²."""
+    return random_scene(np.random.default_rng(seed), lights="sphere", size=12)
 
 
 SETTINGS = bt.BTSettings(grid=12, subdiv=2, tile=8, chunk=24, classify_limit=True, min_beam_cells=1,
                          record_regions=True, light_subdiv=2)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@pytest.mark.slow
 @given(seed=st.integers(0, 2 ** 31 - 1))
 def test_uniform_regions_under_a_sphere_light_are_uniform(seed):
     """For every region called uniform, 16×16 traced points hit its object and face, and agree on
     lit (no blocker to 65 points: 48 over the sphere, 16 on its silhouette, its centre) or dark
     (all blocked, or the sphere wholly behind the face)."""
-    scene = _sphere_scene(np.random.default_rng(seed))
-    bad, checked, _, _, r = _soft_violations(scene, SETTINGS)
-    assert checked > 0
-    assert bad == 0, f"seed {seed}: {bad} of {checked} points disagree with their uniform region"
+    c = check_regions(_sphere_scene(seed), SETTINGS)
+    assert c.checked > 0
+    assert c.bad == 0, f"seed {seed}: {c.bad} of {c.checked} points disagree with their uniform region"
 
 
 def test_sphere_light_regions_are_classified_and_counted():
@@ -149,10 +49,10 @@ def test_sphere_light_regions_are_classified_and_counted():
     property test above is not vacuous) and each kind is counted."""
     lit = dark = pen = beams = 0
     for seed in range(6):
-        _, _, l, d, r = _soft_violations(_sphere_scene(np.random.default_rng(seed)), SETTINGS, rays_per_side=2)
-        lit, dark = lit + l, dark + d
-        pen += sum(lv["ambiguous-penumbra"] for lv in r.stats["regions_per_level"])
-        beams += r.stats["beams"]["soft_shadow"]
+        c = check_regions(_sphere_scene(seed), SETTINGS, rays_per_side=2)
+        lit, dark = lit + c.lit, dark + c.dark
+        pen += sum(lv["ambiguous-penumbra"] for lv in c.render.stats["regions_per_level"])
+        beams += c.render.stats["beams"]["soft_shadow"]
     assert lit > 0 and dark > 0 and pen > 0
     assert beams > 0
 
@@ -163,8 +63,7 @@ def test_weakened_soft_beam_is_caught():
     weak = dataclasses.replace(SETTINGS, weaken_for_testing=0.05)
     light_bad = 0
     for seed in range(12):
-        _soft_violations(_sphere_scene(np.random.default_rng(seed)), weak)
-        light_bad += _soft_violations.light
+        light_bad += check_regions(_sphere_scene(seed), weak).bad_light
         if light_bad:
             break
     assert light_bad > 0
@@ -186,7 +85,7 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
     for k in range(4):
         c = np.array([rng.uniform(-2, 2), rng.uniform(1.5, 4), rng.uniform(-2, 2)])
         rho = rng.uniform(0.05, 1.2)
-        beam = softbeam.soft_shadow_beam([_f3(X) for X in (A, B, C, D)], Array3f(*map(float, c)), float(rho))
+        beam = softbeam.soft_shadow_beam([f3(X) for X in (A, B, C, D)], Array3f(*map(float, c)), float(rho))
         valid = np.array(beam.valid)
         for nrm, d in beam.sides:
             nn, dd = np.array(nrm).T, np.array(d)
@@ -197,7 +96,7 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
             verts = np.vstack([quad, [f[i] for f in far]])
             hull = ph.convex_hull(verts)
             w = rng.dirichlet(np.ones(4), 300) @ quad
-            s = c + rho * _sphere_points(300) * rng.uniform(0, 1, (300, 1))
+            s = c + rho * sphere_points(300) * rng.uniform(0, 1, (300, 1))
             x = w + rng.uniform(0, 1, (300, 1)) * (s - w)
             inside = hull.contains(x, margin=-1e-4)    # the hull of ABCD and P′ (the slab walk's body), 0.1 mm slack
             for nrm, d in beam.sides:
@@ -255,33 +154,6 @@ def test_lit_regions_shade_as_a_point_light_at_the_centre(load_scene):
     assert b.stats["soft"]["sample_points"] == 0 and b.stats["beams"]["soft_shadow"] > 0
 
 
-def _mc_fraction(g, p, obj, light, tmin, M=64, seed=5):
-    """Visible solid-angle fraction by ``M×M`` jittered stratified samples uniform in the cone."""
-    n = len(p)
-    lane = dr.arange(UInt32, n * M * M)
-    pt = lane // (M * M)
-    stt = lane % (M * M)
-    pp = dr.gather(Array3f, _f3(p), pt)
-    c = Array3f(*light.position)
-    to_c = c - pp
-    dist = dr.norm(to_c)
-    w = to_c / dist
-    cos_max = dr.safe_sqrt(1 - (light.radius / dist) ** 2)
-    fs, ft = orthonormal_frame(w)
-    rnd = np.random.default_rng(seed)
-    u1 = (Float(stt // M) + Float(rnd.random(n * M * M).astype(np.float32))) / M
-    u2 = (Float(stt % M) + Float(rnd.random(n * M * M).astype(np.float32))) / M
-    ct = 1 - u1 * (1 - cos_max)
-    sn = dr.safe_sqrt(1 - ct * ct)
-    d = w * ct + (fs * dr.cos(2 * math.pi * u2) + ft * dr.sin(2 * math.pi * u2)) * sn
-    bq = dr.dot(d, to_c)
-    ts = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
-    blk = occluded(g, pp, d, ts, tmin=tmin, exclude=dr.gather(UInt32, UInt32(obj.astype(np.uint32)), pt))
-    vis = dr.zeros(Float, n)
-    dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), pt)
-    return np.array(vis) / (M * M)
-
-
 def _floor_points(s, n=400, seed=1):
     """``n`` random points of the `pillars` floor (object 0, its top face y = 0)."""
     rng = np.random.default_rng(seed)
@@ -291,26 +163,26 @@ def _floor_points(s, n=400, seed=1):
 def test_light_fraction_matches_monte_carlo(load_scene):
     """On the `pillars` floor: the fraction of the recursive split of P′ (solid-angle weights; the
     leaf cells by 4×4 rays) against 4096 stratified samples uniform in the cone's solid angle, at
-    points in penumbra: within 0.02 from the default --light-subdiv 8 on (issue 6)."""
+    points in penumbra: within 0.02 from the default --light-subdiv 8 on (DESIGN §5.6)."""
     s = load_scene("pillars")
     g = grid_mod.build(s, 40)
     p, obj = _floor_points(s)
     tmin = 1e-6 * 16
-    mc = _mc_fraction(g, p, obj, s.lights[0], tmin)
+    mc = light_fraction(g, p, obj, s.lights[0], tmin)
     pen = (mc > 0.02) & (mc < 0.98)
     assert pen.sum() > 100
     gaps = {}
     for K in (8, 16, 32):
         pb = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin)
-        f = np.array(pb.fraction(s.lights[0], _f3(p), UInt32(obj), True))
+        f = np.array(pb.fraction(s.lights[0], f3(p), UInt32(obj), True))
         gaps[K] = float(np.abs(f - mc)[pen].max())
         print(f"light_subdiv {K}: largest gap {gaps[K]:.4f}, mean {np.abs(f - mc)[pen].mean():.4f} "
               f"over {pen.sum()} penumbra points; {pb.stats}")
         assert pb.stats["points_own_list"] == len(p)      # every point on the candidate path
     assert gaps[8] <= 0.02 and gaps[16] <= 0.02 and gaps[32] <= 0.02
-    # One centre ray per leaf cell (the estimator before issue 6) misses at 8: the bound has teeth.
+    # One centre ray per leaf cell (the estimator before the J×J leaf rays) misses at 8: the bound has teeth.
     pb1 = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, leaf_rays=1)
-    f1 = np.array(pb1.fraction(s.lights[0], _f3(p), UInt32(obj), True))
+    f1 = np.array(pb1.fraction(s.lights[0], f3(p), UInt32(obj), True))
     assert np.abs(f1 - mc)[pen].max() > 0.02
 
 
@@ -327,8 +199,8 @@ def test_candidate_path_matches_grid_path(load_scene):
     for K in (8, 16):
         cand = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin)
         grid = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin, candidates=False)
-        fc = np.array(cand.fraction(light, _f3(p), UInt32(obj), True))
-        fg = np.array(grid.fraction(light, _f3(p), UInt32(obj), True))
+        fc = np.array(cand.fraction(light, f3(p), UInt32(obj), True))
+        fg = np.array(grid.fraction(light, f3(p), UInt32(obj), True))
         pen = (fg > 0.01) & (fg < 0.99)
         assert pen.sum() > 100 and cand.stats["points_own_list"] == len(p) and grid.stats["cell_beams"] > 0
         assert cand.stats["cell_beams"] == 0 and grid.stats["points_grid"] == len(p)
@@ -343,7 +215,7 @@ def test_candidate_path_matches_grid_path(load_scene):
     for count, ok in ((7, True), (0, False)):
         lists = softbeam.CandidateLists(UInt32(full), UInt32(np.full(n, count, np.uint32)), UInt32(obj))
         pb = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin)
-        f = np.array(pb.fraction(light, _f3(p), UInt32(obj), True, (lists, dr.arange(UInt32, n))))
+        f = np.array(pb.fraction(light, f3(p), UInt32(obj), True, (lists, dr.arange(UInt32, n))))
         assert pb.stats["points_region_list"] == n and pb.stats["point_walks"] == 0
         assert (np.abs(f - fc8).max() <= 1e-3) == ok, np.abs(f - fc8).max()
 

@@ -7,6 +7,7 @@ from beamtracer import trace
 from beamtracer.backend import Array3f, Float, UInt32
 from beamtracer.camera import Frame, generate_rays, raster_grid
 from oracle import first_hit
+from oracle import occluded as oracle_occluded
 from reference import export
 
 
@@ -47,11 +48,7 @@ def test_occluded_equals_brute_force(load_scene):
     d /= dist[:, None]
     blk = np.array(trace.occluded(g, Array3f(*a.T), Array3f(*d.T), Float(dist), exclude=UInt32(0)))
     # Brute force ignoring the floor (object 0, excluded): is anything closer than the end?
-    blocked = np.zeros(len(a), bool)
-    for k in range(1, len(s.objects)):
-        sub = type(s)(s.name, s.camera, s.materials, s.lights, (s.objects[k],))
-        tk, ok, _ = first_hit(sub, a, d)
-        blocked |= (ok >= 0) & (tk < dist)
+    blocked = oracle_occluded(s, a, d, dist, exclude=0)
     assert np.array_equal(blk != trace.NONE, blocked)
     assert blocked.mean() > 0.05
 
