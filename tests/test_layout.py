@@ -1,0 +1,113 @@
+"""The package's structure (DESIGN §10): no import cycles, modules and functions of a readable size,
+no module importing another's private names."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("beamtracer", "reference", "experiments")
+#: The beam tracer's limits (lines): a module, a function.
+MAX_MODULE, MAX_FUNCTION = 600, 80
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            parts = list(f.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = f
+    return out
+
+
+def _imports(name: str, path: Path, modules: dict) -> list[tuple[str, str, int]]:
+    """``(module, imported name, line)`` of every import in ``path`` (function-level ones included,
+    ``if TYPE_CHECKING:`` blocks left out), resolved to the project's modules."""
+    tree = ast.parse(path.read_text())
+    skip = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            skip |= {id(n) for n in ast.walk(node)}
+    pkg = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            out += [(a.name, "", node.lineno) for a in node.names if a.name.split(".")[0] in PACKAGES]
+        elif isinstance(node, ast.ImportFrom):
+            base = pkg[:len(pkg) - node.level + 1] if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            if mod.split(".")[0] not in PACKAGES:
+                continue
+            for a in node.names:
+                sub = f"{mod}.{a.name}"
+                out.append((sub if sub in modules else mod, "" if sub in modules else a.name, node.lineno))
+    return out
+
+
+def _graph():
+    modules = _modules()
+    return modules, {m: {t for t, _, _ in _imports(m, f, modules) if t in modules and t != m}
+                     for m, f in modules.items()}
+
+
+def _cycle(graph: dict) -> list | None:
+    """One import cycle of ``graph``, or ``None`` (depth-first search)."""
+    state, stack = {}, []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(graph[m]):
+            if state.get(t) == 1:
+                return stack[stack.index(t):] + [t]
+            if t not in state:
+                found = visit(t)
+                if found:
+                    return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state:
+            found = visit(m)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycle():
+    _, graph = _graph()
+    # A package's __init__ importing its own modules is no cycle: leave those edges out.
+    for m in graph:
+        graph[m] = {t for t in graph[m] if not t.startswith(m + ".")}
+    assert _cycle(graph) is None, " -> ".join(_cycle(graph))
+
+
+def test_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_private_names_across_modules():
+    modules, _ = _graph()
+    bad = [f"{m}:{line} imports {t}.{n}" for m, f in modules.items() for t, n, line in _imports(m, f, modules)
+           if n.startswith("_") and not n.startswith("__")]
+    assert not bad, "\n".join(bad)
+
+
+def test_beam_tracer_modules_and_functions_are_readable_sizes():
+    long_modules, long_functions = [], []
+    for f in sorted((ROOT / "beamtracer" / "bt").glob("*.py")):
+        n = len(f.read_text().splitlines())
+        if n > MAX_MODULE:
+            long_modules.append(f"{f.name}: {n} lines")
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION:
+                    long_functions.append(f"{f.name}:{node.name}: {length} lines")
+    assert not long_modules and not long_functions, long_modules + long_functions
