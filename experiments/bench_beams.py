@@ -1,4 +1,4 @@
-"""Benchmark: beam tracing against ray tracing at equal subdivision (issue 5; paper Fig. 14).
+"""Benchmark: beam tracing against ray tracing at equal subdivision (paper §4.2, Fig. 14).
 
 On ``cubes`` and ``town`` at 1024², grid 70: bt ``--subdiv 1`` and ``8``
 against rt ``--subdiv 1`` and ``8``, all in one process on the same grid,
@@ -8,24 +8,24 @@ Prints a table of times, the ratios bt/rt, rays traced per pixel by each, and
 the beam tracer's regions per level, and writes
 ``results/bench_beams/bench_beams.{csv,json}`` and ``meta.json``.
 
-Targets (issue 5): bt 8 / rt 8 ≤ 0.30 (paper: 0.41–0.57) and bt 1 / rt 1 ≤
-1.25 (paper: 1.5–2).
+Targets: bt 8 / rt 8 ≤ 0.30 (paper: 0.41–0.57) and bt 1 / rt 1 ≤ 1.25 (paper:
+1.5–2).
 
-Run: ``python -m experiments.bench_beams [--width 1024] [--repeats 3]``.
+Run: ``python -m experiments.bench_beams [--width 1024] [--repeats 3] [--quick]``
+(:func:`experiments.harness.bench_command`).
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 
-from beamtracer import beamtracer as bt
 from beamtracer import grid as grid_mod
-from beamtracer import raytracer, scene
+from beamtracer import scene
 
+from . import harness
+from .paths import result_dir, scene_file
 from .tables import write_rows
 from .timing import interleaved
-from .paths import result_dir, scene_file
 
 
 def _interleaved(fns: dict, repeats: int):
@@ -41,9 +41,9 @@ def bench_scene(name: str, width: int, repeats: int, grid_res: int = 70, subdivs
     build_s = time.perf_counter() - t0
     rows = []
     for N in subdivs:
-        med, last = _interleaved({
-            "rt": lambda: raytracer.render(s, raytracer.RTSettings(grid=grid_res, subdiv=N), progress=False, grid=g),
-            "bt": lambda: bt.render(s, bt.BTSettings(grid=grid_res, subdiv=N), progress=False, grid=g)}, repeats)
+        specs = {m: harness.spec(f"{m} {N}x{N}", m, grid=grid_res, subdiv=N) for m in ("rt", "bt")}
+        med, last = _interleaved({m: (lambda sp=sp: harness.render(s, sp, grid=g)) for m, sp in specs.items()},
+                                 repeats)
         (t_rt, r_rt), (t_bt, r_bt) = (med["rt"], last["rt"]), (med["bt"], last["bt"])
         row = {
             "scene": name, "width": width, "grid": grid_res, "subdiv": N, "build_s": round(build_s, 3),
@@ -83,9 +83,4 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--width", type=int, default=None)
-    ap.add_argument("--repeats", type=int, default=None)
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    main(quick=a.quick, width=a.width, repeats=a.repeats)
+    harness.bench_command(main, __doc__)

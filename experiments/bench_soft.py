@@ -1,4 +1,4 @@
-"""Benchmark: soft shadows from a sphere light, beam tracer against ray tracer and Mitsuba (issue 6; paper §3, Image 4).
+"""Benchmark: soft shadows from a sphere light, beam tracer against ray tracer and Mitsuba (paper §3, §4.3, Image 4).
 
 On ``pillars`` (light radius 1.2 m) and on ``pillars`` with the light radius
 ×0.1 (the paper: beam tracing is cheaper for large lights, dearer for small
@@ -18,28 +18,25 @@ of ``--repeats`` renders after a warm-up, interleaved (bt, rt, bt, rt, ...) on
 the same grid; Mitsuba: one timed render (scene load included) after a warm-up.
 Writes ``results/bench_soft/bench_soft.{csv,json}`` and ``meta.json``.
 
-Target (issue 6): bt at least 2× faster than rt at 8×8 light samples, at equal or
-lower error.
+Target: bt at least 2× faster than rt at 8×8 light samples, at equal or lower
+error.
 
-Run: ``python -m experiments.bench_soft [--width 1024] [--repeats 3] [--quick]``.
+Run: ``python -m experiments.bench_soft [--width 1024] [--repeats 3] [--quick]``
+(:func:`experiments.harness.bench_command`).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import statistics
 import time
 
-import drjit as dr
-
-from beamtracer import beamtracer as bt
 from beamtracer import grid as grid_mod
-from beamtracer import raytracer, scene
+from beamtracer import scene
 
-from . import metrics
+from . import harness, metrics
 from .paths import result_dir, scene_file
 from .tables import write_rows
+from .timing import interleaved
 
 
 def scenes(width: int):
@@ -50,17 +47,6 @@ def scenes(width: int):
     return [s, small]
 
 
-def _interleaved(fns: dict, repeats: int):
-    last = {k: f() for k, f in fns.items()}  # warm-up
-    times = {k: [] for k in fns}
-    for _ in range(repeats):
-        for k, f in fns.items():
-            dr.sync_thread()
-            last[k] = f()
-            times[k].append(last[k].stats["render_s"])
-    return {k: statistics.median(v) for k, v in times.items()}, times, last
-
-
 def bench_scene(s, repeats: int, grid_res: int, light_subdiv: int = 8) -> list[dict]:
     from reference import render as ref_mod
     W = s.camera.width
@@ -68,18 +54,12 @@ def bench_scene(s, repeats: int, grid_res: int, light_subdiv: int = 8) -> list[d
     t0 = time.perf_counter()
     g = grid_mod.build(s, grid_res)
     build_s = time.perf_counter() - t0
-    fns = {
-        f"bt subdiv 1, light-subdiv {light_subdiv}":
-            lambda: bt.render(s, bt.BTSettings(grid=grid_res, subdiv=1, light_subdiv=light_subdiv), progress=False,
-                              grid=g),
-        "rt subdiv 1, light-samples 8":
-            lambda: raytracer.render(s, raytracer.RTSettings(grid=grid_res, subdiv=1, light_samples=8),
-                                     progress=False, grid=g),
-        "rt subdiv 1, light-samples 4":
-            lambda: raytracer.render(s, raytracer.RTSettings(grid=grid_res, subdiv=1, light_samples=4),
-                                     progress=False, grid=g),
-    }
-    med, all_times, last = _interleaved(fns, repeats)
+    specs = [harness.spec(f"bt subdiv 1, light-subdiv {light_subdiv}", "bt", grid=grid_res, subdiv=1,
+                          light_subdiv=light_subdiv),
+             harness.spec("rt subdiv 1, light-samples 8", "rt", grid=grid_res, subdiv=1, light_samples=8),
+             harness.spec("rt subdiv 1, light-samples 4", "rt", grid=grid_res, subdiv=1, light_samples=4)]
+    fns = {sp["label"]: (lambda sp=sp: harness.render(s, sp, grid=g)) for sp in specs}
+    med, last, all_times = interleaved(fns, repeats)
     ref_mod.render(s, "stochastic", cache=False, progress=False)   # warm-up (kernels)
     t0 = time.perf_counter()
     mts = ref_mod.render(s, "stochastic", cache=False, progress=False)
@@ -129,9 +109,4 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--width", type=int, default=None)
-    ap.add_argument("--repeats", type=int, default=None)
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    main(quick=a.quick, width=a.width, repeats=a.repeats)
+    harness.bench_command(main, __doc__)

@@ -1,4 +1,4 @@
-"""Benchmark: ray casting speed of our grid tracer beside Mitsuba 3 (issue 3).
+"""Benchmark: ray casting speed of our grid tracer beside Mitsuba 3.
 
 Primary rays (one per pixel centre, in 4×4-pixel packets: 16 rays, one AVX-512 vector) and shadow rays
 (from the primary hits to the first point light) at 1024² on ``cubes`` and
@@ -9,13 +9,13 @@ is the median of
 ``--repeats`` warm runs (kernels compiled and cached by a first run), with
 ``dr.sync_thread()`` before every clock read.
 
-Run: ``python -m experiments.bench_trace [--width 1024] [--repeats 5]``.
+Run: ``python -m experiments.bench_trace [--width 1024] [--repeats 5] [--quick]``
+(:func:`experiments.harness.bench_command`).
 Writes ``results/bench_trace/bench_trace.csv``, ``.json`` and ``meta.json``.
 """
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 
@@ -27,8 +27,9 @@ from beamtracer import scene, trace
 from beamtracer.backend import Array3f
 from beamtracer.camera import Frame, generate_rays, raster_tiles
 
-from .tables import write_rows
+from . import harness
 from .paths import result_dir, scene_file
+from .tables import write_rows
 
 GRIDS = (10, 30, 50, 70, 90)
 PACKET = 4  # pixels per packet side (4×4 measured 1.07× faster than 8×8 for both tracers)
@@ -153,9 +154,4 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--width", type=int, default=None)
-    ap.add_argument("--repeats", type=int, default=None)
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    main(quick=a.quick, width=a.width, repeats=a.repeats)
+    harness.bench_command(main, __doc__)

@@ -23,11 +23,18 @@ grid, method), ``summary.json`` (best grid, bt/rt at the best grid and at
 
 from __future__ import annotations
 
-from . import figures, sweep
+from pathlib import Path
+
+from . import harness, sweep
 from .paths import result_dir
 from .tables import write_rows
 
 NAME = "fig13"
+TITLE = "Figure 13: time against grid resolution (no antialiasing)"
+CLAIM = ("\"the best computational time for ray tracing as well as beam tracing is obtained for the regular "
+         "spatial subdivision of 70x70x70 in which the first algorithm [ray tracing] is between 1.5 and 2 "
+         "times faster than the second one\" (§4.2, Fig. 13; `town` and `cubes` at 1024², no pixel "
+         "subdivision).")
 SCENES = ("town", "cubes")
 GRIDS = (10, 20, 30, 40, 50, 60, 70, 80, 90)
 WIDTH = 1024
@@ -38,7 +45,7 @@ PAPER = {"best_grid": 70, "bt_over_rt_at_best": (1.5, 2.0), "width": 1024,
 
 
 def settings(quick: bool) -> dict:
-    tiny = figures.tiny()
+    tiny = harness.tiny()
     return {"scenes": ("cubes",) if tiny else SCENES, "width": 32 if tiny else 64 if quick else WIDTH,
             "grids": (10, 70) if tiny else (10, 40, 70) if quick else GRIDS,
             "repeats": 1 if quick else REPEATS, "subdiv": 1}
@@ -82,7 +89,7 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    figures.save_plot(fig, out / "fig13.png")
+    harness.save_plot(fig, out / "fig13.png")
 
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=100)
     for name in scenes:
@@ -96,7 +103,7 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    figures.save_plot(fig, out / "fig13_ratio.png")
+    harness.save_plot(fig, out / "fig13_ratio.png")
 
 
 def main(quick: bool = False, force: bool = False) -> dict:
@@ -104,15 +111,57 @@ def main(quick: bool = False, force: bool = False) -> dict:
     out = result_dir(NAME, quick)
     rows = []
     for name in st["scenes"]:
-        s = figures.load(name, st["width"])
+        s = harness.load(name, st["width"])
         rows += sweep.measure(s, st["grids"], [1], ("rt", "bt"), st["repeats"], mitsuba=True,
-                              cache=out / "points", force=force, progress=not quick)
+                              cache=harness.Cache(out / "points", force), progress=not quick)
     summary = summarise(rows, st["scenes"])
     write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
                                  "mitsuba": "reference.render mode ss8x8, spp 1 (pixel centres), at grid 70"})
-    figures.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
+    harness.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
     plot(rows, st["scenes"], out, st["width"])
     for name, v in summary.items():
         print(f"  {name}: best grid rt {v['best_grid_rt']} bt {v['best_grid_bt']}, bt/rt at best "
               f"{v['bt_over_rt_best']:.2f}, at 70 {v['bt_over_rt_at_70']:.2f}")
     return summary
+
+
+def report(results: Path) -> list[str]:
+    """The paper's best grid and bt/rt beside ours, per scene, and where they agree."""
+    s = harness.summary(results, NAME)
+    p, ours, st = s["paper"], s["ours"], s["settings"]
+    lo, hi = p["bt_over_rt_at_best"]
+    f = harness.fmt
+    out = [f"{st['width']}², subdivision 1×1, grids {', '.join(map(str, st['grids']))}, "
+           f"median of {st['repeats']} interleaved runs after a warm-up (render phase only).", "",
+           "| scene | best grid rt (paper) | best grid bt (paper) | bt/rt at best (paper) | bt/rt at 70 | "
+           "rt at best [s] | bt at best [s] | Mitsuba 1 spp [s] | grid 70 build [s] |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, v in ours.items():
+        out.append(f"| {name} | {v['best_grid_rt']} ({p['best_grid']}) | {v['best_grid_bt']} ({p['best_grid']}) | "
+                   f"{f(v['bt_over_rt_best'])} ({lo}–{hi}) | {f(v['bt_over_rt_at_70'])} | {f(v['rt_best_s'], '.3f')} | "
+                   f"{f(v['bt_best_s'], '.3f')} | {f(v['mitsuba_s'], '.3f')} | {f(v['build_s_at_70'], '.3f')} |")
+    out += ["", harness.image_link("fig13/fig13.png", "Fig. 13"), "",
+            harness.image_link("fig13/fig13_ratio.png", "Fig. 13 ratio"), ""]
+    sent = []
+    for name, v in ours.items():
+        same = v["best_grid_rt"] == p["best_grid"] and v["best_grid_bt"] == p["best_grid"]
+        sent.append(f"On `{name}` the fastest grid is {v['best_grid_rt']}³ for ray tracing and {v['best_grid_bt']}³ "
+                    f"for beam tracing ({'as' if same else 'the paper found 70³ for both; not as'} in the paper).")
+        r = v["bt_over_rt_best"]
+        if r is not None:
+            where = harness.verdict(r, (lo, hi), words=("below", "within", "above"))
+            dearer = harness.verdict(r, 1.0) == "worse"
+            sent.append(f"There bt/rt is {r:.2f}, {where} the paper's {lo}–{hi}, " + (
+                "so, as in the paper, the beam tracer costs more than the ray tracer without antialiasing"
+                if dearer else "so, unlike the paper, the beam tracer is not slower than the ray tracer "
+                "without antialiasing") + ".")
+        if v.get("rt_over_mitsuba_at_70") is not None:
+            sent.append(f"Our ray tracer takes {v['rt_over_mitsuba_at_70']:.2f}× Mitsuba's time for the same "
+                        f"1-spp image at grid 70.")
+    if st["width"] != p["width"]:
+        sent.append(f"These are {st['width']}² renders (the paper's are {p['width']}²): at this size fixed costs "
+                    f"(kernel launches, tile bookkeeping) weigh more, and the ratios are not comparable.")
+    return out + [harness.sentences(*sent)]
+
+
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)

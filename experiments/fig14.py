@@ -21,11 +21,18 @@ b), ``fig14_rays.png`` (rays per pixel) and ``meta.json``; points cached in
 
 from __future__ import annotations
 
-from . import figures, sweep
+from pathlib import Path
+
+from . import harness, sweep
 from .paths import result_dir
 from .tables import write_rows
 
 NAME = "fig14"
+TITLE = "Figure 14: time against pixel subdivision (grid 70³)"
+CLAIM = ("\"to obtain a similar image quality, especially for small objects ... at least 8x8 pixel "
+         "subdivisions should be used in the case of ray tracing. For such pixel subdivisions our beam "
+         "tracing is between 1.76 and 2.46 times faster than ray tracing\" (§4.2, Fig. 14; `town` and "
+         "`cubes` at 1024², grid 70³, the beam tracer's subdivision limited to the ray tracer's).")
 SCENES = ("town", "cubes")
 SUBDIVS = (1, 2, 4, 8)
 GRID = 70
@@ -37,7 +44,7 @@ PAPER = {"grid": 70, "bt_over_rt_8x8": (1 / 2.46, 1 / 1.76), "speedup_8x8": (1.7
 
 
 def settings(quick: bool) -> dict:
-    tiny = figures.tiny()
+    tiny = harness.tiny()
     return {"scenes": ("cubes",) if tiny else SCENES, "width": 32 if tiny else 64 if quick else WIDTH,
             "subdivs": (1, 8) if tiny else SUBDIVS, "grid": GRID, "repeats": 1 if quick else REPEATS}
 
@@ -80,7 +87,7 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
         fig.tight_layout()
-        figures.save_plot(fig, out / f"{stem}.png")
+        harness.save_plot(fig, out / f"{stem}.png")
 
 
 def main(quick: bool = False, force: bool = False) -> dict:
@@ -88,14 +95,58 @@ def main(quick: bool = False, force: bool = False) -> dict:
     out = result_dir(NAME, quick)
     rows = []
     for name in st["scenes"]:
-        s = figures.load(name, st["width"])
+        s = harness.load(name, st["width"])
         rows += sweep.measure(s, [GRID], st["subdivs"], ("rt", "bt"), st["repeats"], mitsuba=True,
-                              cache=out / "points", force=force, progress=not quick)
+                              cache=harness.Cache(out / "points", force), progress=not quick)
     summary = summarise(rows, st["scenes"], st["subdivs"])
     write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
                                  "mitsuba": "reference.render mode ss8x8 with N² spp (regular NxN)"})
-    figures.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
+    harness.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
     plot(rows, st["scenes"], out, st["width"])
     for name, v in summary.items():
         print(f"  {name}: bt/rt " + ", ".join(f"{k} {x:.2f}" for k, x in v["bt_over_rt"].items() if x))
     return summary
+
+
+def report(results: Path) -> list[str]:
+    """bt/rt per subdivision and rays per pixel, per scene, beside the paper's 8×8 range."""
+    s = harness.summary(results, NAME)
+    p, ours, st = s["paper"], s["ours"], s["settings"]
+    lo, hi = p["bt_over_rt_8x8"]
+    f = harness.fmt
+    keys = [f"{n}x{n}" for n in st["subdivs"]]
+    out = [f"{st['width']}², grid {st['grid']}³, median of {st['repeats']} interleaved runs after a warm-up.", "",
+           "| scene | " + " | ".join(f"bt/rt {k}" for k in keys) + " | paper bt/rt 8x8 | "
+           + " | ".join(f"rays/px rt, bt {k}" for k in keys) + " |",
+           "| --- | " + " | ".join("---" for _ in keys) + " | --- | " + " | ".join("---" for _ in keys) + " |"]
+    for name, v in ours.items():
+        out.append(f"| {name} | " + " | ".join(f(v["bt_over_rt"][k]) for k in keys)
+                   + f" | {lo:.2f}–{hi:.2f} (1.76–2.46× faster) | "
+                   + " | ".join(f"{f(v['rays_per_pixel']['rt'][k], '.1f')}, {f(v['rays_per_pixel']['bt'][k], '.2f')}"
+                                for k in keys) + " |")
+    out += ["", harness.image_link("fig14/fig14.png", "Fig. 14"), "",
+            harness.image_link("fig14/fig14_rays.png", "Fig. 14 rays"), ""]
+    sent = []
+    for name, v in ours.items():
+        r8 = v["bt_over_rt"].get("8x8")
+        r1 = v["bt_over_rt"].get("1x1")
+        if r8 is not None:
+            faster = harness.verdict(r8, 1.0) == "better"
+            speed = f"{1 / r8:.2f}× faster" if faster else f"{r8:.2f}× slower"
+            where = harness.verdict(r8, (lo, hi), words=("below", "within", "above"))
+            sent.append(f"On `{name}` at 8×8 bt/rt is {r8:.2f} (beam tracing {speed}), {where} the paper's "
+                        f"{lo:.2f}–{hi:.2f}" + (", and better than it." if where == "below" else "."))
+        if r1 is not None and r8 is not None:
+            gains = harness.verdict(r8, r1) == "better"
+            sent.append(f"The ratio goes from {r1:.2f} at 1×1 to {r8:.2f} at 8×8: "
+                        + ("the beam tracer gains with the subdivision, as in the paper." if gains
+                           else "the beam tracer does not gain with the subdivision, unlike the paper."))
+        rb, rr = v["rays_per_pixel"]["bt"].get("8x8"), v["rays_per_pixel"]["rt"].get("8x8")
+        if rb and rr:
+            sent.append(f"It traces {rb:.2f} camera rays per pixel against the ray tracer's {rr:.0f}.")
+    if st["width"] != p["width"]:
+        sent.append(f"These are {st['width']}² renders (the paper's are {p['width']}²): not comparable.")
+    return out + [harness.sentences(*sent)]
+
+
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)

@@ -3,22 +3,30 @@
 The paper (§4.1, Image 2): "different possible effects as reflection,
 refraction and soft shadows with our beam tracing". ``room_soft`` (the room
 under one sphere light: a mirror, a glass block, small objects) by bt at most
-8×8 (``BTSettings(grid=70, subdiv=8, light_subdiv=8)``: soft-shadow beams for
-the sphere light; mirror and glass regions get no beams under a sphere light
-and subdivide to the limit, their samples fully traced) and, for its cost, rt
-8×8 (one jittered shadow sample per sample), each against the Mitsuba ground
+8×8 (``BTSettings(grid=70, subdiv=8, light_subdiv=8)``: a soft-shadow beam per
+sphere light for a region's diffuse face, and for each diffuse node of the ray
+tree of a mirror or glass region; a penumbra is subdivided to the pixel and
+resolved by the light fraction at its samples, §3) and, for its cost, rt 8×8
+(one jittered shadow sample per sample), each against the Mitsuba ground
 truth. Crops around the glass and the mirror.
 Writes ``results/image2/`` (CSV, JSON, PNGs, ``image2_panel.png``, ``meta.json``).
 """
 
 from __future__ import annotations
 
-from . import figures
+from pathlib import Path
+
+from . import harness
 
 NAME = "image2"
+TITLE = "Image 2: reflection, refraction, soft shadows"
+CLAIM = ("effects produced by the beam tracer, refraction \"as precise as the ray tracing algorithm\" (§4.1); "
+         "no numbers.")
 SCENE = "room_soft"
-SPECS = [figures.spec("bt 8x8", "bt", grid=70, subdiv=8, light_subdiv=8),
-         figures.spec("rt 8x8", "rt", grid=70, subdiv=8)]
+#: Row labels: the specs are built from them and the report's paragraph reads them.
+BT_8X8, RT_8X8 = "bt 8x8", "rt 8x8"
+SPECS = [harness.spec(BT_8X8, "bt", grid=70, subdiv=8, light_subdiv=8),
+         harness.spec(RT_8X8, "rt", grid=70, subdiv=8)]
 
 
 def _specular(scene) -> list[int]:
@@ -26,10 +34,28 @@ def _specular(scene) -> list[int]:
 
 
 def main(quick: bool = False, force: bool = False) -> dict:
-    specular = figures.object_crops(_specular, lambda scene, i: scene.materials[scene.objects[i].material].type)
-    small = figures.object_crops(figures.small_objects, "small object")
+    specular = harness.object_crops(_specular, lambda scene, i: scene.materials[scene.objects[i].material].type)
+    small = harness.object_crops(harness.small_objects, "small object")
 
     def crops(scene, seen, gt, size):
         return specular(scene, seen, gt, size) + small(scene, seen, gt, size)[:1]
-    return figures.run_images(NAME, SCENE, SPECS, quick, force, crops=crops,
+    return harness.run_images(NAME, SCENE, SPECS, quick, force, crops=crops,
                               title="Image 2: room_soft — reflection, refraction, soft shadows (bt at most 8x8)")
+
+
+def paragraph(rows: list[dict], s: dict) -> str:
+    """The beam tracer's error and cost beside the ray tracer's at 8×8."""
+    bt8, rt8 = harness.row(rows, BT_8X8), harness.row(rows, RT_8X8)
+    return harness.sentences(
+        f"The beam tracer renders reflection, refraction and the soft shadow at "
+        f"{bt8['psnr']:.2f} dB PSNR against the ground truth (rt 8×8: {rt8['psnr']:.2f} dB) in "
+        f"{bt8['render_s']:.2f} s (rt 8×8: {rt8['render_s']:.2f} s, bt/rt "
+        f"{bt8['render_s'] / rt8['render_s']:.2f}).",
+        harness.below_paper_size(s["settings"]))
+
+
+def report(results: Path) -> list[str]:
+    return harness.image_report(NAME, TITLE, results, paragraph)
+
+
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)

@@ -1,7 +1,7 @@
-"""RT against Mitsuba: our ray tracer at 8×8 beside Mitsuba's ss8x8 on the same sample positions (issue 4)
+"""RT against Mitsuba: our ray tracer at 8×8 beside Mitsuba's ss8x8 on the same sample positions.
 
-Our ray tracer (``beamtracer.raytracer.render``, ``RTSettings(grid=70,
-subdiv=8)``) and the Mitsuba reference in mode ``ss8x8``
+Our ray tracer (spec ``rt``, ``grid=70, subdiv=8``, rendered by
+:func:`experiments.harness.render`) and the Mitsuba reference in mode ``ss8x8``
 (``reference.render.render``: stratified sampler, ``jitter`` off, 64 spp, box
 filter) both average 64 camera samples per pixel at the centres of the 8×8
 sub-pixels, so with the same shading model (DESIGN §2) their images should
@@ -34,7 +34,7 @@ reference estimates, ≈ 1 when a bias dominates).
 Diagnostics (``room``, in ``diagnostics`` of the JSON and extra CSV rows):
 
 - ``room_rt_unfiltered``: our texture lookups at level 0
-  (:func:`unfiltered_textures`). Our ray tracer filters each lookup over the
+  (:func:`experiments.harness.unfiltered_textures`). Our ray tracer filters each lookup over the
   footprint of its sub-pixel ray cone (trilinear mip-mapping), Mitsuba's
   ``checkerboard`` is point-sampled; on the far floor and in the mirror the
   footprint of a 1/8-pixel ray exceeds a texel at 512², so the two differ
@@ -48,8 +48,9 @@ Writes ``results/rt_vs_mitsuba/``: ``rt_vs_mitsuba.csv``, ``rt_vs_mitsuba.json``
 ``amp``, with a colorbar; glass outlined), ``<scene>_panels.png`` (RT,
 Mitsuba, signed difference, glass mask) for the scenes with glass, and
 ``meta.json``. Mitsuba renders are cached under ``results/references/``; our
-renders under ``results/rt_vs_mitsuba/renders/`` (not committed), keyed by the
-scene hash and the source of ``beamtracer/``; both are reused unless ``force``.
+renders under ``results/rt_vs_mitsuba/renders/`` (not committed;
+:class:`experiments.harness.Cache`, keyed by the scene hash, the settings and
+the source of ``beamtracer/``); both are reused unless ``force``.
 
 Run: ``beamtracer reproduce rt_vs_mitsuba`` or
 ``python -m experiments.rt_vs_mitsuba [--quick] [--force]``.
@@ -57,10 +58,8 @@ Run: ``beamtracer reproduce rt_vs_mitsuba`` or
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
-import hashlib
 import io
 import json
 import time
@@ -69,8 +68,9 @@ from pathlib import Path
 import numpy as np
 
 from beamtracer import provenance, scene as scene_mod
-from beamtracer.scene import Scene, atomic_write_text
+from beamtracer.scene import Scene
 
+from . import harness
 from .paths import result_dir, scene_file
 
 NAME = "rt_vs_mitsuba"
@@ -82,74 +82,21 @@ SUBDIV = 8
 #: Seeds of the extra ss8x8 renders used inside the glass (seed 0 is the main one).
 SEEDS = 8
 QUICK_SEEDS = 4
-#: The tolerance of issue 4 (mean absolute error, linear RGB).
+#: The agreement asked of the two renderers outside the glass (mean absolute error, linear RGB).
 TOLERANCE = 1e-3
 #: How far the diagnostic variant of ``room`` lifts the glass off the table (metres).
 GLASS_LIFT = 1e-3
 
 
 # --------------------------------------------------------------- renders
-def rt_settings():
-    from beamtracer.raytracer import RTSettings
-    return RTSettings(grid=GRID, subdiv=SUBDIV)
+def render_rt(scene: Scene, cache: harness.Cache, unfiltered: bool = False) -> harness.Result:
+    """Our ray tracer at 8×8 on grid 70, reused from ``cache`` when rendered before.
 
-
-def _source_hash() -> str:
-    """Hash of the renderer's source: a cached RT render is stale when it changes."""
-    h = hashlib.sha256()
-    for p in sorted((Path(provenance.ROOT) / "beamtracer").glob("*.py")):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
-@contextlib.contextmanager
-def unfiltered_textures():
-    """Within the block, our texture lookups ignore the footprint: level 0, nearest texel.
-
-    That is a point-sampled checkerboard, as Mitsuba's ``checkerboard``
-    texture is; a diagnostic only (``beamtracer.texture.lookup`` is wrapped,
-    and restored on exit).
+    ``unfiltered``: texture lookups at level 0 (:func:`experiments.harness.unfiltered_textures`).
     """
-    from beamtracer import texture
-    lookup = texture.lookup
-    texture.lookup = lambda tex, t, uv, area_uv, active: lookup(tex, t, uv, area_uv * 0.0, active)
-    try:
-        yield
-    finally:
-        texture.lookup = lookup
-
-
-def render_rt(scene: Scene, cache: Path | None = None, force: bool = False,
-              unfiltered: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Our ray tracer at 8×8: ``(image, object AOV, stats)``, cached as EXR + JSON in ``cache``.
-
-    ``unfiltered``: texture lookups at level 0 (:func:`unfiltered_textures`).
-    """
-    from beamtracer import film
-    from beamtracer.raytracer import render
-    settings = rt_settings()
-    key = (f"{scene.name}_{scene.content_hash()}_rt{SUBDIV}x{SUBDIV}_g{GRID}_{_source_hash()}"
-           + ("_unfiltered" if unfiltered else ""))
-    exr = cache / f"{key}.exr" if cache is not None else None
-    if exr is not None and not force and exr.with_suffix(".json").exists():
-        try:
-            image, layers = film.read_exr(exr)
-            stats = json.loads(exr.with_suffix(".json").read_text())
-            return image, layers["object"], {**stats, "cached": True}
-        except Exception:  # noqa: BLE001 - a broken cache is re-rendered
-            pass
-    with unfiltered_textures() if unfiltered else contextlib.nullcontext():
-        r = render(scene, settings, progress=False)
-    if exr is not None:
-        film.write_render(exr, r.image, r.stats, r.layers)
-        # Renders of an older source of the same scene and settings are stale: remove them.
-        stem = key.rsplit("_", 2 if unfiltered else 1)[0]
-        for old in cache.glob(f"{stem}_*"):
-            rest = old.name[len(stem) + 1:].split(".")[0]
-            if old.stem != key and rest.endswith("_unfiltered") == unfiltered:
-                old.unlink()
-    return r.image, r.layers["object"], {**r.stats, "cached": False}
+    sp = harness.spec(f"rt {SUBDIV}x{SUBDIV}", "rt", grid=GRID, subdiv=SUBDIV,
+                      textures="unfiltered" if unfiltered else None)
+    return harness.cached_render(scene, sp, cache)
 
 
 def render_ref(scene: Scene, seed: int = 0, force: bool = False):
@@ -307,11 +254,10 @@ def diff_figure(path_stem: Path, name: str, rt: np.ndarray, ref: np.ndarray, gla
                  + ("; cyan: glass pixels (any sample meets a dielectric)" if glass is not None and glass.any()
                     else ""), fontsize=10)
     fig.tight_layout()
-    from beamtracer.scene import atomic_write_bytes
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    harness.atomic_write_bytes(path, buf.getvalue())
     return path
 
 
@@ -338,11 +284,10 @@ def panels_figure(path: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass:
         a.set_axis_off()
     fig.suptitle(name)
     fig.tight_layout()
-    from beamtracer.scene import atomic_write_bytes
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    harness.atomic_write_bytes(path, buf.getvalue())
     return path
 
 
@@ -371,7 +316,8 @@ def run_scene(s: Scene, out: Path, seeds: int, force: bool = False, label: str |
     name = label or s.name
     res = s.camera.width
     t0 = time.perf_counter()
-    rt, rt_obj, rt_stats = render_rt(s, out / "renders", force, unfiltered)
+    r = render_rt(s, harness.Cache(out / "renders", force), unfiltered)
+    rt, rt_obj = r.image, r.layers["object"]
     t_rt = time.perf_counter() - t0
     t0 = time.perf_counter()
     ref = render_ref(s, 0, force)
@@ -387,7 +333,7 @@ def run_scene(s: Scene, out: Path, seeds: int, force: bool = False, label: str |
            "first_hit_glass_pixels": int(first_hit_glass.sum()),
            "glass_pixels_not_first_hit": int((glass & ~first_hit_glass).sum()),
            "object_aov_agreement": float(np.mean(np.rint(rt_obj).astype(np.int64) == ref.aovs["object_id"])),
-           "rt_render_s": rt_stats.get("render_s"), "rt_cached": rt_stats.get("cached"),
+           "rt_render_s": r.stats.get("render_s"), "rt_cached": r.cached,
            "rt_wall_s": t_rt, "ref_wall_s": t_ref, "ref_cached": ref.cached,
            "ref_se_mean": float(ref.se.mean()), "scene_hash": s.content_hash()}
     row["meets_1e-3"] = bool(row.get("mae_outside_glass", row["mae"]) < TOLERANCE)
@@ -431,7 +377,7 @@ def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
     w = csv.DictWriter(buf, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
     w.writeheader()
     w.writerows(rows + diagnostics)
-    atomic_write_text(out / f"{NAME}.csv", buf.getvalue())
+    harness.atomic_write_text(out / f"{NAME}.csv", buf.getvalue())
     settings = {"quick": quick, "scenes": list(scenes), "resolution": res, "rt": {"grid": GRID, "subdiv": SUBDIV},
                 "reference": {"mode": "ss8x8", "spp": SUBDIV * SUBDIV, "seeds_inside_glass": seeds},
                 "tolerance_mae": TOLERANCE,
@@ -442,9 +388,12 @@ def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
     doc = {"what": __doc__.splitlines()[0], "command": command,
            "settings": settings, "sample_positions": positions, "scenes": rows,
            "diagnostics": diagnostics}
-    atomic_write_text(out / f"{NAME}.json", json.dumps(doc, indent=2) + "\n")
-    atomic_write_text(out / "meta.json", json.dumps(provenance.meta(settings), indent=2) + "\n")
+    harness.atomic_write_text(out / f"{NAME}.json", json.dumps(doc, indent=2) + "\n")
+    harness.atomic_write_text(out / "meta.json", json.dumps(provenance.meta(settings), indent=2) + "\n")
     return rows
+
+
+EXPERIMENT = harness.Experiment(NAME, main, "RT against Mitsuba")
 
 
 if __name__ == "__main__":

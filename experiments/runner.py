@@ -1,9 +1,11 @@
 """``beamtracer reproduce``: run the experiments, each into ``results/<name>/``.
 
-Each experiment is a module of this package with a ``main(quick=False,
-force=False)``; this registry lists them in the order ``reproduce`` runs them.
-The figure scripts (Fig. 13, Fig. 14, Images 1–4, textures, sweep) follow the
-earlier experiments; ``report`` (``results/REPORT.md``) runs last.
+The registry: each experiment is a module of this package that defines
+``EXPERIMENT`` (:class:`experiments.harness.Experiment`: its name, how it
+runs, and what the report says of it); :data:`EXPERIMENTS` lists them in the
+order ``reproduce`` runs them, and ``report`` (``results/REPORT.md``), run last,
+writes a section for each that has one, in the same order. The modules are
+imported when run, so naming an unknown experiment fails at once.
 """
 
 from __future__ import annotations
@@ -28,6 +30,14 @@ EXPERIMENTS = {
 }
 
 
+def experiment(name: str):
+    """The :class:`experiments.harness.Experiment` registered as ``name``."""
+    e = importlib.import_module(EXPERIMENTS[name]).EXPERIMENT
+    if e.name != name:
+        raise RuntimeError(f"{EXPERIMENTS[name]}.EXPERIMENT is named {e.name!r}, registered as {name!r}")
+    return e
+
+
 def run(names=None, quick: bool = False, force: bool = False) -> dict[str, float]:
     """Run experiments by name (all by default); return seconds per experiment."""
     from beamtracer.errors import SettingsError
@@ -39,7 +49,7 @@ def run(names=None, quick: bool = False, force: bool = False) -> dict[str, float
     for n in names:
         t0 = time.perf_counter()
         print(f"== {n}")
-        importlib.import_module(EXPERIMENTS[n]).main(quick=quick, force=force)
+        experiment(n).run(quick=quick, force=force)
         took[n] = time.perf_counter() - t0
         print(f"== {n}: {took[n]:.1f} s")
     return took

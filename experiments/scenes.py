@@ -13,12 +13,15 @@ from pathlib import Path
 
 from beamtracer import catalog, scene
 
-from .tables import write_rows
+from . import harness
 from .paths import SCENES, result_dir
+from .tables import write_rows
+
+NAME = "scenes"
 
 
 def main(quick: bool = False, force: bool = False) -> list[dict]:
-    out = result_dir("scenes", quick)
+    out = result_dir(NAME, quick)
     names = ["tiny_boxes", "tiny_effects"] if quick else list(catalog.PAPER_SCENES) + ["room_soft"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -36,5 +39,8 @@ def main(quick: bool = False, force: bool = False) -> list[dict]:
                          "materials": len(c["materials"]), "hash": s.content_hash(),
                          "load_s": round(load_s, 3)})
             print(f"  {name:10s} {c['polyhedra']:5d} polyhedra {c['faces']:6d} faces  load {load_s:.2f} s")
-    write_rows(out, "scenes", rows, {"quick": quick, "scenes": names})
+    write_rows(out, NAME, rows, {"quick": quick, "scenes": names})
     return rows
+
+
+EXPERIMENT = harness.Experiment(NAME, main, "Scenes")

@@ -16,9 +16,10 @@ N×N render of the same image (mode ``ss8x8`` with N² spp, the same shading
 model; 1 spp at N = 1) at one grid point per subdivision (the one nearest 70:
 it has no grid of ours), as the reference line of Figs. 13 and 14.
 
-Each point's rows are cached in ``DIR/points/`` (JSON, keyed by the scene
-hash, the point, the methods, repeats and the source of ``beamtracer/``): an
-interrupted sweep resumes where it stopped; ``--force`` measures again.
+Each point's rows are cached in ``DIR/points/`` (:class:`experiments.harness.Cache`:
+keyed by the scene hash, the point, the methods, repeats and the source of
+``beamtracer/``): an interrupted sweep resumes where it stopped; ``--force``
+measures again.
 
 ``beamtracer reproduce sweep`` sweeps ``room`` (error matters there: small
 objects), 256² (``--quick``: 64², grids 10, 70, subdiv 1, 8).
@@ -26,18 +27,17 @@ objects), 256² (``--quick``: 64², grids 10, 70, subdiv 1, 8).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from pathlib import Path
 
-
 from beamtracer.errors import SettingsError
 
-from . import figures
+from . import harness
 from .paths import result_dir
 
 NAME = "sweep"
+TITLE = "Sweep: grid resolution × pixel subdivision"
 METHODS = ("rt", "bt")
 
 
@@ -45,15 +45,8 @@ METHODS = ("rt", "bt")
 #  Measuring
 # ----------------------------------------------------------------------------
 
-def _point_key(scene, grid: int, subdiv: int, methods, repeats: int, error: bool, mitsuba: bool) -> str:
-    from .rt_vs_mitsuba import _source_hash
-    h = hashlib.sha256(json.dumps([list(methods), repeats, error, mitsuba]).encode()).hexdigest()[:8]
-    return (f"{scene.name}_{scene.content_hash()[:12]}_{scene.camera.width}x{scene.camera.height}"
-            f"_g{grid}_s{subdiv}_{h}_{_source_hash()}")
-
-
 def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, mitsuba: bool = False,
-            cache: Path | None = None, force: bool = False, progress: bool = True) -> list[dict]:
+            cache: harness.Cache | None = None, progress: bool = True) -> list[dict]:
     """One row per (grid, subdiv, method): median render time, build time, rays, error.
 
     Args:
@@ -62,10 +55,9 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         subdivs: pixel subdivisions (the ray tracer's N×N; the beam tracer's limit).
         methods: ``rt`` and/or ``bt``.
         repeats: timed runs per method and point (after one warm-up).
-        gt: the ground truth (:func:`experiments.figures.ground_truth`) for the error, or None.
+        gt: the ground truth (:func:`experiments.harness.ground_truth`) for the error, or None.
         mitsuba: add Mitsuba's regular render at the grid nearest 70.
-        cache: folder of per-point JSON files (resume); None: no cache.
-        force: measure points already cached.
+        cache: where measured points are kept (resume; its ``force`` measures them again); None: no cache.
         progress: a tqdm bar over points.
     """
     from tqdm import tqdm
@@ -83,19 +75,21 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         build_s = None
         for n in subdivs:
             mi = mitsuba and N == mitsuba_grid
-            path = cache / f"{_point_key(scene, N, n, methods, repeats, gt is not None, mi)}.json" if cache else None
-            if path is not None and path.exists() and not force:
-                rows += json.loads(path.read_text())
+            key = cache.key(scene, "point", {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats,
+                                             "error": gt is not None, "mitsuba": mi}) if cache else None
+            done = cache.load(key) if cache else None
+            if done is not None:
+                rows += done["rows"]
                 bar.update()
                 continue
             if g is None:
                 t0 = time.perf_counter()
                 g = grid_mod.build(scene, N)
                 build_s = time.perf_counter() - t0
-            specs = {m: figures.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
+            specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
             if mi:
-                specs["mitsuba"] = figures.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
-            fns = {m: (lambda sp=sp: figures.render(scene, sp, grid=g)) for m, sp in specs.items()}
+                specs["mitsuba"] = harness.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
+            fns = {m: (lambda sp=sp: harness.render(scene, sp, grid=g)) for m, sp in specs.items()}
             med, last, times = interleaved(fns, repeats, seconds=lambda r: r.render_s)
             point = []
             for m, r in last.items():
@@ -111,8 +105,8 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
                     row["psnr"] = round(psnr(r.image, gt.image), 4)
                     row["ciede2000"] = round(ciede2000(r.image, gt.image), 5)
                 point.append(row)
-            if path is not None:
-                figures.write_json(path, point)
+            if cache is not None:
+                cache.store(key, {"rows": point})
             rows += point
             bar.update()
             if progress:
@@ -195,7 +189,7 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
         fig.tight_layout()
-        written.append(figures.save_plot(fig, out / f"{stem}.png"))
+        written.append(harness.save_plot(fig, out / f"{stem}.png"))
     return written
 
 
@@ -264,8 +258,8 @@ def sweep(s, grids, subdivs, methods, repeats: int, out: Path, error: bool = Tru
     """Measure (:func:`measure`) and write ``out/sweep.{csv,json}``, ``meta.json`` and the plots."""
     from .tables import write_rows
     out.mkdir(parents=True, exist_ok=True)
-    gt = figures.ground_truth(s, quick, force) if error else None
-    rows = measure(s, grids, subdivs, methods, repeats, gt, mitsuba, cache=out / "points", force=force,
+    gt = harness.ground_truth(s, quick, force) if error else None
+    rows = measure(s, grids, subdivs, methods, repeats, gt, mitsuba, cache=harness.Cache(out / "points", force),
                    progress=True)
     write_rows(out, "sweep", rows, {"scene": s.name, "width": s.camera.width, "height": s.camera.height,
                                    "grids": grids, "subdivs": subdivs, "methods": methods, "repeats": repeats,
@@ -277,14 +271,53 @@ def sweep(s, grids, subdivs, methods, repeats: int, out: Path, error: bool = Tru
 
 
 def main(quick: bool = False, force: bool = False) -> list[dict]:
-    tiny = figures.tiny()
+    tiny = harness.tiny()
     width = 32 if tiny else 64 if quick else 256
     grids = [10, 70] if quick else [10, 30, 50, 70, 90]
     subdivs = [1, 8] if quick else [1, 2, 4, 8]
-    s = figures.load("room", width)
+    s = harness.load("room", width)
     out = result_dir(NAME, quick) / s.name
     rows = sweep(s, grids, subdivs, list(METHODS), 1 if quick else 2, out, error=True, force=force, quick=quick)
     for n in subdivs:
         r = ratio(rows, s.name, 70, n)
         print(f"  room grid 70 {n}x{n}: bt/rt {r:.2f}" if r else f"  room {n}x{n}: no ratio")
     return rows
+
+
+def report(results: Path) -> list[str]:
+    """Per swept scene: the plots, the fastest point of each method, the best PSNR at the top subdivision."""
+    folder = results / NAME
+    parts = sorted(p for p in folder.glob("*/sweep.json")) if folder.exists() else []
+    if not parts:
+        raise harness.NotRun(NAME)
+    out = []
+    for p in parts:
+        rows = json.loads(p.read_text())
+        rel = p.parent.relative_to(results).as_posix()
+        name = rows[0]["scene"]
+        out += [f"`{name}` at {rows[0]['width']}²: `{rel}/sweep.csv`.", ""]
+        for stem in ("time_vs_grid", "time_vs_subdiv", "rays_vs_subdiv", "error_vs_subdiv"):
+            if (p.parent / f"{stem}.png").exists():
+                out.append(harness.image_link(f"{rel}/{stem}.png", stem))
+        out.append("")
+        best = min((r for r in rows if r["method"] == "bt"), key=lambda r: r["time_s"])
+        bestr = min((r for r in rows if r["method"] == "rt"), key=lambda r: r["time_s"])
+        out.append(f"Fastest bt point: grid {best['grid']}, {best['subdiv']}×{best['subdiv']}, {best['time_s']:.3f} s; "
+                   f"fastest rt point: grid {bestr['grid']}, {bestr['subdiv']}×{bestr['subdiv']}, "
+                   f"{bestr['time_s']:.3f} s.")
+        top = max(r["subdiv"] for r in rows)
+        err = {m: max((r for r in rows if r["method"] == m and r["subdiv"] == top and r.get("psnr") is not None),
+                      key=lambda r: r["psnr"], default=None) for m in ("bt", "rt")}
+        if err["bt"] and err["rt"]:
+            gap = err["rt"]["psnr"] - err["bt"]["psnr"]
+            worse = harness.verdict(err["bt"]["psnr"], err["rt"]["psnr"], lower_is_better=False, noise=1.0) == "worse"
+            out.append(f"At {top}×{top} the best PSNR against the ground truth is {err['bt']['psnr']:.2f} dB for bt "
+                       f"and {err['rt']['psnr']:.2f} dB for rt" + (
+                           f": the beam tracer's PSNR is {gap:.1f} dB below the ray tracer's at the same limit."
+                           if worse else "."))
+        out.append("")
+    return out
+
+
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, None, report,
+                                not_run="`beamtracer reproduce sweep`, or `beamtracer sweep SCENE`")

@@ -8,7 +8,8 @@ import json
 from pathlib import Path
 
 from beamtracer import provenance
-from beamtracer.scene import atomic_write_text
+
+from .harness import atomic_write_text
 
 
 def write_rows(out: Path, stem: str, rows: list[dict], settings: dict) -> None:

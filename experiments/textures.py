@@ -15,35 +15,69 @@ against the Mitsuba ground truth (1024 spp). Writes ``results/textures/``:
 
 from __future__ import annotations
 
-from . import figures
+from pathlib import Path
+
+from . import harness
 
 NAME = "textures"
+TITLE = "Textures: prefiltering against over-sampling"
+CLAIM = "the method \"is well adapted to texture antialiasing with no over-sampling\" (§5); no numbers."
 SCENE = "checker_grazing"
-SPECS = [figures.spec("bt 1x1", "bt", grid=8, subdiv=1),
-         figures.spec("bt 8x8", "bt", grid=8, subdiv=8),
-         figures.spec("rt 1x1", "rt", grid=8, subdiv=1),
-         figures.spec("rt 8x8", "rt", grid=8, subdiv=8),
-         figures.spec("Mitsuba ss8x8", "mitsuba", mode="ss8x8", spp=64,
-                       seed=figures.MITSUBA_SEED)]
+#: Row labels: the specs are built from them and the report's paragraph reads them.
+BT_1X1, BT_8X8, RT_1X1, RT_8X8, MITSUBA_SS8X8 = "bt 1x1", "bt 8x8", "rt 1x1", "rt 8x8", "Mitsuba ss8x8"
+SPECS = [harness.spec(BT_1X1, "bt", grid=8, subdiv=1),
+         harness.spec(BT_8X8, "bt", grid=8, subdiv=8),
+         harness.spec(RT_1X1, "rt", grid=8, subdiv=1),
+         harness.spec(RT_8X8, "rt", grid=8, subdiv=8),
+         harness.spec(MITSUBA_SS8X8, "mitsuba", mode="ss8x8", spp=64, seed=harness.MITSUBA_SEED)]
 #: Crop centres as fractions of the image (x, y): the moiré band below the horizon, and nearer.
 ZOOMS = ((0.5, 0.41), (0.25, 0.5), (0.5, 0.62))
 
 
 def _zooms(scene, seen, gt, size):
     W, H = scene.camera.width, scene.camera.height
-    return figures.crops_at([(int(fx * W), int(fy * H), f"at ({fx:g}, {fy:g})") for fx, fy in ZOOMS],
+    return harness.crops_at([(int(fx * W), int(fy * H), f"at ({fx:g}, {fy:g})") for fx, fy in ZOOMS],
                             (H, W), size, len(ZOOMS))
 
 
+def verdict(rows: list[dict]) -> dict:
+    """Does bt 1×1 (prefiltered lookups) beat rt 8×8 (over-sampling), in PSNR and in mean CIEDE2000?"""
+    bt1, rt8 = harness.row(rows, BT_1X1), harness.row(rows, RT_8X8)
+    return {"bt1_psnr": bt1["psnr"], "rt8_psnr": rt8["psnr"],
+            "bt1_ciede2000": bt1["ciede2000"], "rt8_ciede2000": rt8["ciede2000"],
+            "bt1_beats_rt8_psnr": harness.verdict(bt1["psnr"], rt8["psnr"], lower_is_better=False) == "better",
+            "bt1_beats_rt8_ciede2000": harness.verdict(bt1["ciede2000"], rt8["ciede2000"]) == "better"}
+
+
 def main(quick: bool = False, force: bool = False) -> dict:
-    res = figures.run_images(NAME, SCENE, SPECS, quick, force, full_width=512, crops=_zooms, detection=False,
+    res = harness.run_images(NAME, SCENE, SPECS, quick, force, full_width=512, crops=_zooms, detection=False,
                              title="Textures: checkerboard at a grazing angle — prefiltering vs over-sampling")
-    by = {r["label"]: r for r in res["rows"]}
-    verdict = {"bt1_psnr": by["bt 1x1"]["psnr"], "rt8_psnr": by["rt 8x8"]["psnr"],
-               "bt1_ciede2000": by["bt 1x1"]["ciede2000"], "rt8_ciede2000": by["rt 8x8"]["ciede2000"],
-               "bt1_beats_rt8_psnr": by["bt 1x1"]["psnr"] > by["rt 8x8"]["psnr"],
-               "bt1_beats_rt8_ciede2000": by["bt 1x1"]["ciede2000"] < by["rt 8x8"]["ciede2000"]}
+    v = verdict(res["rows"])
     from .paths import result_dir
-    figures.write_json(result_dir(NAME, quick) / "summary.json", {**res, "verdict": verdict})
-    print(f"  bt 1x1 beats rt 8x8: PSNR {verdict['bt1_beats_rt8_psnr']}, CIEDE2000 {verdict['bt1_beats_rt8_ciede2000']}")
-    return {**res, "verdict": verdict}
+    harness.write_json(result_dir(NAME, quick) / "summary.json", {**res, "verdict": v})
+    print(f"  bt 1x1 beats rt 8x8: PSNR {v['bt1_beats_rt8_psnr']}, CIEDE2000 {v['bt1_beats_rt8_ciede2000']}")
+    return {**res, "verdict": v}
+
+
+def paragraph(rows: list[dict], s: dict) -> str:
+    """The verdict of :func:`verdict`, and what subdivision adds to each renderer."""
+    v = s.get("verdict") or {}
+    if not v:
+        return ""
+    both = v["bt1_beats_rt8_psnr"] and v["bt1_beats_rt8_ciede2000"]
+    return harness.sentences(
+        f"bt 1×1 (prefiltered lookups) reaches {v['bt1_psnr']:.2f} dB and ΔE00 {v['bt1_ciede2000']:.3f}; "
+        f"rt 8×8 (over-sampling) {v['rt8_psnr']:.2f} dB and {v['rt8_ciede2000']:.3f}.",
+        "So prefiltering without over-sampling beats 8×8 over-sampling here, as the paper claims."
+        if both else
+        "So here prefiltering without over-sampling does not beat 8×8 over-sampling "
+        "against the box-filtered ground truth, contrary to the paper's claim.",
+        harness.psnr_sentence(rows, BT_1X1, RT_1X1),
+        harness.psnr_sentence(rows, BT_8X8, BT_1X1))
+
+
+def report(results: Path) -> list[str]:
+    return harness.image_report(NAME, TITLE, results, paragraph)
+
+
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)

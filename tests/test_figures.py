@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 
-from experiments import figures, report, sweep
+from experiments import fig13, fig14, harness, sweep
 
 
 def _rows():
@@ -25,7 +25,7 @@ def test_ratio_and_best_grid():
 
 def test_crops_are_apart_and_inside():
     pts = [(0, 0, "a"), (2, 2, "b"), (60, 60, "c"), (63, 10, "d")]
-    c = figures.crops_at(pts, (64, 64), 16, 3)
+    c = harness.crops_at(pts, (64, 64), 16, 3)
     assert [x[3] for x in c] == ["a", "c", "d"]          # b is within 16 px of a
     assert all(0 <= x0 <= 48 and 0 <= y0 <= 48 and s == 16 for x0, y0, s, _ in c)
 
@@ -43,14 +43,14 @@ def _fig13_summary(tmp_path, ratio, best):
 
 def test_report_sentences_follow_the_numbers(tmp_path):
     _fig13_summary(tmp_path / "a", 1.7, 70)
-    text = "\n".join(report.fig13(tmp_path / "a"))
+    text = "\n".join(harness.section(fig13.EXPERIMENT, tmp_path / "a"))
     assert "70³ for ray tracing and 70³ for beam tracing (as in the paper)" in text
     assert "bt/rt is 1.70, within the paper's 1.5–2.0, so, as in the paper" in text
     _fig13_summary(tmp_path / "b", 0.8, 30)
-    text = "\n".join(report.fig13(tmp_path / "b"))
+    text = "\n".join(harness.section(fig13.EXPERIMENT, tmp_path / "b"))
     assert "30³ for ray tracing" in text and "not as in the paper" in text
     assert "bt/rt is 0.80, below the paper's 1.5–2.0, so, unlike the paper" in text
-    assert "Not run" in "\n".join(report.fig14(tmp_path / "b"))
+    assert "Not run (`beamtracer reproduce fig14`)" in "\n".join(harness.section(fig14.EXPERIMENT, tmp_path / "b"))
 
 
 def test_metrics_row_detection_from_seen_sets():
@@ -59,9 +59,69 @@ def test_metrics_row_detection_from_seen_sets():
     class GT:
         image = img
         aovs = {"object_id": np.zeros((16, 16), np.int32)}
-    r = figures.Result("t", img.copy(), seen_objects={1, 2, 5}, seen_blockers={2})
+    r = harness.Result("t", img.copy(), seen_objects={1, 2, 5}, seen_blockers={2})
     seen = {"objects": {1: (0, 0), 2: (1, 1), 3: (2, 2)}, "blockers": {2: (0, 0), 3: (1, 1)}}
-    m = figures.metrics_row(r, GT(), seen, small=[1, 2, 3])
+    m = harness.metrics_row(r, GT(), seen, small=[1, 2, 3])
     assert (m["objects_seen_by_both"], m["objects_seen_by_ref"], m["objects_missed"]) == (2, 3, [3])
     assert (m["shadows_seen_by_both"], m["shadows_seen_by_ref"]) == (1, 2)
     assert m["psnr"] == float("inf")
+
+
+class _Cam:
+    width, height = 8, 6
+
+
+class _Scene:
+    """What the cache reads of a scene: its name, content hash and resolution."""
+    name, camera = "box", _Cam()
+
+    def __init__(self, content: str = "c0"):
+        self.content = content
+
+    def content_hash(self) -> str:
+        return self.content * 8
+
+
+def test_cache_reuses_unless_forced_and_drops_stale_sources(tmp_path, monkeypatch):
+    monkeypatch.setattr(harness, "source_hash", lambda: "0" * 16)
+    cache = harness.Cache(tmp_path)
+    k = cache.key(_Scene(), "point", {"grid": 10})
+    assert k.startswith("box_c0c0c0c0c0c0_8x6_point_") and k.endswith("_" + "0" * 16)
+    assert cache.load(k) is None
+    img = np.full((6, 8, 3), 0.25, np.float32)
+    cache.store(k, {"rows": [1, 2]}, img, {"object": np.zeros((6, 8), np.float32)})
+    assert cache.load(k) == {"rows": [1, 2]} and (tmp_path / f"{k}.exr").exists()
+    assert harness.Cache(tmp_path, force=True).load(k) is None
+    # Another scene content, settings or kind: another entry; the same ones: the same key.
+    assert len({k, cache.key(_Scene("c1"), "point", {"grid": 10}), cache.key(_Scene(), "point", {"grid": 20}),
+                cache.key(_Scene(), "bt", {"grid": 10})}) == 4
+    assert cache.key(_Scene(), "point", {"grid": 10}) == k
+    # An edit of the renderers: a new key, and storing it drops the entry of the older source.
+    other = cache.key(_Scene(), "point", {"grid": 20})
+    cache.store(other, {"rows": []})
+    monkeypatch.setattr(harness, "source_hash", lambda: "1" * 16)
+    k2 = cache.key(_Scene(), "point", {"grid": 10})
+    assert k2 != k and cache.load(k2) is None
+    cache.store(k2, {"rows": [3]})
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([f"{k2}.json", f"{other}.json"])
+
+
+def test_cached_render_reuses_the_render(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_render(scene, sp, grid=None, progress=False, cache=False, force=False):
+        calls.append(sp["label"])
+        return harness.Result(sp["label"], np.full((6, 8, 3), 0.5, np.float32), {"object": np.ones((6, 8), np.float32)},
+                              {"render_s": 1.5}, {3, 1}, {2})
+    monkeypatch.setattr(harness, "render", fake_render)
+    monkeypatch.setattr(harness, "source_hash", lambda: "0" * 16)
+    sp = harness.spec("bt 8x8", "bt", grid=70, subdiv=8)
+    a = harness.cached_render(_Scene(), sp, harness.Cache(tmp_path))
+    b = harness.cached_render(_Scene(), sp, harness.Cache(tmp_path))
+    assert calls == ["bt 8x8"] and not a.cached and b.cached
+    assert b.render_s == 1.5 and b.seen_objects == {1, 3} and b.seen_blockers == {2}
+    assert np.array_equal(a.image, b.image) and np.array_equal(b.layers["object"], np.ones((6, 8)))
+    harness.cached_render(_Scene(), harness.spec("bt 8x8", "bt", grid=70, subdiv=8, textures="unfiltered"),
+                          harness.Cache(tmp_path))
+    harness.cached_render(_Scene(), sp, harness.Cache(tmp_path, force=True))
+    assert calls == ["bt 8x8"] * 3

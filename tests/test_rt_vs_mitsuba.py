@@ -1,4 +1,4 @@
-"""Our ray tracer at 8×8 against Mitsuba's ss8x8 on the same sample positions (issue 4).
+"""Our ray tracer at 8×8 against Mitsuba's ss8x8 on the same sample positions.
 
 The fast version of ``experiments/rt_vs_mitsuba.py``: 32×32 renders of the
 tiny scenes, nothing cached.
@@ -9,7 +9,7 @@ point-sampled. At 32×32 a sub-pixel ray covers several texels of the floor of
 ``tiny_effects`` (mip level up to ~3.7), and that alone puts the mean
 difference outside the glass at 1.1e-3 (measured; 6e-4 at 64², 1.1e-5 for
 ``room`` at 512²). The comparison with the tolerance therefore runs our
-lookups at level 0 (:func:`experiments.rt_vs_mitsuba.unfiltered_textures`),
+lookups at level 0 (:func:`experiments.harness.unfiltered_textures`),
 the same function Mitsuba samples; the filtered render is checked apart.
 """
 
@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from beamtracer.raytracer import RTSettings, render
+from experiments import harness
 from experiments import rt_vs_mitsuba as exp
 from reference import render as ref_render
 
@@ -26,7 +27,7 @@ RES = 32
 
 
 def _rt(scene, unfiltered=False):
-    with exp.unfiltered_textures() if unfiltered else contextlib.nullcontext():
+    with harness.unfiltered_textures() if unfiltered else contextlib.nullcontext():
         return render(scene, RTSettings(grid=exp.GRID, subdiv=exp.SUBDIV), progress=False)
 
 

@@ -1,17 +1,25 @@
-"""What the figure scripts share: renders by spec (cached), ground truths, metrics rows, panels.
+"""The experiments' harness: what every experiment shares.
 
-A *spec* names one way of rendering an image: ``{"label": "bt 8x8", "method":
-"bt", "settings": {"grid": 70, "subdiv": 8}}``; ``method`` is ``rt``
-(:class:`beamtracer.raytracer.RTSettings`), ``bt``
-(:class:`beamtracer.beamtracer.BTSettings`) or ``mitsuba`` (settings
-``mode``, ``spp``, ``seed`` of :func:`reference.render.render`).
-
-Renders by our two renderers are cached under ``<result dir>/renders/``
-(EXR + JSON, not committed), keyed by the scene's content hash, the spec and
-the source of ``beamtracer/`` (:func:`experiments.rt_vs_mitsuba._source_hash`),
-so a rerun reuses them and an edit of the renderers renders again; Mitsuba
-renders and ground truths are cached by :mod:`reference.render` under
-``results/references/``. ``force`` renders again.
+- **Renders by spec.** A *spec* names one way of rendering an image:
+  ``{"label": "bt 8x8", "method": "bt", "settings": {"grid": 70, "subdiv": 8}}``;
+  ``method`` is ``rt`` (the ray tracer's ``RTSettings``), ``bt`` (the beam
+  tracer's ``BTSettings``) or ``mitsuba`` (settings ``mode``, ``spp``, ``seed``
+  of :func:`reference.render.render`). :func:`render` renders one;
+  the renderers are imported here and nowhere else in ``experiments/``
+  (except the ray-casting benchmark, which times the grid tracer itself).
+- **One cache** (:class:`Cache`): every render and every timing point already
+  on disk is reused unless ``force``, keyed by the scene's content hash, the
+  settings and the source of ``beamtracer/`` (:func:`source_hash`), so a rerun
+  resumes and an edit of the renderers measures again. Mitsuba renders and
+  ground truths are cached by :mod:`reference.render` under ``results/references/``.
+- **Ground truths, what they show, metrics rows** (:func:`ground_truth`,
+  :func:`reference_seen`, :func:`metrics_row`) and **panels and plots**.
+- **One image experiment** (:func:`run_images`: Images 1–4, textures).
+- **The experiment registry's entry** (:class:`Experiment`) and **the report's
+  pieces**: the one comparison behind every agree/disagree sentence
+  (:func:`verdict`), rows looked up by label (:func:`row`, loud when missing),
+  a section per experiment (:func:`section`).
+- **The benchmarks' command line** (:func:`bench_command`).
 
 Detection (paper §4.1, Image 1): what the ground truth *shows* is taken from
 the per-sample id AOVs of a 64-spp jittered Mitsuba render (:func:`reference_seen`;
@@ -22,19 +30,23 @@ samples, blockers of shadow rays).
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import hashlib
 import json
 import os
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from beamtracer import film, scene as scene_mod
-from beamtracer.scene import Scene, atomic_write_text
+from beamtracer.scene import Scene, atomic_write_bytes, atomic_write_text  # noqa: F401 - shared by experiments/
 
 from . import metrics
-from .paths import REFERENCES, scene_file
+from .paths import REFERENCES, ROOT, scene_file
 
 #: Spp of the ground truths in ``--quick`` runs (two passes of 64).
 QUICK_GT_SPP = 128
@@ -60,8 +72,15 @@ def load(name: str, width: int) -> Scene:
     return s.with_resolution(width, max(1, round(width * c.height / c.width)))
 
 
-def spec(label: str, method: str, **settings) -> dict:
-    return {"label": label, "method": method, "settings": settings}
+def spec(label: str, method: str, *, textures: str | None = None, **settings) -> dict:
+    """A spec (see the module's docstring); ``textures="unfiltered"``: our texture lookups at
+    level 0 (:func:`unfiltered_textures`, a diagnostic)."""
+    sp = {"label": label, "method": method, "settings": settings}
+    if textures is not None:
+        if textures != "unfiltered":
+            raise ValueError(f"spec {label!r}: textures must be 'unfiltered' or None, got {textures!r}")
+        sp["textures"] = textures
+    return sp
 
 
 def slug(label: str) -> str:
@@ -95,6 +114,23 @@ class Result:
         return float(s["render_s"] if "render_s" in s else s["time"]["render_s"])
 
 
+@contextlib.contextmanager
+def unfiltered_textures():
+    """Within the block, our texture lookups ignore the footprint: level 0, nearest texel.
+
+    That is a point-sampled checkerboard, as Mitsuba's ``checkerboard``
+    texture is; a diagnostic only (``beamtracer.texture.lookup`` is wrapped,
+    and restored on exit).
+    """
+    from beamtracer import texture
+    lookup = texture.lookup
+    texture.lookup = lambda tex, t, uv, area_uv, active: lookup(tex, t, uv, area_uv * 0.0, active)
+    try:
+        yield
+    finally:
+        texture.lookup = lookup
+
+
 def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: bool = False,
            force: bool = False) -> Result:
     """Render ``scene`` by spec ``sp`` (uncached; ``grid``: a prebuilt grid of the right resolution).
@@ -102,49 +138,104 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
     ``cache`` and ``force`` only matter for Mitsuba: use (and fill) the reference cache.
     """
     m, st = sp["method"], dict(sp["settings"])
-    if m == "rt":
-        from beamtracer import raytracer
-        r = raytracer.render(scene, raytracer.RTSettings(**st), progress=progress, grid=grid)
-    elif m == "bt":
-        from beamtracer import beamtracer as bt
-        r = bt.render(scene, bt.BTSettings(**st), progress=progress, grid=grid)
-    elif m == "mitsuba":
+    if m == "mitsuba":
         from reference import render as ref
         q = ref.render(scene, st.get("mode", "ss8x8"), spp=st.get("spp"), seed=st.get("seed", 0),
                        cache=cache, force=force, progress=progress)
         layers = {("object" if k == "object_id" else k): v for k, v in q.aovs.items()}
         return Result(sp["label"], q.image, layers, q.stats, cached=q.cached)
+    if m == "rt":
+        from beamtracer import raytracer
+        run = lambda: raytracer.render(scene, raytracer.RTSettings(**st), progress=progress, grid=grid)  # noqa: E731
+    elif m == "bt":
+        from beamtracer import beamtracer as bt
+        run = lambda: bt.render(scene, bt.BTSettings(**st), progress=progress, grid=grid)  # noqa: E731
     else:
         raise ValueError(f"unknown method {m!r}")
+    with unfiltered_textures() if sp.get("textures") == "unfiltered" else contextlib.nullcontext():
+        r = run()
     return Result(sp["label"], r.image, r.layers, r.stats,
                   {int(i) for i in r.seen["objects"]}, {int(i) for i in r.seen["blockers"]})
 
 
-def _key(scene: Scene, sp: dict) -> str:
-    from .rt_vs_mitsuba import _source_hash
-    h = hashlib.sha256(json.dumps([sp["method"], sp["settings"]], sort_keys=True).encode()).hexdigest()[:10]
-    return f"{scene.name}_{scene.content_hash()[:12]}_{scene.camera.width}x{scene.camera.height}_" \
-           f"{sp['method']}_{h}_{_source_hash()}"
+# ----------------------------------------------------------------------------
+#  The cache
+# ----------------------------------------------------------------------------
+
+def source_hash() -> str:
+    """Hash of the renderers' source (every ``.py`` under ``beamtracer/``): a cached result is stale
+    when it changes."""
+    pkg = ROOT / "beamtracer"
+    h = hashlib.sha256()
+    for p in sorted(pkg.rglob("*.py")):
+        h.update(p.relative_to(pkg).as_posix().encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
 
 
-def cached_render(scene: Scene, sp: dict, folder: Path, force: bool = False, progress: bool = False) -> Result:
-    """:func:`render`, reused from ``folder`` when the same scene, spec and source were rendered before."""
-    if sp["method"] == "mitsuba":
-        return render(scene, sp, cache=True, progress=progress, force=force)
-    folder.mkdir(parents=True, exist_ok=True)
-    exr = folder / f"{_key(scene, sp)}.exr"
-    meta = exr.with_suffix(".seen.json")
-    if not force and meta.exists():
+@dataclass(frozen=True)
+class Cache:
+    """Results already computed, in one folder, reused unless ``force``: renders and timing points.
+
+    An entry's key names what it depends on,
+    ``<scene>_<content hash>_<W>x<H>_<kind>_<settings hash>_<source hash>``
+    (:meth:`key`). Its record is ``<key>.json``, written last (an entry
+    without it is not there); a render keeps its image and id layers beside
+    it in ``<key>.exr``. Storing an entry removes those of the same scene,
+    kind and settings left by an older source.
+    """
+
+    folder: Path
+    force: bool = False
+
+    def key(self, scene: Scene, kind: str, settings) -> str:
+        h = hashlib.sha256(json.dumps([kind, settings], sort_keys=True).encode()).hexdigest()[:10]
+        return (f"{scene.name}_{scene.content_hash()[:12]}_{scene.camera.width}x{scene.camera.height}_"
+                f"{kind}_{h}_{source_hash()}")
+
+    def load(self, key: str) -> dict | None:
+        """The record of ``key``, or None (not there, unreadable, or ``force``)."""
+        path = self.folder / f"{key}.json"
+        if self.force or not path.exists():
+            return None
         try:
-            image, layers = film.read_exr(exr)
-            stats = json.loads(exr.with_suffix(".json").read_text())
-            seen = json.loads(meta.read_text())
-            return Result(sp["label"], image, layers, stats, set(seen["objects"]), set(seen["blockers"]), True)
+            return json.loads(path.read_text())
+        except (OSError, ValueError):   # a broken entry is computed again
+            return None
+
+    def store(self, key: str, record: dict, image: np.ndarray | None = None, layers: dict | None = None) -> None:
+        """Write ``<key>.exr`` (when ``image``), then the record ``<key>.json``; drop stale entries."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if image is not None:
+            if not np.all(np.isfinite(image)):
+                from beamtracer.errors import BeamtracerError
+                raise BeamtracerError(f"{self.folder / key}: the render has NaN or infinite pixels; nothing cached")
+            film.write_exr(self.folder / f"{key}.exr", image, layers)
+        write_json(self.folder / f"{key}.json", record)
+        stem, src = key.rsplit("_", 1)
+        for old in self.folder.glob(f"{stem}_*"):
+            other = old.name[len(stem) + 1:].split(".")[0]
+            if other != src and len(other) == len(src) and all(c in "0123456789abcdef" for c in other):
+                old.unlink()
+
+
+def cached_render(scene: Scene, sp: dict, cache: Cache, progress: bool = False) -> Result:
+    """:func:`render`, reused from ``cache`` when the same scene, spec and source were rendered before
+    (Mitsuba specs: from the reference cache)."""
+    if sp["method"] == "mitsuba":
+        return render(scene, sp, cache=True, progress=progress, force=cache.force)
+    key = cache.key(scene, sp["method"], {k: v for k, v in sp.items() if k not in ("label", "method")})
+    rec = cache.load(key)
+    if rec is not None:
+        try:
+            image, layers = film.read_exr(cache.folder / f"{key}.exr")
+            return Result(sp["label"], image, layers, rec["stats"], set(rec["seen"]["objects"]),
+                          set(rec["seen"]["blockers"]), True)
         except Exception:  # noqa: BLE001 - a broken cache entry is rendered again
             pass
     r = render(scene, sp, progress=progress)
-    film.write_render(exr, r.image, r.stats, r.layers)
-    atomic_write_text(meta, json.dumps({"objects": sorted(r.seen_objects), "blockers": sorted(r.seen_blockers)}))
+    cache.store(key, {"stats": r.stats, "seen": {"objects": sorted(r.seen_objects),
+                                                 "blockers": sorted(r.seen_blockers)}}, r.image, r.layers)
     return r
 
 
@@ -329,10 +420,11 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
     small = small_objects(s) or None
     film.write_png(out / "ground_truth.png", gt.image)
     gt_s = gt.stats["time"]["render_s"]
+    cache = Cache(out / "renders", force)
     columns = [(f"ground truth (Mitsuba, {gt.stats['settings']['spp']} spp)\n{gt_s:.1f} s", gt.image)]
     rows = []
     for sp in specs:
-        r = cached_render(s, sp, out / "renders", force, progress=not quick)
+        r = cached_render(s, sp, cache, progress=not quick)
         film.write_png(out / f"{slug(sp['label'])}.png", r.image)
         m = metrics_row(r, gt, seen, small)
         st = r.stats
@@ -399,3 +491,220 @@ def gradient_crops(n: int = 3, objects=None):
         pts = [(int(k % W), int(k // W), "strongest gradient") for k in order]
         return crops_at(pts, (H, W), size, n)
     return crops
+
+
+# ----------------------------------------------------------------------------
+#  The registry's entry
+# ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment of ``beamtracer reproduce``; each module of ``experiments/`` that runs
+    under it defines one as ``EXPERIMENT``, and :data:`experiments.runner.EXPERIMENTS` lists
+    them in run order.
+
+    Attributes:
+        name: its name on the command line and its folder, ``results/<name>/``.
+        run: ``run(quick=False, force=False)``: measure and write ``results/<name>/``, reusing
+            what is on disk unless ``force``.
+        title: the heading of its section in ``REPORT.md``.
+        claim: the paper's claim it checks, in the paper's words, with its section (None: none).
+        report: ``report(results) -> lines``: the body of its section, from the results folder
+            (``results/`` or ``results/quick/``); raises :class:`NotRun` when its results are not
+            there, :class:`MissingRow` when a row it needs is not (see :func:`section`). None: no
+            section.
+        not_run: what to run when its results are missing, as Markdown (default:
+            ```beamtracer reproduce <name>```).
+    """
+
+    name: str
+    run: Callable[..., object]
+    title: str = ""
+    claim: str | None = None
+    report: Callable[[Path], list[str]] | None = None
+    not_run: str | None = None
+
+
+# ----------------------------------------------------------------------------
+#  The report's pieces
+# ----------------------------------------------------------------------------
+
+class NotRun(LookupError):
+    """An experiment's results are not on disk."""
+
+
+class MissingRow(LookupError):
+    """A row that a report paragraph needs is not in the results (a label renamed since they were
+    written, or results of an older run)."""
+
+    def __init__(self, label: str):
+        super().__init__(label)
+        self.label = label
+
+
+def summary(results: Path, name: str) -> dict:
+    """``results/<name>/summary.json`` (else ``<name>.json``); :class:`NotRun` when neither is there."""
+    for f in (results / name / "summary.json", results / name / f"{name}.json"):
+        if f.exists():
+            return json.loads(f.read_text())
+    raise NotRun(name)
+
+
+def row(rows: list[dict], label: str) -> dict:
+    """The row of ``rows`` whose ``label`` is ``label``; :class:`MissingRow` when there is none.
+
+    Report paragraphs name rows by the constants that their experiment's specs are built
+    from, so a renamed label renames both; results written before the rename lack the row,
+    and the report says so (:func:`section`) instead of dropping the paragraph.
+    """
+    r = next((r for r in rows if r.get("label") == label), None)
+    if r is None:
+        raise MissingRow(label)
+    return r
+
+
+def verdict(x, ref, *, lower_is_better: bool = True, noise: float = 0.0,
+            words: tuple[str, str, str] = ("better", "the same", "worse")) -> str:
+    """How a measured ``x`` compares with ``ref``: the one comparison behind every agree/disagree
+    sentence of the report.
+
+    Args:
+        x: the measured value (None: ``"not measured"``).
+        ref: a value (``x`` is the same when within ``noise`` of it) or a range ``(lo, hi)``
+            (the same when inside it, ends included).
+        lower_is_better: which side of ``ref`` is better (times, ratios of times, errors: lower;
+            PSNR: higher).
+        noise: the difference below which two values are the same (e.g. timing noise, 0.005 dB).
+        words: what to say when better, the same, worse (e.g. ``("below", "within", "above")``).
+    """
+    if x is None or ref is None:
+        return "not measured"
+    lo, hi = ref if isinstance(ref, (tuple, list)) else (ref - noise, ref + noise)
+    if lo <= x <= hi:
+        return words[1]
+    below = x < lo
+    return words[0] if below == lower_is_better else words[2]
+
+
+def fmt(x, spec: str = ".2f") -> str:
+    """A number for a table cell; ``–`` when missing."""
+    return "–" if x is None else format(x, spec)
+
+
+def image_link(rel: str, alt: str) -> str:
+    return f"![{alt}]({rel})"
+
+
+def sentences(*parts: str) -> str:
+    """One paragraph from its sentences, empty ones left out."""
+    return " ".join(p for p in parts if p)
+
+
+def section(e: Experiment, results: Path) -> list[str]:
+    """The section of ``REPORT.md`` of experiment ``e``: its heading, the paper's claim, and
+    the body from ``e.report``; "Not run" when its results are missing, and a bold line naming
+    the row when a row that its paragraph needs is missing (also printed)."""
+    out = [f"## {e.title}", ""]
+    if e.claim:
+        out += [f"The paper: {e.claim}", ""]
+    try:
+        body = e.report(results)
+    except NotRun:
+        body = [f"Not run ({e.not_run or f'`beamtracer reproduce {e.name}`'})."]
+    except MissingRow as m:
+        body = [missing_row(e.name, m.label)]
+    while body and body[-1] == "":
+        body = body[:-1]
+    return out + body + [""]
+
+
+def missing_row(name: str, label: str) -> str:
+    """The line that replaces a paragraph whose row ``label`` is missing from ``name``'s results."""
+    print(f"  warning: REPORT.md: {name}: missing row {label!r} (rerun `beamtracer reproduce {name}`)",
+          file=sys.stderr)
+    return (f"**Missing row `{label}` in the results of `{name}`: its paragraph cannot be written "
+            f"(rerun `beamtracer reproduce {name}`).**")
+
+
+def paragraph(name: str, write: Callable[[], str]) -> str:
+    """``write()``, or the :func:`missing_row` line when a row it needs is missing."""
+    try:
+        return write()
+    except MissingRow as m:
+        return missing_row(name, m.label)
+
+
+def image_report(name: str, title: str, results: Path,
+                 write: Callable[[list[dict], dict], str]) -> list[str]:
+    """The body of an image experiment's section (:func:`run_images`' ``summary.json``): its
+    settings, a table of every row, the panel, and the paragraph ``write(rows, summary)``."""
+    s = summary(results, name)
+    rows, gt, st = s["rows"], s["ground_truth"], s["settings"]
+    detection = any(r.get("objects_rate") is not None for r in rows)
+    out = [f"`{st['scene']}` at {st['width']}×{st['height']}, against a Mitsuba ground truth of {gt['spp']} spp "
+           f"(mean relative standard error {gt['mean_rel_se']:.2e}); times are of one render each, kernel "
+           f"compilation included (not interleaved; Figs. 13 and 14 hold the careful timings).", ""]
+    out += image_table(rows, detection) + ["", image_link(f"{name}/{name}_panel.png", title), ""]
+    return out + [paragraph(name, lambda: write(rows, s))]
+
+
+def image_table(rows: list[dict], detection: bool) -> list[str]:
+    """A Markdown table of :func:`run_images`' rows: time, rays, metrics, detection rates."""
+    cols = ["render_s", "rays_per_pixel", "psnr", "ssim", "ciede2000", "flip", "relmse", "psnr_edges"]
+    head = ["render [s]", "camera rays/px", "PSNR", "SSIM", "ΔE00", "FLIP", "relMSE", "PSNR edges"]
+    if detection:
+        cols += ["objects_rate", "shadows_rate"]
+        head += ["small objects seen", "small shadows seen"]
+    out = ["| render | " + " | ".join(head) + " |", "| --- |" + " --- |" * len(head)]
+    spec = {"render_s": ".2f", "rays_per_pixel": ".2f", "psnr": ".2f", "ssim": ".4f", "ciede2000": ".3f",
+            "flip": ".4f", "relmse": ".2e", "psnr_edges": ".2f", "objects_rate": ".3f", "shadows_rate": ".3f"}
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c)
+            if c in ("objects_rate", "shadows_rate") and v is not None:
+                k = c.split("_")[0]
+                cells.append(f"{v:.3f} ({r[k + '_seen_by_both']}/{r[k + '_seen_by_ref']})")
+            else:
+                cells.append(fmt(v, spec[c]) if isinstance(v, (int, float)) or v is None else str(v))
+        out.append(f"| {r['label']} | " + " | ".join(cells) + " |")
+    return out
+
+
+def psnr_sentence(rows: list[dict], a: str, b: str) -> str:
+    """"<a> has a PSNR of … against <b>'s … (better / worse / the same to 0.01 dB), mean ΔE00 …"."""
+    ra, rb = row(rows, a), row(rows, b)
+    how = verdict(ra["psnr"], rb["psnr"], lower_is_better=False, noise=0.005,
+                  words=("better", "the same to 0.01 dB", "worse"))
+    return (f"{a} has a PSNR of {ra['psnr']:.2f} dB against {b}'s {rb['psnr']:.2f} dB "
+            f"({how}), mean ΔE00 {ra['ciede2000']:.3f} against {rb['ciede2000']:.3f}.")
+
+
+def below_paper_size(settings: dict) -> str:
+    """The caveat of an image of the paper's scenes rendered below its 1024²."""
+    if settings["width"] >= 1024:
+        return ""
+    return (f"At {settings['width']}² (not the paper's 1024²) the paper's small objects are far below a pixel; "
+            "these figures check the pipeline, not the paper.")
+
+
+# ----------------------------------------------------------------------------
+#  The benchmarks' command line
+# ----------------------------------------------------------------------------
+
+def bench_command(main: Callable[..., object], doc: str, argv: list[str] | None = None):
+    """``python -m experiments.bench_<x> [--width W] [--repeats R] [--quick]``: the command line
+    the benchmarks share; calls ``main(quick=, width=, repeats=)``, ``None`` for the defaults.
+
+    A non-positive ``--width`` or ``--repeats`` is refused (one line, exit status 2).
+    """
+    ap = argparse.ArgumentParser(description=doc.strip().splitlines()[0])
+    ap.add_argument("--width", type=int, default=None, help="image width in pixels (default: the benchmark's)")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="timed runs of each renderer after a warm-up (default: the benchmark's)")
+    ap.add_argument("--quick", action="store_true", help="a small, fast run into results/quick/")
+    a = ap.parse_args(argv)
+    for flag, v in (("--width", a.width), ("--repeats", a.repeats)):
+        if v is not None and v < 1:
+            ap.error(f"{flag} must be >= 1, got {v}")
+    return main(quick=a.quick, width=a.width, repeats=a.repeats)
