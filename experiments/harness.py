@@ -428,13 +428,13 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
         film.write_png(out / f"{slug(sp['label'])}.png", r.image)
         m = metrics_row(r, gt, seen, small)
         st = r.stats
-        row = {"label": sp["label"], "method": sp["method"], "settings": sp["settings"],
+        rec = {"label": sp["label"], "method": sp["method"], "settings": sp["settings"],
                "render_s": round(r.render_s, 4), "build_s": round(float(st.get("build_s", 0.0)), 4),
                "rays_per_pixel": st.get("rays_per_pixel", sp["settings"].get("spp")),
                "traversals_per_pixel": st.get("traversals_per_pixel"),
                "shadow_rays": (st.get("rays") or {}).get("shadow") if isinstance(st.get("rays"), dict) else None,
                "cached": r.cached, **round_floats(m)}
-        rows.append(row)
+        rows.append(rec)
         det = (f", objects {m['objects_seen_by_both']}/{m['objects_seen_by_ref']}"
                if m.get("objects_seen_by_ref") else "")
         columns.append((f"{sp['label']}\n{r.render_s:.1f} s, PSNR {m['psnr']:.1f} dB{det}", r.image))
@@ -656,8 +656,8 @@ def image_table(rows: list[dict], detection: bool) -> list[str]:
         cols += ["objects_rate", "shadows_rate"]
         head += ["small objects seen", "small shadows seen"]
     out = ["| render | " + " | ".join(head) + " |", "| --- |" + " --- |" * len(head)]
-    spec = {"render_s": ".2f", "rays_per_pixel": ".2f", "psnr": ".2f", "ssim": ".4f", "ciede2000": ".3f",
-            "flip": ".4f", "relmse": ".2e", "psnr_edges": ".2f", "objects_rate": ".3f", "shadows_rate": ".3f"}
+    spec_of = {"render_s": ".2f", "rays_per_pixel": ".2f", "psnr": ".2f", "ssim": ".4f", "ciede2000": ".3f",
+               "flip": ".4f", "relmse": ".2e", "psnr_edges": ".2f", "objects_rate": ".3f", "shadows_rate": ".3f"}
     for r in rows:
         cells = []
         for c in cols:
@@ -666,7 +666,7 @@ def image_table(rows: list[dict], detection: bool) -> list[str]:
                 k = c.split("_")[0]
                 cells.append(f"{v:.3f} ({r[k + '_seen_by_both']}/{r[k + '_seen_by_ref']})")
             else:
-                cells.append(fmt(v, spec[c]) if isinstance(v, (int, float)) or v is None else str(v))
+                cells.append(fmt(v, spec_of[c]) if isinstance(v, (int, float)) or v is None else str(v))
         out.append(f"| {r['label']} | " + " | ".join(cells) + " |")
     return out
 
