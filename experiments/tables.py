@@ -9,7 +9,7 @@ from pathlib import Path
 
 from beamtracer import provenance
 
-from .harness import atomic_write_text
+from beamtracer.common import atomic_write_text
 
 
 def write_rows(out: Path, stem: str, rows: list[dict], settings: dict) -> None:
