@@ -291,7 +291,7 @@ def _floor_points(s, n=400, seed=1):
 def test_light_fraction_matches_monte_carlo(load_scene):
     """On the `pillars` floor: the fraction of the recursive split of P′ (solid-angle weights; the
     leaf cells by 4×4 rays) against 4096 stratified samples uniform in the cone's solid angle, at
-    points in penumbra: within 0.02 from the default --light-subdiv 8 on (issue 6)."""
+    points in penumbra: within 0.02 from the default --light-subdiv 8 on (DESIGN §5.6)."""
     s = load_scene("pillars")
     g = grid_mod.build(s, 40)
     p, obj = _floor_points(s)
@@ -308,7 +308,7 @@ def test_light_fraction_matches_monte_carlo(load_scene):
               f"over {pen.sum()} penumbra points; {pb.stats}")
         assert pb.stats["points_own_list"] == len(p)      # every point on the candidate path
     assert gaps[8] <= 0.02 and gaps[16] <= 0.02 and gaps[32] <= 0.02
-    # One centre ray per leaf cell (the estimator before issue 6) misses at 8: the bound has teeth.
+    # One centre ray per leaf cell (the estimator before the J×J leaf rays) misses at 8: the bound has teeth.
     pb1 = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, leaf_rays=1)
     f1 = np.array(pb1.fraction(s.lights[0], _f3(p), UInt32(obj), True))
     assert np.abs(f1 - mc)[pen].max() > 0.02
