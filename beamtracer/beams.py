@@ -221,12 +221,13 @@ def _full_box(vabc, edges, s0: Float, s1: Float):
 class _SlabWalk:
     """The voxels of one slab's box and the objects they list (loop constants held here)."""
 
-    def __init__(self, grid, a, b, c, st_a, st_b, st_c, lo_b, lo_c, cell_b, cell_c, res_b, res_c,
-                 beam, exclude, exclude2, eps, face_normals):
+    def __init__(self, grid, wk: "_Walk", beam, exclude, exclude2, eps, face_normals, edge_planes: bool = False):
         self.grid, self.beam, self.eps, self.face_normals = grid, beam, eps, face_normals
-        self.exclude, self.exclude2 = exclude, exclude2
-        self.st_a, self.st_b, self.st_c = st_a, st_b, st_c
-        self.lo_b, self.lo_c, self.cell_b, self.cell_c, self.res_b, self.res_c = lo_b, lo_c, cell_b, cell_c, res_b, res_c
+        self.exclude, self.exclude2, self.edge_planes = exclude, exclude2, edge_planes
+        # The walk's strides and the cross-section's grid axes (b, c), from the beam's major axis a.
+        self.st_a, self.st_b, self.st_c = wk.st_a, wk.st_b, wk.st_c
+        self.lo_b, self.lo_c, self.cell_b, self.cell_c, self.res_b, self.res_c = \
+            wk.lo_b, wk.lo_c, wk.cell_b, wk.cell_c, wk.res_b, wk.res_c
 
     def cells(self, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float):
         """The voxel index ranges ``[u0, u1] × [w0, w1]`` of a slab's cross-section box (clamped to the grid)."""
@@ -338,8 +339,7 @@ def beam_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_norma
     active = Bool(active)
     exclude2 = UInt32(exclude2)
     wk = _Walk(grid, beam)
-    walk = _SlabWalk(grid, wk.a, wk.b, wk.c, wk.st_a, wk.st_b, wk.st_c, wk.lo_b, wk.lo_c, wk.cell_b, wk.cell_c,
-                     wk.res_b, wk.res_c, beam, exclude, exclude2, eps, face_normals)
+    walk = _SlabWalk(grid, wk, beam, exclude, exclude2, eps, face_normals)
     blocked = Bool(False)
     tests = UInt32(0)
     blocker = UInt32(NONE)
@@ -408,9 +408,7 @@ def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     active = Bool(active)
     exclude2 = UInt32(exclude2)
     wk = _Walk(grid, beam)
-    walk = _CollectWalk(grid, wk.a, wk.b, wk.c, wk.st_a, wk.st_b, wk.st_c, wk.lo_b, wk.lo_c, wk.cell_b,
-                        wk.cell_c, wk.res_b, wk.res_c, beam, exclude, exclude2, eps, face_normals)
-    walk.edge_planes = edge_planes
+    walk = _CollectWalk(grid, wk, beam, exclude, exclude2, eps, face_normals, edge_planes)
     count = UInt32(0)                  # Objects found (MAX_CANDIDATES + 1: too many)
     lo4 = Array4u(NONE)                # Slots 0-3
     hi4 = Array4u(NONE)                # Slots 4-7

@@ -14,7 +14,7 @@ differs:
 - **sphere lights** by ``K×K`` stratified shadow rays per shading point
   (``--light-samples K``; the stochastic ray tracing of Image 4).
 
-Camera samples are generated and traced in chunks (8×8-pixel packets, the
+Camera samples are generated and traced in chunks (4×4-pixel packets, :data:`TILE`, the
 sub-pixel samples of a pixel together), so that 1024² at 8×8 fits in a few GB.
 """
 
@@ -25,12 +25,11 @@ import time
 from dataclasses import asdict, dataclass
 
 import drjit as dr
-import numpy as np
 
 from . import grid as grid_mod
 from .backend import Array2f, Array3f, Float, UInt32
 from .camera import Frame, generate_rays, tile_order
-from .common import NONE, Render, concat, ids_to_numpy, image_to_numpy, progress_bar
+from .common import NONE, Render, concat, expand, ids_to_numpy, image_to_numpy, progress_bar
 from .errors import SettingsError
 from .pipeline import prepare, validate_common
 from .scene import Scene
@@ -128,9 +127,9 @@ def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
     bar = progress_bar(len(chunks), progress, f"rt {N}x{N}")
     for start in chunks:
         count = min(per_chunk, slots - start)
-        lane = dr.arange(UInt32, count * spp)
-        q = lane // spp + dr.opaque(UInt32, start)
-        sub = lane % spp
+        lanes = expand(count, spp)             # (slot, sub-sample) lanes
+        q = lanes.r + dr.opaque(UInt32, start)
+        sub = lanes.q
         i, j, valid = tile_order(q, W, H, TILE)
         sel = dr.compress(valid)
         i, j, sub = (dr.gather(UInt32, v, sel) for v in (i, j, sub))
@@ -163,9 +162,8 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
     corner = _trace_chunked(ctx, frame, Array2f(Float(cx), Float(cy)), pixel_angle, visibility,
                             settings.chunk_rays, counts, progress, "rt adaptive corners")
     # Regions: pixel (i, j) with its four corners.
-    pidx = dr.arange(UInt32, W * H)
-    j = pidx // W
-    i = pidx - j * W
+    pixels = expand(H, W)
+    pidx, j, i = dr.arange(UInt32, W * H), pixels.r, pixels.q
     c00 = dr.gather(Array3f, corner, i + (W + 1) * j)
     c10 = dr.gather(Array3f, corner, i + 1 + (W + 1) * j)
     c01 = dr.gather(Array3f, corner, i + (W + 1) * (j + 1))
@@ -192,9 +190,8 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
         h = size / 2
         m = dr.width(pix)
         # The five new points of each split region: edge midpoints and centre.
-        lane = dr.arange(UInt32, 5 * m)
-        r = lane // 5
-        k = lane - r * 5
+        lanes = expand(m, 5)
+        r, k = lanes.r, lanes.q
         ox = dr.select(k == 0, h, dr.select(k == 1, 0.0, dr.select(k == 2, h, dr.select(k == 3, 2 * h, h))))
         oy = dr.select(k == 0, 0.0, dr.select(k == 1, h, dr.select(k == 2, h, dr.select(k == 3, h, 2 * h))))
         pts = Array2f(dr.gather(Float, x0, r) + ox, dr.gather(Float, y0, r) + oy)

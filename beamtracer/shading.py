@@ -40,7 +40,7 @@ import numpy as np
 
 from . import texture as texture_mod
 from . import trace
-from .common import INF, NONE, concat, plane_t
+from .common import INF, NONE, concat, expand, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .scene import Scene
@@ -298,9 +298,9 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sam
     per_block = max(1, SHADOW_BLOCK // (K * K))
     for start in range(0, n, per_block):
         count = min(per_block, n - start)
-        lane = dr.arange(UInt32, count * K * K)
-        point = lane // (K * K) + dr.opaque(UInt32, start)
-        stratum = lane % (K * K)
+        lanes = expand(count, K * K)           # (point, stratum) lanes
+        point = lanes.r + dr.opaque(UInt32, start)
+        stratum = lanes.q
         act = dr.gather(Bool, active, point)
         pp = dr.gather(Array3f, p, point, act)
         ob = dr.gather(UInt32, obj, point, act)

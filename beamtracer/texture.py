@@ -29,6 +29,7 @@ import drjit as dr
 import numpy as np
 
 from .backend import Array2f, Array3f, Bool, Float, Int32, UInt32
+from .common import expand
 from .scene import Scene
 
 #: Texels per side of a rasterised checkerboard tile (two checks).
@@ -261,9 +262,9 @@ def lookup_footprint(tex: Textures, t: UInt32, uv: list[Array2f], w: list[Float]
         if m == 0:
             continue
         P = 4 * k_cur                              # 2N along v1, 2 across
-        q = dr.arange(UInt32, m * P)
-        r = dr.gather(UInt32, sel, q // P)
-        i = q % P
+        lanes = expand(m, P)                   # (pixel, probe) lanes
+        r = dr.gather(UInt32, sel, lanes.r)
+        i = lanes.q
         ia, ib = i >> 1, i & 1
         g = lambda x: dr.gather(type(x), x, r)     # noqa: E731 - per-probe view of a lane value
         d1 = g(v1)

@@ -85,8 +85,7 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
     shadow_ok, states = Bool(True), []
     for k_l, li in enumerate(env.point_lights):
         bl = [dr.gather(UInt32, lat.blockers[k_l], i) for i in vis.ids]
-        sh = point_shadow(env.beam_grid, env.scene.lights[li].position, vis.P, vis.n_f, vis.d_f, vis.obj, bl,
-                          case3_ok, env.eps, env.s.face_normals)
+        sh = point_shadow(env, env.scene.lights[li].position, vis.P, (vis.n_f, vis.d_f), vis.obj, bl, case3_ok)
         _sample_false_positives(env, Array3f(*env.scene.lights[li].position), vis.P, sh.blocked & sh.need,
                                 sh.blocker, stats)
         stats.object_tests += total(sh.tests)

@@ -30,13 +30,13 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, cat, concat, expand, n_true, plane_t
+from ..common import NONE, cat, expand, n_true, plane_t
 from ..shading import DIFFUSE, Rays, radiance
 from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
 from .lattice import Lattice
-from .regions import LIT, SHADOW, UNIFORM, UNKNOWN, Regions, Stats
+from .regions import LIT, SHADOW, UNKNOWN, Regions, Stats
 
 
 @dataclass
@@ -51,6 +51,19 @@ class Film:
     @staticmethod
     def empty(n: int) -> "Film":
         return Film(dr.zeros(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
+
+
+@dataclass
+class NodeTable:
+    """Per pixel corner with a ray tree, its textured diffuse nodes: ``K`` heap-node slots a corner."""
+
+    row: UInt32         # Per pixel corner: its row in the table (NONE: no tree)
+    K: int              # Heap nodes per row
+    code: UInt32        # Per slot: the node's packed object and face (NONE: not textured diffuse)
+    C: Array3f          # Per slot: the node's untextured contribution
+    T: Array3f          # Per slot: its texture (the corner ray's own lookup)
+    p: Array3f          # Per slot: the hit point
+    length: Float       # Per slot: the unfolded path length to it
 
 
 @dataclass
@@ -262,7 +275,7 @@ class Developer:
             depth.append(t * dr.dot(d, fwd))
         return ctx.pixel_texture(obj, face, mat, pts, depth, textured), textured
 
-    def node_table(self, recs: list, marked: UInt32, cside: int) -> dict:
+    def node_table(self, recs: list, marked: UInt32, cside: int) -> NodeTable:
         """Per pixel corner with a ray tree, its textured diffuse nodes (``radiance``'s ``nodes``
         records, one wavefront per depth): a dense table of ``K`` heap nodes per such corner."""
         K = raytree.tree_nodes(self.env.ctx.max_depth)
@@ -279,15 +292,15 @@ class Developer:
         dr.scatter(corner_row, dr.gather(UInt32, row_of, with_tree), dr.gather(UInt32, marked, with_tree))
         slot = dr.gather(UInt32, row_of, nd["sample"]) * K + nd["node"]
         size = dr.width(with_tree) * K
-        tab = {"row": corner_row, "K": K, "code": dr.full(UInt32, NONE, size)}
-        dr.scatter(tab["code"], raytree.pack(nd["obj"], nd["face"]), slot)
-        for key, T in (("C", Array3f), ("T", Array3f), ("p", Array3f), ("length", Float)):
-            tab[key] = dr.zeros(T, size)
-            dr.scatter(tab[key], nd[key], slot)
-        dr.eval(*(v for v in tab.values() if not isinstance(v, int)))
+        tab = NodeTable(corner_row, K, dr.full(UInt32, NONE, size), dr.zeros(Array3f, size), dr.zeros(Array3f, size),
+                        dr.zeros(Array3f, size), dr.zeros(Float, size))
+        dr.scatter(tab.code, raytree.pack(nd["obj"], nd["face"]), slot)
+        for key in ("C", "T", "p", "length"):
+            dr.scatter(getattr(tab, key), nd[key], slot)
+        dr.eval(tab.row, tab.code, tab.C, tab.T, tab.p, tab.length)
         return tab
 
-    def node_textures(self, tab: dict, quad, px: UInt32, py: UInt32, obj: UInt32) -> Array3f:
+    def node_textures(self, tab: NodeTable, quad, px: UInt32, py: UInt32, obj: UInt32) -> Array3f:
         """For pixels of uniform regions on mirrors and glass: per textured diffuse node of their
         (uniform) ray tree, the texture filtered over the quad of the four corner rays' hits there
         instead of the mean of the corners' own lookups. Returns the change of the pixels' colour.
@@ -301,14 +314,14 @@ class Developer:
         pix = dr.compress(spec)
         if dr.width(pix) == 0:
             return out
-        K = tab["K"]
+        K = tab.K
         lane = dr.arange(UInt32, dr.width(pix) * K)
         pi = dr.gather(UInt32, pix, lane // K)
         nd = lane % K
-        rows = [dr.gather(UInt32, tab["row"], dr.gather(UInt32, c, pi)) for c in quad]
+        rows = [dr.gather(UInt32, tab.row, dr.gather(UInt32, c, pi)) for c in quad]
         ok = (rows[0] != NONE) & (rows[1] != NONE) & (rows[2] != NONE) & (rows[3] != NONE)
         slots = [rw * K + nd for rw in rows]
-        codes = [dr.gather(UInt32, tab["code"], sl, ok) for sl in slots]
+        codes = [dr.gather(UInt32, tab.code, sl, ok) for sl in slots]
         ok &= (codes[0] == codes[1]) & (codes[0] == codes[2]) & (codes[0] == codes[3]) & (codes[0] != NONE)
         sel = dr.compress(ok)
         if dr.width(sel) == 0:
@@ -316,16 +329,16 @@ class Developer:
         pi = dr.gather(UInt32, pi, sel)
         slots = [dr.gather(UInt32, sl, sel) for sl in slots]
         code = dr.gather(UInt32, codes[0], sel)
-        C = [dr.gather(Array3f, tab["C"], sl) for sl in slots]
-        T = [dr.gather(Array3f, tab["T"], sl) for sl in slots]
-        pts = [dr.gather(Array3f, tab["p"], sl) for sl in slots]
+        C = [dr.gather(Array3f, tab.C, sl) for sl in slots]
+        T = [dr.gather(Array3f, tab.T, sl) for sl in slots]
+        pts = [dr.gather(Array3f, tab.p, sl) for sl in slots]
         fwd = Array3f(*map(float, self.env.frame.forward))
         depth = []
         for (dx, dy), sl in zip(((0, 0), (1, 0), (1, 1), (0, 1)), slots):
             raster = Array2f(Float(dr.gather(UInt32, px, pi) + dx) + float(self.cx),
                              Float(dr.gather(UInt32, py, pi) + dy) + float(self.cy))
             _, d = generate_rays(self.env.frame, raster)
-            depth.append(dr.gather(Float, tab["length"], sl) * dr.dot(d, fwd))
+            depth.append(dr.gather(Float, tab.length, sl) * dr.dot(d, fwd))
         n_obj, n_face = code // raytree.FACE_CODES, code % raytree.FACE_CODES
         mat = ctx.material(n_obj, Bool(True))
         Tpix = ctx.pixel_texture(n_obj, n_face, mat, pts, depth, Bool(True))

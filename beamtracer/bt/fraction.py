@@ -72,78 +72,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import drjit as dr
-import numpy as np
 
 from .. import beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
-from ..common import NONE, n_true
+from ..common import NONE, expand, n_true
 from ..shading import orthonormal_frame
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
 from .softbeam import M, CandidateLists, light_constants, one_blocker
+from .weights import SIN_MAX, WEIGHT_ROWS, cell_weights, weight  # noqa: F401 - the tables of the split
 
-#: Rows of the cell-weight table, uniform in ``sin α`` over [0, SIN_MAX].
-WEIGHT_ROWS = 129
-SIN_MAX = 0.995
 #: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
 MAX_LEAF_SIDE = 64
-
-
-# ------------------------------------------------------------ cell weights
-@lru_cache(maxsize=8)
-def cell_weights(K: int, fine: int = 0) -> list[np.ndarray]:
-    """Solid-angle weights of the cells of ``P′`` split into ``2^ℓ × 2^ℓ``, for every level ℓ ≤ log2 K.
-
-    ``P′`` is the square ``[−1, 1]²`` in units of the radius ``R`` of the circle
-    the cone of half-angle α cuts from ``P``; a point ``(a, b)`` of ``P`` is the
-    direction at angle ``atan(tan α · |(a, b)|)`` from the axis, and the solid
-    angle per unit area of ``P`` is ``∝ (1 + tan²α |(a, b)|²)^(−3/2)``. Each
-    weight is that density integrated over the cell ∩ the circle (midpoint rule
-    on a ``fine × fine`` grid, 16 points per finest cell a side by default),
-    normalised to sum 1.
-
-    Returns:
-        Per level ℓ, an array ``(WEIGHT_ROWS, 4^ℓ)`` float32; row ``i`` is for
-        ``sin α = i / (WEIGHT_ROWS − 1) · SIN_MAX``; cell ``(i, j)`` (column ``i``
-        along the frame's first axis) at index ``i + 2^ℓ j``.
-    """
-    L = int(round(math.log2(K)))
-    fine = fine or max(16 * K, 256)
-    q = (np.arange(fine) + 0.5) / fine * 2.0 - 1.0
-    a, b = np.meshgrid(q, q, indexing="xy")       # a along columns (first axis), b along rows
-    r2 = (a * a + b * b).ravel()
-    inside = r2 <= 1.0
-    s = np.linspace(0.0, SIN_MAX, WEIGHT_ROWS)
-    tan2 = (s / np.sqrt(1.0 - s * s)) ** 2
-    # Finest cells: index of each fine point.
-    f = fine // K
-    ci = (np.arange(fine) // f)
-    cell = (ci[None, :] + K * ci[:, None]).ravel()
-    finest = np.zeros((WEIGHT_ROWS, K * K))
-    for row, t2 in enumerate(tan2):
-        dens = np.where(inside, (1.0 + t2 * r2) ** -1.5, 0.0)
-        finest[row] = np.bincount(cell, dens, K * K)
-    finest /= finest.sum(axis=1, keepdims=True)
-    out = []
-    grid = finest.reshape(WEIGHT_ROWS, K, K)      # [row, j, i]
-    for lvl in range(L + 1):
-        m = 2 ** lvl
-        g = grid.reshape(WEIGHT_ROWS, m, K // m, m, K // m).sum(axis=(2, 4))
-        out.append(g.reshape(WEIGHT_ROWS, m * m).astype(np.float32))
-    return out
-
-
-def _weight(table: Float, cells: int, sin_a: Float, cell: UInt32, active: Bool) -> Float:
-    """Cell weight at ``sin α``, linear between table rows."""
-    x = dr.clip(sin_a, 0.0, SIN_MAX) * ((WEIGHT_ROWS - 1) / SIN_MAX)
-    i0 = UInt32(dr.minimum(dr.floor(x), WEIGHT_ROWS - 2))
-    f = x - Float(i0)
-    w0 = dr.gather(Float, table, i0 * cells + cell, active)
-    w1 = dr.gather(Float, table, (i0 + 1) * cells + cell, active)
-    return dr.fma(f, w1 - w0, w0)
 
 
 # ------------------------------------------------------ the point's beam
@@ -228,15 +170,30 @@ def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
     return dr.select(disc > 0, bq - dr.safe_sqrt(disc), bq)
 
 
+@dataclass
+class SlotView:
+    """Per lane (a cell of some point), where its point's candidates are."""
+
+    slots: UInt32       # All points' candidate slots (M a point)
+    base: UInt32        # Per lane: its point's first slot (point · M)
+    pbase: UInt32       # Per lane: its point's first (point, candidate) pair of the silhouettes
+    count: UInt32       # Per lane: its point's candidates
+
+
+def _slot_view(cand: Candidates, smp: UInt32) -> SlotView:
+    return SlotView(cand.slots, smp * M, dr.gather(UInt32, cand.sil.base, smp), dr.gather(UInt32, cand.count, smp))
+
+
 @dr.syntax
-def _cell_vs_candidates(grid, sil, beam, segments, square, slots: UInt32, base: UInt32, pbase: UInt32,
-                        count: UInt32, eps: float, face_normals: bool, tmin: float, edge_planes: bool,
-                        active: Bool):
+def _cell_vs_candidates(pb: "PointBeams", sil, beam, segments, square, view: SlotView, active: Bool):
     """Per cell ``(dark, blocked)`` against its candidates: one of them blocks all of it; one of them
     may block part of it. A candidate with a silhouette (``sil``, :class:`Silhouettes`) is tested
     in 2D against the cell's ``square`` ``(a0, a1, b0, b1)`` of ``P′`` (exact); one without, in 3D:
     it blocks the four edge ``segments`` ``(o, unit d, length)`` to ``Q`` (dark), it is not
     separated from the cell's pyramid ``beam`` (blocked)."""
+    grid, eps, face_normals, tmin, edge_planes = pb.grid, pb.eps_o, bool(pb.face_normals), pb.tmin_o, \
+        bool(pb.edge_planes)
+    slots, base, pbase, count = view.slots, view.base, view.pbase, view.count
     a0, a1, b0, b1 = square
     ac, bc, hw = (a0 + a1) * 0.5, (b0 + b1) * 0.5, (a1 - a0) * 0.5
     dark = Bool(False)                 # One candidate blocks every direction of the cell
@@ -329,9 +286,8 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
     m = dr.width(geo.p)
     count = dr.full(UInt32, NONE, m)
     slots = dr.full(UInt32, NONE, m * M)
-    k = dr.arange(UInt32, m * M)
-    r = k // M
-    q = k - r * M
+    lanes = expand(m, M)                       # (point, slot) lanes
+    r, q = lanes.r, lanes.q
     if lists is not None and lists[0].rows:
         table, row = lists
         row = dr.gather(UInt32, row, sel)      # the points' rows (``row`` has one per input point)
@@ -360,8 +316,8 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
         pb.stats["point_walks"] += nn
         own = CandidateLists.from_beams(cnt, lo4, hi4, dr.gather(UInt32, O0, need), Bool(True))
         dr.scatter(count, own.count, need)
-        kk = dr.arange(UInt32, nn * M)
-        dr.scatter(slots, own.slots, dr.gather(UInt32, need, kk // M) * M + kk % M)
+        lanes = expand(nn, M)
+        dr.scatter(slots, own.slots, dr.gather(UInt32, need, lanes.r) * M + lanes.q)
         dr.eval(count, slots)
         pb.stats["points_own_list"] += n_true(own.count != NONE)
     pb.stats["points_grid"] += n_true(count == NONE)
@@ -425,9 +381,9 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
                        dr.gather(UInt32, cj, idx), side, cand)
             break
         # ---- children of the ambiguous cells ----
-        kk = dr.arange(UInt32, 4 * nk)
-        r = dr.gather(UInt32, idx, kk // 4)
-        qd = kk & 3
+        lanes = expand(nk, 4)                  # (cell, quadrant) lanes
+        r = dr.gather(UInt32, idx, lanes.r)
+        qd = lanes.q
         smp = dr.gather(UInt32, smp, r)
         ci = dr.gather(UInt32, ci, r) * 2 + (qd & 1)
         cj = dr.gather(UInt32, cj, r) * 2 + (qd >> 1)
@@ -451,15 +407,14 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
         dr.scatter_reduce(dr.ReduceOp.Add, frac, lit, smp)
         dr.eval(frac)
         return
-    kk = dr.arange(UInt32, k * J * J)
-    r = kk // (J * J)
-    sub = kk - r * (J * J)
+    lanes = expand(k, J * J)                   # (cell, sub-cell ray) lanes
+    r, sub = lanes.r, lanes.q
     smp_r = dr.gather(UInt32, smp, r)
     fi = dr.gather(UInt32, ci, r) * J + sub % J
     fj = dr.gather(UInt32, cj, r) * J + sub // J
     g = geo.gather(smp_r)
     pp = g.p
-    w = _weight(pb.leaf_table, fs * fs, g.sin_a, fi + fs * fj, Bool(True))
+    w = weight(pb.leaf_table, fs * fs, g.sin_a, fi + fs * fj, Bool(True))
     far = g.dist + g.rho
     a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
     b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
@@ -478,23 +433,24 @@ def _leaf_cells(pb: PointBeams, geo: LightCone, cand: Candidates, smp, ci, cj, f
     g = geo.gather(smp)
     sa = g.sin_a
     fi0, fj0 = ci * J, cj * J
-    bits = _leaf_vs_candidates(pb.grid, sil, g, fi0, fj0, fs, J, cand.slots, smp * M,
-                               dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, cand.count, smp), pb.tmin_o)
+    bits = _leaf_vs_candidates(pb, sil, g, fi0, fj0, fs, _slot_view(cand, smp))
     lit = Float(0.0)
     for qj in range(J):
         for qi in range(J):
             q = qi + J * qj
-            w = _weight(table, fs * fs, sa, (fi0 + qi) + fs * (fj0 + qj), Bool(True))
+            w = weight(table, fs * fs, sa, (fi0 + qi) + fs * (fj0 + qj), Bool(True))
             lit += dr.select((bits & (1 << q)) == 0, w, 0.0)
     return lit
 
 
 @dr.syntax
-def _leaf_vs_candidates(grid, sil, g: LightCone, fi0: UInt32, fj0: UInt32, fs: int, J: int, slots: UInt32,
-                        base: UInt32, pbase: UInt32, count: UInt32, tmin: float) -> UInt32:
+def _leaf_vs_candidates(pb: "PointBeams", sil, g: LightCone, fi0: UInt32, fj0: UInt32, fs: int,
+                        view: SlotView) -> UInt32:
     """Per leaf cell (its point's cone ``g``), a bit per sub-cell ray (``q = qi + J qj``) blocked by
     one of the candidates: inside its silhouette's hull (2D, all ``J×J`` points at once), or clipped
     in 3D."""
+    grid, J, tmin = pb.grid, pb.J, pb.tmin_o
+    slots, base, pbase, count = view.slots, view.base, view.pbase, view.count
     pp, uu, ss, tt, ta, c, rho = g.p, g.u, g.s, g.t, g.tan_a, g.c, g.rho
     far = g.dist + g.rho
     JJ = J * J
@@ -545,7 +501,7 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
     corners on ``Q``) and the cap plane's offset."""
     g = geo.gather(smp)
     pp, ob, uu, ss, tt, dd, ta, rho = g.p, g.receiver, g.u, g.s, g.t, g.dist, g.tan_a, g.rho
-    w = _weight(table, side * side, g.sin_a, ci + side * cj, Bool(True))
+    w = weight(table, side * side, g.sin_a, ci + side * cj, Bool(True))
     a0 = Float(ci) * (2.0 / side) - 1.0
     b0 = Float(cj) * (2.0 / side) - 1.0
     a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
@@ -576,9 +532,7 @@ def _level_cells(pb: PointBeams, geo: LightCone, cand: Candidates, table, smp, c
         segs.append((pp, v / L, L))
     beam = beams.Beam.pyramid(pp, *corners, uu, cap_d)
     sil = cand.sil
-    dark, blocked = _cell_vs_candidates(pb.grid, sil, beam, segs, square, cand.slots, smp * M,
-                                        dr.gather(UInt32, sil.base, smp), dr.gather(UInt32, cand.count, smp),
-                                        pb.eps_o, bool(pb.face_normals), pb.tmin_o, bool(pb.edge_planes), w > 0)
+    dark, blocked = _cell_vs_candidates(pb, sil, beam, segs, square, _slot_view(cand, smp), w > 0)
     return w, dark, blocked
 
 def fraction_visibility(pb: PointBeams, base):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 
-from ..backend import Array3f, Float, UInt32
+from ..backend import Array3f, Bool, Float, UInt32
 from ..common import NONE, concat, plane_t
 from ..shading import DIELECTRIC, DIFFUSE, interface, reflect, refracted
 from ..trace import exit_point, hit, light_blockers, plane_of
@@ -105,9 +105,10 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
         if depth > 1:
             obj, face = UInt32(NONE), UInt32(NONE)
         dr.make_opaque(o, d, obj, face, inside, exclude)   # the same recording at every depth
-        obj, face, p, blk, spec, refl_d, refr_d, refr_ok = _tree_step(
-            ctx.grid, ctx.obj_material, ctx.mat_kind, ctx.mat_ior, o, d, obj, face, inside, exclude,
-            lights, float(ctx.tmin), depth == 1)
+        st = _tree_step(ctx.grid, Materials(ctx.obj_material, ctx.mat_kind, ctx.mat_ior),
+                        TreeRays(o, d, obj, face, inside, exclude), lights, float(ctx.tmin), depth == 1)
+        obj, face, p, blk, spec, refl_d, refr_d, refr_ok = \
+            st.obj, st.face, st.p, st.blockers, st.specular, st.reflected, st.refracted, st.refracts
         slot = row * K + node
         dr.scatter(code, pack(obj, face), slot)
         if points is not None:
@@ -139,14 +140,46 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
     return code, blockers, beyond
 
 
-@dr.freeze
-def _tree_step(grid, obj_material, mat_kind, mat_ior, o, d, obj, face, inside, exclude, lights, tmin, first):
-    """One depth of :func:`trace_tree` (frozen: recorded once, replayed for every depth and level).
+@dataclass
+class Materials:
+    """The material tables the ray tree reads (from the shading context)."""
 
-    Returns the hits, their points, the first blocker per light at diffuse
-    hits (``NONE``: lit or turned away), which hits are specular, and the
-    reflected and refracted directions (with whether refraction exists).
-    """
+    obj_material: UInt32    # Per object: its material
+    mat_kind: UInt32        # Per material: DIFFUSE, MIRROR or DIELECTRIC
+    mat_ior: Float          # Per material: index of refraction
+
+
+@dataclass
+class TreeRays:
+    """The rays of one depth of the ray trees."""
+
+    o: Array3f
+    d: Array3f
+    obj: UInt32             # Depth 1: the known first hit (else NONE)
+    face: UInt32
+    inside: UInt32          # The glass the ray travels in (NONE: air)
+    exclude: UInt32         # The object it leaves
+
+
+@dataclass
+class TreeStep:
+    """One depth's hits and their children (:func:`_tree_step`)."""
+
+    obj: UInt32
+    face: UInt32
+    p: Array3f              # The hit points
+    blockers: list          # Per point light: the first blocker at diffuse hits (NONE: lit or turned away)
+    specular: Bool          # The hit is a mirror or glass
+    reflected: Array3f      # The reflected direction
+    refracted: Array3f      # The refracted direction
+    refracts: Bool          # A refracted ray exists (glass, no total internal reflection)
+
+
+@dr.freeze
+def _tree_step(grid, mats: Materials, rays: TreeRays, lights, tmin, first) -> TreeStep:
+    """One depth of :func:`trace_tree` (frozen: recorded once, replayed for every depth and level)."""
+    obj_material, mat_kind, mat_ior = mats.obj_material, mats.mat_kind, mats.mat_ior
+    o, d, obj, face, inside, exclude = rays.o, rays.d, rays.obj, rays.face, rays.inside, rays.exclude
     in_glass = inside != NONE
     if first:   # the camera ray's hit is known: a ray-plane intersection, as in radiance
         known = obj != NONE
@@ -171,4 +204,4 @@ def _tree_step(grid, obj_material, mat_kind, mat_ior, o, d, obj, face, inside, e
     itf = interface(d, n_out, ior, in_glass)
     refl_d = reflect(d, itf.n_in)
     refr_d = refracted(d, itf)
-    return obj, face, p, blk, spec, refl_d, refr_d, glass & (itf.F < 1.0)
+    return TreeStep(obj, face, p, blk, spec, refl_d, refr_d, glass & (itf.F < 1.0))

@@ -374,7 +374,7 @@ def _node_beams(env: BeamEnv, lat, L: dict, K: int, consts: BeamTolerances, out:
     # ---------------------------------------- shadow beams at diffuse nodes
     t_kind = env.ctx.kind(env.ctx.material(tgt, hitf), hitf)
     diffuse = ok & hitf & (t_kind == DIFFUSE)
-    _node_shadows(env, lat, r, node, crow, F, n_face, d_face, tgt, apex, diffuse, K, out, pen)
+    _node_shadows(env, lat, DiffuseNodes(r, node, crow, F, n_face, d_face, tgt, apex, diffuse), K, out, pen)
     # ---------------------------------------- next depth: specular hits
     if last:
         return None
@@ -390,15 +390,30 @@ def _node_beams(env: BeamEnv, lat, L: dict, K: int, consts: BeamTolerances, out:
     return Hits(r, node, tgt, tfc, n_t, H, Dv, inside, apex, crow)
 
 
-def _node_shadows(env: BeamEnv, lat, r, node, crow, F, n_face, d_face, tgt, apex, diffuse, K: int,
-                  out: TreeClass, pen: UInt32) -> None:
+@dataclass
+class DiffuseNodes:
+    """The (region, node) lanes of one depth whose node beam ends on a diffuse face."""
+
+    r: UInt32            # The region of the lane
+    node: UInt32         # Its heap node
+    crow: list           # Per corner: its ray-tree record row
+    F: list              # The node beam's far quad on the face
+    n_face: Array3f      # The face's outward plane
+    d_face: Float
+    tgt: UInt32          # The object
+    apex: Bool           # The beam has a point apex (no refraction on the way)
+    diffuse: Bool        # The lane is such a node (ok, hit, diffuse)
+
+
+def _node_shadows(env: BeamEnv, lat, nd: DiffuseNodes, K: int, out: TreeClass, pen: UInt32) -> None:
     """Per light, the shadow beam of the far quad ``F`` of every diffuse node (point lights:
     :func:`.shadows.point_shadow`; sphere lights: the soft-shadow beam, valid for any convex quad
     that holds the hits of the region's rays, which the far quad does by the node beam)."""
+    r, node, crow, F, n_face, d_face, tgt, apex, diffuse = \
+        nd.r, nd.node, nd.crow, nd.F, nd.n_face, nd.d_face, nd.tgt, nd.apex, nd.diffuse
     for k_l, li in enumerate(env.point_lights):
         bl = [dr.gather(UInt32, lat.trees.blockers[k_l], rw * K + node, diffuse) for rw in crow]
-        sh = point_shadow(env.beam_grid, env.scene.lights[li].position, F, n_face, d_face, tgt, bl, diffuse,
-                          env.eps, env.s.face_normals, apex=apex)
+        sh = point_shadow(env, env.scene.lights[li].position, F, (n_face, d_face), tgt, bl, diffuse, apex=apex)
         out.object_tests += total(sh.tests)
         out.beams["shadow"] += n_true(sh.need)
         dr.scatter_reduce(dr.ReduceOp.Max, out.fail, UInt32(AMBIGUOUS_SHADOW), r, diffuse & ~sh.ok)

@@ -21,6 +21,7 @@ import drjit as dr
 from .. import beams
 from ..backend import Array3f, Bool, UInt32
 from ..common import NONE
+from .env import BeamEnv
 
 
 @dataclass
@@ -40,25 +41,27 @@ class PointShadow:
         return self.lit | self.dark
 
 
-def point_shadow(beam_grid, light_pos, quad, n_f: Array3f, d_f, receiver: UInt32, blockers: list, active: Bool,
-                 eps: float, face_normals: bool, apex=True) -> PointShadow:
-    """Classify the shadow beams of quads ``quad`` (A, B, C, D) on the faces ``n_f · x = d_f``.
+def point_shadow(env: BeamEnv, light_pos, quad, plane: tuple, receiver: UInt32, blockers: list, active: Bool,
+                 apex=True) -> PointShadow:
+    """Classify the shadow beams of quads ``quad`` (A, B, C, D) on the faces ``plane`` (``n · x = d``).
 
     Args:
-        beam_grid: the grid the beams walk.
+        env: the render's constants (the beams' grid and tolerance).
         light_pos: the point light's position (three floats).
         receiver: the object the quads lie on (never a blocker).
         blockers: the four corners' first blockers (:data:`NONE`: lit).
         active: quads to classify.
         apex: where "one blocker at the four corners" means shadow (a beam with a point apex).
     """
+    n_f, d_f = plane
     S_pos = Array3f(*light_pos)
     bl = blockers
     attached = dr.dot(n_f, S_pos) - d_f <= 0
     all_lit = (bl[0] == NONE) & (bl[1] == NONE) & (bl[2] == NONE) & (bl[3] == NONE)
     same_blk = (bl[0] == bl[1]) & (bl[0] == bl[2]) & (bl[0] == bl[3]) & (bl[0] != NONE)
     need = active & ~attached & all_lit
-    blocked, tests, blocker = beams.blocked(beam_grid, S_pos, quad, n_f, d_f, receiver, eps, face_normals, need)
+    blocked, tests, blocker = beams.blocked(env.beam_grid, S_pos, quad, n_f, d_f, receiver, env.eps,
+                                            env.s.face_normals, need)
     lit = need & ~blocked
     dark = attached | same_blk if apex is True else attached | (same_blk & apex)
     return PointShadow(lit, dark, need, blocked, blocker, tests)

@@ -16,7 +16,7 @@ import drjit as dr
 
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
 from ..common import INF as INF_F
-from ..common import NONE
+from ..common import NONE, expand
 from .softbeam import M
 
 if TYPE_CHECKING:
@@ -64,9 +64,8 @@ def silhouettes(grid, geo: "LightCone", slots: UInt32, count: UInt32) -> Silhoue
     m = dr.width(geo.p)
     cnt = dr.select(count == NONE, 0, count)
     base = dr.prefix_sum(cnt)
-    k = dr.arange(UInt32, m * M)
-    r = k // M
-    pair_src = dr.compress(k - r * M < dr.gather(UInt32, cnt, r))     # (point, slot) of each pair, in order
+    lanes = expand(m, M)
+    pair_src = dr.compress(lanes.q < dr.gather(UInt32, cnt, lanes.r))  # (point, slot) of each pair, in order
     n_pairs = dr.width(pair_src)
     if n_pairs == 0:
         return Silhouettes(base, dr.zeros(UInt32, 1), dr.zeros(Float, 4 * MAX_HULL), dr.zeros(Array4f, 1),
@@ -77,9 +76,8 @@ def silhouettes(grid, geo: "LightCone", slots: UInt32, count: UInt32) -> Silhoue
     nv = dr.gather(UInt32, grid.first_vertex, obj + 1) - k0
     # ---- projections of the vertices onto P: (pair, vertex) lanes ----
     V = MAX_SIL_VERTS
-    kv = dr.arange(UInt32, n_pairs * V)
-    pr = kv // V
-    i = kv - pr * V
+    lanes = expand(n_pairs, V)                 # (pair, vertex) lanes
+    pr, i = lanes.r, lanes.q
     live = i < dr.gather(UInt32, nv, pr)
     ptv = dr.gather(UInt32, pt, pr)
     g = geo.gather(ptv)

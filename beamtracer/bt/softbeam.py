@@ -48,7 +48,7 @@ import numpy as np
 
 from .. import beams, trace
 from ..backend import Array3f, Bool, Float, UInt32
-from ..common import NONE, n_true, total
+from ..common import NONE, expand, n_true, total
 from .regions import LIT, SHADOW, UNKNOWN
 
 #: Candidate slots per list (:data:`.beams.MAX_CANDIDATES`).
@@ -73,9 +73,8 @@ class CandidateLists:
     def from_beams(count: UInt32, lo4, hi4, receiver: UInt32, valid: Bool) -> "CandidateLists":
         """Rows from :func:`beams.frustum_candidates` (``count > M``: too many, no list)."""
         n = dr.width(count)
-        k = dr.arange(UInt32, n * M)
-        r = k // M
-        q = k - r * M
+        lanes = expand(n, M)                   # (row, slot) lanes
+        r, q = lanes.r, lanes.q
         slot = UInt32(NONE)
         for i in range(4):
             slot = dr.select(q == i, dr.gather(UInt32, lo4[i], r), slot)
