@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from beamtracer import provenance
+
 from beamtracer.common import atomic_write_text
 
 
