@@ -3,15 +3,16 @@ property tests share.
 
 - Brute-force twins (numpy, float64 unless said): :func:`first_hit` (nearest hit, paper §2),
   :func:`occluded` (is a segment blocked), :func:`ray_tree` (the whole ray tree of mirrors and
-  glass, paper §2.1.2), :func:`voxel_lists` (the grid's lists, DESIGN §4), :func:`overlap` (two
-  polyhedra by sampling), :func:`face_planes`, :func:`corner_mean` (the paper's colour rule,
-  §2.2.1, by the ray tracer) and :func:`light_fraction` (the received fraction of a sphere
-  light, §3.3, by Monte Carlo).
+  glass, paper §2.1.2), :func:`hulls_meet` (a beam's hull against polyhedra, exact, paper
+  §2.1.1), :func:`voxel_lists` (the grid's lists, DESIGN §4), :func:`overlap` (two polyhedra by
+  sampling), :func:`face_planes`, :func:`corner_mean` (the paper's colour rule, §2.2.1, by the
+  ray tracer) and :func:`light_fraction` (the received fraction of a sphere light, §3.3, by
+  Monte Carlo).
 - The property tests' scenes: :func:`random_scene` (diffuse boxes; or mirrors and glass; under
   point lights, a sphere light, or both).
 - Their check: :func:`check_regions`, 16×16 rays traced inside every region the beam tracer called
   uniform, against its classification (object, face, light states, ray tree).
-- :data:`PROPERTY_EXAMPLES`: how many random scenes a property test draws
+- :func:`property_examples`: how many random scenes a property test draws
   (``BEAMTRACER_PROPERTY_EXAMPLES``; ``tests/conftest.py`` makes it the hypothesis profile).
 """
 
@@ -120,6 +121,30 @@ def occluded(scene, o: np.ndarray, d: np.ndarray, dist: np.ndarray, exclude: int
     return (obj >= 0) & (t < dist)
 
 
+def hulls_meet(vertices: np.ndarray, polys) -> np.ndarray:
+    """Per beam (``vertices``: ``(n, V, 3)``): does the convex hull of its vertices meet any of ``polys``?
+
+    Exact: the separating-axis theorem over both polyhedra's face normals and
+    edge-pair cross products (``beams.hull_intersects``), a flat hull counting
+    as meeting what its bounding box nears. A polyhedron whose bounding box is
+    more than 1e-9 away from the beam's is skipped (a separating axis exists),
+    and the hull is built once per beam.
+    """
+    lo, hi = vertices.min(1), vertices.max(1)
+    p_lo = np.array([p.bounds[0] for p in polys])
+    p_hi = np.array([p.bounds[1] for p in polys])
+    near = np.all((lo[:, None] <= p_hi[None] + 1e-9) & (hi[:, None] >= p_lo[None] - 1e-9), axis=2)
+    meets = np.zeros(len(vertices), bool)
+    for k in np.flatnonzero(near.any(1)):
+        try:
+            hull = ph.convex_hull(np.asarray(vertices[k], np.float64))
+        except ph.PolyhedronError:
+            meets[k] = True      # flat: the conservative side
+            continue
+        meets[k] = any(ph.penetration(hull, polys[i]) > 0 for i in np.flatnonzero(near[k]))
+    return meets
+
+
 def face_planes(scene, obj, face):
     """Outward plane ``(n, d)`` of face ``face`` of object ``obj`` (numpy, elementwise)."""
     planes = [o.polyhedron.planes for o in scene.objects]
@@ -193,8 +218,14 @@ def voxel_lists(scene, g):
 
 
 def overlap(a, b, n: int = 200000) -> bool:
-    """Whether polyhedra ``a`` and ``b`` share a point, by ``n`` seeded samples of ``a``'s bounding box."""
-    pts = np.random.default_rng(1).uniform(*a.bounds, size=(n, 3))
+    """Whether polyhedra ``a`` and ``b`` share a point, by seeded samples as dense as ``n`` over
+    ``a``'s bounding box, drawn where both bounding boxes meet (no shared point elsewhere)."""
+    lo = np.maximum(a.bounds[0], b.bounds[0])
+    hi = np.minimum(a.bounds[1], b.bounds[1])
+    if np.any(hi <= lo):
+        return False
+    m = int(np.ceil(n * np.prod(hi - lo) / np.prod(a.bounds[1] - a.bounds[0])))
+    pts = np.random.default_rng(1).uniform(lo, hi, size=(m, 3))
     return bool(np.any(a.contains(pts, 1e-9) & b.contains(pts, 1e-9)))
 
 

@@ -8,7 +8,7 @@ from beamtracer import grid as grid_mod
 from beamtracer import polyhedra as ph
 from beamtracer.backend import Array3f, Bool, Float, UInt32
 from beamtracer.common import NONE
-from oracle import random_scene
+from oracle import hulls_meet, random_scene
 
 
 def _lanes(points) -> Array3f:
@@ -58,13 +58,9 @@ def test_frustum_is_conservative_and_not_trivial(load_scene):
                                                     dr.full(Bool, True, n))
     blocked = np.array(blocked)
     assert 0.1 < blocked.mean() < 0.9, blocked.mean()
-    polys = [o.polyhedron for o in scene.objects]
-    misses = false_pos = 0
-    for k in range(n):
-        pts = np.array([c[k] for c in near] + [c[k] for c in far])
-        hit = any(beams.hull_intersects(pts, p) for p in polys)
-        misses += int(hit and not blocked[k])
-        false_pos += int(blocked[k] and not hit)
+    meets = hulls_meet(np.stack(near + far, 1), [o.polyhedron for o in scene.objects])
+    misses = int((meets & ~blocked).sum())
+    false_pos = int((blocked & ~meets).sum())
     assert misses == 0
     assert false_pos < 0.05 * n, false_pos
 

@@ -12,7 +12,8 @@ from beamtracer import raytracer
 from oracle import check_regions, corner_mean, random_scene
 
 
-@pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), ("room", 96, 16), ("cubes", 96, 32)])
+@pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), pytest.param("room", 96, 16, marks=pytest.mark.slow),
+                                           ("cubes", 96, 32)])
 def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_scene):
     """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays. With the pixel
     texture filter (the default) this still holds for every pixel but the uniform ones on textured
@@ -77,6 +78,7 @@ def test_small_objects_and_small_shadows_are_detected(load_scene):
     assert bt8.stats["rays_per_pixel"] < 8  # against 64 for rt 8
 
 
+@pytest.mark.slow
 def test_min_beam_cells_does_not_change_the_image(load_scene):
     """Skipping beam tests on small regions changes the cost, not the picture (N = 1 and N = 4)."""
     s = load_scene("tiny_boxes").with_resolution(40, 40)

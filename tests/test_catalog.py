@@ -3,6 +3,7 @@ import pytest
 from beamtracer import catalog, scene
 
 
+@pytest.mark.slow
 def test_generator_is_deterministic_and_matches_committed_files(tmp_path, scenes_dir):
     names = [n for n in catalog.GENERATORS if n != "cubes"]  # cubes: see below
     catalog.generate_all(tmp_path, names)

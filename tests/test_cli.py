@@ -54,6 +54,7 @@ def test_unknown_scene_name_for_generate(tmp_path):
     _one_line_error(run("scenes", "generate", "nosuch", "--dir", str(tmp_path)))
 
 
+@pytest.mark.slow
 def test_reproduce_quick_smoke(tmp_path):
     # A tiny set (BEAMTRACER_TINY: one scene per figure, 32-48 pixels wide): the full
     # --quick run of every experiment takes a few minutes.

@@ -20,7 +20,8 @@ def _mitsuba_hits(mi, mscene, o, d):
     return si
 
 
-@pytest.mark.parametrize("name", ["cubes", "town", "room", "pillars"])
+@pytest.mark.parametrize("name", [pytest.param("cubes", marks=pytest.mark.slow), pytest.param("town", marks=pytest.mark.slow),
+                                  "room", "pillars"])
 def test_exported_xml_first_hit_normals_match_polyhedra(name, load_scene, tmp_path):
     """Mitsuba on the exported XML sees the same first-hit faces as the polyhedra (≥ 99.9% of 256²)."""
     s = load_scene(name).with_resolution(256, 256)

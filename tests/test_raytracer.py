@@ -35,6 +35,7 @@ def test_subdiv_samples_subpixel_centres(load_scene):
     np.testing.assert_allclose(r.image.reshape(-1, 3), acc / 4, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_chunking_does_not_change_the_image(load_scene):
     s = load_scene("tiny_effects").with_resolution(40, 40)
     a = raytracer.render(s, raytracer.RTSettings(grid=8, subdiv=4), progress=False)

@@ -39,6 +39,7 @@ def test_uniform_regions_have_uniform_ray_trees(seed):
     assert c.bad == 0, f"seed {seed}: {c.bad} of {c.checked} rays disagree with their uniform region"
 
 
+@pytest.mark.slow
 def test_specular_regions_are_uniform_and_checked():
     """At --subdiv 2 too, no violation; uniform regions on mirrors and glass exist and their trees are checked."""
     spec = refl = refr = 0
@@ -68,6 +69,7 @@ def _glass_scene(load_scene):
     return dataclasses.replace(s, lights=tuple(l for l in s.lights if l.type == "point"))
 
 
+@pytest.mark.slow
 def test_refraction_is_exact(load_scene):
     """bt --subdiv 1 through the glass block equals the mean of the ray tracer's four pixel-corner rays (1e-5)."""
     s = _glass_scene(load_scene).with_resolution(128, 128)
@@ -81,6 +83,7 @@ def test_refraction_is_exact(load_scene):
     assert r.stats["beams"]["refraction"] > 0
 
 
+@pytest.mark.slow
 def test_specular_beams_make_mirror_and_glass_uniform(load_scene):
     """With the beams, fewer regions are ambiguous; the image does not change."""
     s = _glass_scene(load_scene)
@@ -137,6 +140,7 @@ def test_uniform_ray_trees_under_a_sphere_light(seed):
     assert c.bad == 0, f"seed {seed}: {c.bad} of {c.checked} rays disagree with their uniform region"
 
 
+@pytest.mark.slow
 def test_sphere_light_trees_are_checked_and_weakening_is_caught():
     """The sphere-light tree states are exercised (uniform mirror and glass regions, lit and dark
     diffuse nodes), and 5 cm of wrong separation makes violations: the test can fail."""
@@ -157,6 +161,7 @@ def test_sphere_light_trees_are_checked_and_weakening_is_caught():
     assert bad > 0
 
 
+@pytest.mark.slow
 def test_textures_seen_in_a_mirror_are_filtered_over_the_pixel(load_scene):
     """``room`` at 160², bt --subdiv 4: on uniform mirror pixels the checkerboard seen in the mirror is
     filtered over the quad of the pixel's four corner rays at that node of the ray tree, not the mean
