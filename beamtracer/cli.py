@@ -6,8 +6,9 @@ Subcommands::
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
     beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
-    beamtracer reproduce [NAME ...] [--quick] [--force]
+    beamtracer reproduce [NAME ...] [--quick] [--force] [--scheduler tcp://HOST:PORT | --workers N]
     beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
+                     [--scheduler tcp://HOST:PORT | --workers N]
 
 Bad input (a malformed scene, an impossible setting, a missing or too old
 libLLVM) is reported as one line on stderr with exit status 2, never as a
@@ -87,6 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("names", nargs="*", help="experiments to run (default: all)")
     r.add_argument("--quick", action="store_true", help="reduced resolution and repeats (a few minutes)")
     r.add_argument("--force", action="store_true", help="recompute results already on disk")
+    from experiments import cluster
+    cluster.add_arguments(r)
     for module in EXTENSIONS:
         importlib.import_module(module).add_parser(sub)
     return p
@@ -139,10 +142,14 @@ def _cmd_render(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
+    from experiments import cluster, runner
+
     from . import backend
+    cluster.check(args.scheduler, args.workers)
     backend.check()
-    from experiments import runner
-    took = runner.run(args.names, quick=args.quick, force=args.force)
+    with cluster.engine(args.scheduler, args.workers) as engine:
+        took = runner.run(args.names, quick=args.quick, force=args.force,
+                          engine=None if isinstance(engine, cluster.Serial) else engine)
     print("done: " + ", ".join(f"{k} {v:.1f} s" for k, v in took.items()))
     return 0
 

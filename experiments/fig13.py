@@ -55,11 +55,13 @@ def summarise(rows: list[dict], scenes) -> dict:
     out = {}
     for name in scenes:
         b_rt, b_bt = sweep.best_grid(rows, name, "rt"), sweep.best_grid(rows, name, "bt")
-        t = {(r["method"], r["grid"]): r["time_s"] for r in rows if r["scene"] == name}
+        at = {(r["method"], r["grid"]): r for r in rows if r["scene"] == name}
+        t = {k: r["time_s"] for k, r in at.items()}
         mi = [r["time_s"] for r in rows if r["scene"] == name and r["method"] == "mitsuba"]
         out[name] = {"best_grid_rt": b_rt, "best_grid_bt": b_bt,
                      "rt_best_s": t.get(("rt", b_rt)), "bt_best_s": t.get(("bt", b_bt)),
-                     "bt_over_rt_best": (t[("bt", b_bt)] / t[("rt", b_rt)]) if b_rt and b_bt else None,
+                     # two points: a ratio only when one machine measured both
+                     "bt_over_rt_best": sweep.time_ratio(at.get(("bt", b_bt)), at.get(("rt", b_rt))),
                      "bt_over_rt_at_70": sweep.ratio(rows, name, 70, 1),
                      "mitsuba_s": mi[0] if mi else None,
                      "rt_over_mitsuba_at_70": sweep.ratio(rows, name, 70, 1, "rt", "mitsuba"),
@@ -106,14 +108,15 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
     harness.save_plot(fig, out / "fig13_ratio.png")
 
 
-def main(quick: bool = False, force: bool = False) -> dict:
+def main(quick: bool = False, force: bool = False, engine=None) -> dict:
+    """Measure and write the figure; its points run by ``engine`` (:mod:`experiments.cluster`; None: here)."""
     st = settings(quick)
     out = result_dir(NAME, quick)
     rows = []
     for name in st["scenes"]:
         s = harness.load(name, st["width"])
         rows += sweep.measure(s, st["grids"], [1], ("rt", "bt"), st["repeats"], mitsuba=True,
-                              cache=harness.Cache(out / "points", force), progress=not quick)
+                              cache=harness.Cache(out / "points", force), progress=not quick, engine=engine)
     summary = summarise(rows, st["scenes"])
     write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
                                  "mitsuba": "reference.render mode ss8x8, spp 1 (pixel centres), at grid 70"})
@@ -121,7 +124,7 @@ def main(quick: bool = False, force: bool = False) -> dict:
     plot(rows, st["scenes"], out, st["width"])
     for name, v in summary.items():
         print(f"  {name}: best grid rt {v['best_grid_rt']} bt {v['best_grid_bt']}, bt/rt at best "
-              f"{v['bt_over_rt_best']:.2f}, at 70 {v['bt_over_rt_at_70']:.2f}")
+              f"{harness.fmt(v['bt_over_rt_best'])}, at 70 {harness.fmt(v['bt_over_rt_at_70'])}")
     return summary
 
 
@@ -164,4 +167,4 @@ def report(results: Path) -> list[str]:
     return out + [harness.sentences(*sent)]
 
 
-EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report, points=True)

@@ -90,14 +90,15 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
         harness.save_plot(fig, out / f"{stem}.png")
 
 
-def main(quick: bool = False, force: bool = False) -> dict:
+def main(quick: bool = False, force: bool = False, engine=None) -> dict:
+    """Measure and write the figure; its points run by ``engine`` (:mod:`experiments.cluster`; None: here)."""
     st = settings(quick)
     out = result_dir(NAME, quick)
     rows = []
     for name in st["scenes"]:
         s = harness.load(name, st["width"])
         rows += sweep.measure(s, [GRID], st["subdivs"], ("rt", "bt"), st["repeats"], mitsuba=True,
-                              cache=harness.Cache(out / "points", force), progress=not quick)
+                              cache=harness.Cache(out / "points", force), progress=not quick, engine=engine)
     summary = summarise(rows, st["scenes"], st["subdivs"])
     write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
                                  "mitsuba": "reference.render mode ss8x8 with N² spp (regular NxN)"})
@@ -149,4 +150,4 @@ def report(results: Path) -> list[str]:
     return out + [harness.sentences(*sent)]
 
 
-EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report, points=True)

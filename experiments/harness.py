@@ -516,6 +516,9 @@ class Experiment:
             section.
         not_run: what to run when its results are missing, as Markdown (default:
             ```beamtracer reproduce <name>```).
+        points: its ``run`` also takes ``engine=`` (:mod:`experiments.cluster`): its timing points
+            go to a Dask cluster under ``reproduce --scheduler``/``--workers``; the others run in
+            the client's process.
     """
 
     name: str
@@ -524,6 +527,7 @@ class Experiment:
     claim: str | None = None
     report: Callable[[Path], list[str]] | None = None
     not_run: str | None = None
+    points: bool = False
 
 
 # ----------------------------------------------------------------------------

@@ -38,8 +38,13 @@ def experiment(name: str):
     return e
 
 
-def run(names=None, quick: bool = False, force: bool = False) -> dict[str, float]:
-    """Run experiments by name (all by default); return seconds per experiment."""
+def run(names=None, quick: bool = False, force: bool = False, engine=None) -> dict[str, float]:
+    """Run experiments by name (all by default); return seconds per experiment.
+
+    ``engine`` (:mod:`experiments.cluster`) runs the timing points of the experiments that have
+    them (``Experiment.points``: the sweeps of Figs. 13, 14 and ``sweep``); everything else, ground
+    truths included, runs in this process. None: everything here.
+    """
     from beamtracer.errors import SettingsError
     names = list(EXPERIMENTS) if not names else list(names)
     for n in names:
@@ -48,8 +53,10 @@ def run(names=None, quick: bool = False, force: bool = False) -> dict[str, float
     took = {}
     for n in names:
         t0 = time.perf_counter()
-        print(f"== {n}")
-        experiment(n).run(quick=quick, force=force)
+        e = experiment(n)
+        away = engine is not None and e.points
+        print(f"== {n}" + (f" (points on the {engine.name})" if away else ""))
+        e.run(quick=quick, force=force, **({"engine": engine} if away else {}))
         took[n] = time.perf_counter() - t0
         print(f"== {n}: {took[n]:.1f} s")
     return took

@@ -1,25 +1,34 @@
 """Sweeps: render time, rays and error against grid resolution and pixel subdivision (Figs. 13, 14).
 
 ``beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8
-[--width W] [--repeats R] [--no-error] [--mitsuba] [-o DIR] [--force]``
+[--width W] [--repeats R] [--no-error] [--mitsuba] [-o DIR] [--force]
+[--scheduler tcp://HOST:PORT | --workers N]``
 renders ``SCENE`` by each method at each (grid, subdiv) point and writes
-``sweep.csv``, ``sweep.json``, ``meta.json`` and plots of time, rays per pixel
-and error (PSNR and mean CIEDE2000 against the Mitsuba ground truth; none with
-``--no-error``) against each setting into ``DIR`` (default
+``sweep.csv``, ``sweep.json``, ``meta.json`` and plots of time, rays per pixel,
+bt/rt and error (PSNR and mean CIEDE2000 against the Mitsuba ground truth; none
+with ``--no-error``) against each setting into ``DIR`` (default
 ``results/sweep/<scene>/``).
 
-Timing (DESIGN §8): per grid resolution the grid is built once (its build
-time reported apart, in ``build_s``); per point the methods run interleaved
-after a warm-up of each (:func:`experiments.timing.interleaved`), render
-phase only, the median of ``repeats``. ``--mitsuba`` adds Mitsuba's regular
-N×N render of the same image (mode ``ss8x8`` with N² spp, the same shading
-model; 1 spp at N = 1) at one grid point per subdivision (the one nearest 70:
-it has no grid of ours), as the reference line of Figs. 13 and 14.
+A point (:func:`point`) is the unit of work (DESIGN §8): its grid is built
+once (its build time reported apart, in ``build_s``); the methods run
+interleaved after a warm-up of each (:func:`experiments.timing.interleaved`),
+render phase only, the median of ``repeats``, all in one process on one
+machine, so the ratio at a point is measured under one load. ``--mitsuba``
+adds Mitsuba's regular N×N render of the same image (mode ``ss8x8`` with N²
+spp, the same shading model; 1 spp at N = 1) at one grid point per subdivision
+(the one nearest 70: it has no grid of ours), as the reference line of Figs.
+13 and 14. Every row records where it was measured (host, CPU, backend, Dr.Jit
+threads, Dask worker); no ratio is taken across two hosts (:func:`time_ratio`).
 
-Each point's rows are cached in ``DIR/points/`` (:class:`experiments.harness.Cache`:
-keyed by the scene hash, the point, the methods, repeats and the source of
-``beamtracer/``): an interrupted sweep resumes where it stopped; ``--force``
-measures again.
+Points run in this process one after the other, or on a Dask cluster
+(:mod:`experiments.cluster`): ``--scheduler`` sends them to an existing one,
+``--workers N`` starts N worker processes on this machine. Either way this
+process writes each point's rows into ``DIR/points/`` as it comes back
+(:class:`experiments.harness.Cache`: keyed by the scene hash, the point, the
+methods, repeats and the source of ``beamtracer/``), so an interrupted sweep
+resumes where it stopped, serially or distributed alike; a point that fails
+twice is listed (stderr, ``meta.json``; exit status 1) and the others are kept.
+``--force`` measures again.
 
 ``beamtracer reproduce sweep`` sweeps ``room`` (error matters there: small
 objects), 256² (``--quick``: 64², grids 10, 70, subdiv 1, 8).
@@ -28,26 +37,39 @@ objects), 256² (``--quick``: 64², grids 10, 70, subdiv 1, 8).
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
-from beamtracer.errors import SettingsError
+from beamtracer.errors import BeamtracerError, SettingsError
 
-from . import harness
+from . import cluster, harness
 from .paths import result_dir
 
 NAME = "sweep"
 TITLE = "Sweep: grid resolution × pixel subdivision"
 METHODS = ("rt", "bt")
+#: The layout of a point's rows (part of its cache key): 2 added where each was measured.
+ROWS = 2
 
 
 # ----------------------------------------------------------------------------
 #  Measuring
 # ----------------------------------------------------------------------------
 
+class PointsFailed(BeamtracerError):
+    """Points of a sweep failed twice each; the others are measured and cached (a rerun retries these)."""
+
+
 def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, mitsuba: bool = False,
-            cache: harness.Cache | None = None, progress: bool = True) -> list[dict]:
-    """One row per (grid, subdiv, method): median render time, build time, rays, error.
+            cache: harness.Cache | None = None, progress: bool = True, engine=None,
+            failed: list | None = None) -> list[dict]:
+    """One row per (grid, subdiv, method): median render time, build time, rays, error, where measured.
+
+    Each (grid, subdiv) is a point (:func:`point`), run whole by ``engine``
+    (:mod:`experiments.cluster`: in this process, or on a Dask worker); the rows of each are stored in
+    ``cache`` by this process as they come back, in whatever order the points end; the rows returned
+    are in the order of ``grids``, then ``subdivs``.
 
     Args:
         scene: the scene at its rendering resolution.
@@ -58,68 +80,120 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         gt: the ground truth (:func:`experiments.harness.ground_truth`) for the error, or None.
         mitsuba: add Mitsuba's regular render at the grid nearest 70.
         cache: where measured points are kept (resume; its ``force`` measures them again); None: no cache.
-        progress: a tqdm bar over points.
+        progress: a tqdm bar over points (done, running, failed).
+        engine: where points run (:func:`experiments.cluster.engine`); None: in this process.
+        failed: a list that gets ``{"grid", "subdiv", "error"}`` of each point that failed twice; None:
+            raise :class:`PointsFailed` after the others are done.
     """
-    from tqdm import tqdm
-
-    from beamtracer import grid as grid_mod
-
-    from .metrics import ciede2000, psnr
-    from .timing import interleaved
-    rows = []
+    from .cluster import Progress, Serial, Task
+    engine = engine or Serial()
     mitsuba_grid = min(grids, key=lambda g: abs(g - 70))
-    bar = tqdm(total=len(grids) * len(subdivs), desc=f"sweep {scene.name}", unit="point",
-               disable=not progress, leave=False)
+    gt_image = gt.image if gt is not None else None
+    done, tasks = {}, []
     for N in grids:
-        g = None
-        build_s = None
         for n in subdivs:
             mi = mitsuba and N == mitsuba_grid
             key = cache.key(scene, "point", {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats,
-                                             "error": gt is not None, "mitsuba": mi}) if cache else None
-            done = cache.load(key) if cache else None
-            if done is not None:
-                rows += done["rows"]
-                bar.update()
+                                             "error": gt is not None, "mitsuba": mi, "rows": ROWS}) if cache else None
+            rec = cache.load(key) if cache else None
+            if rec is not None:
+                done[N, n] = rec["rows"]
                 continue
-            if g is None:
-                t0 = time.perf_counter()
-                g = grid_mod.build(scene, N)
-                build_s = time.perf_counter() - t0
-            specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
-            if mi:
-                specs["mitsuba"] = harness.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
-            fns = {m: (lambda sp=sp: harness.render(scene, sp, grid=g)) for m, sp in specs.items()}
-            med, last, times = interleaved(fns, repeats, seconds=lambda r: r.render_s)
-            point = []
-            for m, r in last.items():
-                st = r.stats
-                row = {"scene": scene.name, "width": scene.camera.width, "height": scene.camera.height,
-                       "method": m, "grid": N if m != "mitsuba" else None, "subdiv": n,
-                       "time_s": round(med[m], 4), "times_s": [round(t, 4) for t in times[m]],
-                       "build_s": round(build_s, 4) if m != "mitsuba" else None,
-                       "rays_per_pixel": round(float(st.get("rays_per_pixel", n * n)), 4),
-                       "traversals_per_pixel": round(float(st.get("traversals_per_pixel",
-                                                                  st.get("rays_per_pixel", n * n))), 4)}
-                if gt is not None:
-                    row["psnr"] = round(psnr(r.image, gt.image), 4)
-                    row["ciede2000"] = round(ciede2000(r.image, gt.image), 5)
-                point.append(row)
-            if cache is not None:
-                cache.store(key, {"rows": point})
-            rows += point
-            bar.update()
-            if progress:
-                bar.write("  " + "  ".join(f"{r['method']} g{N} {n}x{n}: {r['time_s']:.3f} s" for r in point))
+            tasks.append(Task(f"{scene.name} g{N} {n}x{n}", point,
+                              {"scene": scene, "N": N, "n": n, "methods": tuple(methods), "repeats": repeats,
+                               "gt_image": gt_image, "mitsuba": mi}, (N, n, key)))
+    bar = Progress(len(grids) * len(subdivs), f"sweep {scene.name}", progress)
+    for _ in done:
+        bar.step()
+    errors = []
+    for o in engine.results(tasks, bar):
+        N, n, key = o.task.tag
+        if o.error is not None:
+            errors.append({"grid": N, "subdiv": n, "error": o.error})
+            bar.step(failed=True)
+            bar.write(f"  point g{N} {n}x{n} failed: {o.error}")
+            continue
+        if cache is not None:
+            cache.store(key, {"rows": o.value})
+        done[N, n] = o.value
+        bar.step()
+        if progress:
+            bar.write("  " + "  ".join(f"{r['method']} g{N} {n}x{n}: {r['time_s']:.3f} s" for r in o.value)
+                      + f"  ({o.value[0]['host']}" + (f", worker {o.value[0]['worker']})" if o.value[0]["worker"]
+                                                      is not None else ")"))
     bar.close()
+    if errors and failed is None:
+        raise PointsFailed(f"{scene.name}: {len(errors)} of {len(tasks)} points failed, e.g. grid "
+                           f"{errors[0]['grid']} {errors[0]['subdiv']}x{errors[0]['subdiv']}: {errors[0]['error']} "
+                           f"(the others are cached: rerun to retry these)")
+    if failed is not None:
+        failed += errors
+    return [r for N in grids for n in subdivs for r in done.get((N, n), [])]
+
+
+def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=None, mitsuba: bool = False) -> list[dict]:
+    """One point of a sweep, measured whole where it runs: grid ``N``, subdivision ``n``.
+
+    The grid is built once (its time in ``build_s``); the methods (and Mitsuba's regular ``n×n``
+    render when ``mitsuba``) run interleaved after a warm-up of each (:func:`experiments.timing.interleaved`),
+    so their ratio is taken on one machine under one load; the error is against ``gt_image``. Every
+    row records where it was measured (:func:`experiments.cluster.where`).
+    """
+    from beamtracer import grid as grid_mod
+
+    from .cluster import where
+    from .metrics import ciede2000, psnr
+    from .timing import interleaved
+    t0 = time.perf_counter()
+    g = grid_mod.build(scene, N)
+    build_s = time.perf_counter() - t0
+    specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
+    if mitsuba:
+        specs["mitsuba"] = harness.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
+    fns = {m: (lambda sp=sp: harness.render(scene, sp, grid=g)) for m, sp in specs.items()}
+    med, last, times = interleaved(fns, repeats, seconds=lambda r: r.render_s)
+    machine = where()
+    rows = []
+    for m, r in last.items():
+        st = r.stats
+        row = {"scene": scene.name, "width": scene.camera.width, "height": scene.camera.height,
+               "method": m, "grid": N if m != "mitsuba" else None, "subdiv": n,
+               "time_s": round(med[m], 4), "times_s": [round(t, 4) for t in times[m]],
+               "build_s": round(build_s, 4) if m != "mitsuba" else None,
+               "rays_per_pixel": round(float(st.get("rays_per_pixel", n * n)), 4),
+               "traversals_per_pixel": round(float(st.get("traversals_per_pixel",
+                                                          st.get("rays_per_pixel", n * n))), 4)}
+        if gt_image is not None:
+            row["psnr"] = round(psnr(r.image, gt_image), 4)
+            row["ciede2000"] = round(ciede2000(r.image, gt_image), 5)
+        rows.append({**row, **machine})
     return rows
 
 
 def ratio(rows: list[dict], scene: str, grid, subdiv: int, a: str = "bt", b: str = "rt") -> float | None:
-    """``time(a) / time(b)`` at one point, or None when either is missing."""
-    t = {r["method"]: r["time_s"] for r in rows
+    """``time(a) / time(b)`` at one point, or None when either is missing or they were measured on two
+    machines (:func:`experiments.cluster.same_machine`; a point's rows never are)."""
+    t = {r["method"]: r for r in rows
          if r["scene"] == scene and r["subdiv"] == subdiv and (r["grid"] == grid or r["method"] == "mitsuba")}
-    return t[a] / t[b] if a in t and b in t and t[b] > 0 else None
+    return time_ratio(t.get(a), t.get(b))
+
+
+def time_ratio(ra: dict | None, rb: dict | None) -> float | None:
+    """``ra``'s time over ``rb``'s, or None when either is missing, ``rb``'s time is 0, or they were
+    measured on two hosts (or backends): no ratio is taken across machines."""
+    from .cluster import same_machine
+    if ra is None or rb is None or rb["time_s"] <= 0 or not same_machine(ra, rb):
+        return None
+    return ra["time_s"] / rb["time_s"]
+
+
+def hosts(rows: list[dict]) -> dict[str, int]:
+    """Points per host (a point's rows share one), in order of first appearance."""
+    points = {}
+    for r in rows:
+        if r["method"] != "mitsuba":
+            points.setdefault(r.get("host") or "unknown", set()).add((r["scene"], r["grid"], r["subdiv"]))
+    return {h: len(p) for h, p in points.items()}
 
 
 def best_grid(rows: list[dict], scene: str, method: str, subdiv: int = 1) -> int | None:
@@ -138,18 +212,25 @@ STYLE = {"rt": dict(color="tab:blue", marker="o", label="ray tracing"),
 
 
 def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
-    """``time_vs_grid.png``, ``time_vs_subdiv.png``, ``rays_vs_subdiv.png`` and (with error)
-    ``error_vs_subdiv.png``: one line per method and other setting."""
+    """``time_vs_grid.png``, ``time_vs_subdiv.png``, ``rays_vs_subdiv.png``, ``ratio_vs_subdiv.png``
+    (bt over rt, each point on its own machine) and (with error) ``error_vs_subdiv.png``: one line per
+    method and other setting. Rows from several hosts say so in the title: their times compare
+    within a host only."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     written = []
+    if len(hosts(rows)) > 1:
+        title += f" ({len(hosts(rows))} hosts: times compare within a host, ratios are per point)"
+    rows = [{**r, "bt_over_rt": ratio(rows, r["scene"], r["grid"], r["subdiv"])} if r["method"] == "bt" else r
+            for r in rows]
     grids = sorted({r["grid"] for r in rows if r["grid"] is not None})
     subdivs = sorted({r["subdiv"] for r in rows})
     methods = [m for m in ("rt", "bt") if any(r["method"] == m for r in rows)]
     panels = [("time_vs_grid", "grid", grids, subdivs, "time_s", "render time [s]"),
               ("time_vs_subdiv", "subdiv", subdivs, grids, "time_s", "render time [s]"),
-              ("rays_vs_subdiv", "subdiv", subdivs, grids, "rays_per_pixel", "camera rays per pixel")]
+              ("rays_vs_subdiv", "subdiv", subdivs, grids, "rays_per_pixel", "camera rays per pixel"),
+              ("ratio_vs_subdiv", "subdiv", subdivs, grids, "bt_over_rt", "bt / rt render time (same point)")]
     if any("psnr" in r for r in rows):
         panels.append(("error_vs_subdiv", "subdiv", subdivs, grids, "psnr", "PSNR against the ground truth [dB]"))
         panels.append(("ciede2000_vs_subdiv", "subdiv", subdivs, grids, "ciede2000", "mean CIEDE2000"))
@@ -166,7 +247,7 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
                 pts.sort()
                 other = f"grid {o}" if x == "subdiv" else f"{o}x{o}"
                 st = dict(STYLE[m])
-                st["label"] = f"{st['label']}, {other}"
+                st["label"] = f"{'bt / rt' if key == 'bt_over_rt' else st['label']}, {other}"
                 st["alpha"] = 1.0 if len(others) == 1 else 0.35 + 0.65 * (k + 1) / len(others)
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], **st)
         ms = [r for r in rows if r["method"] == "mitsuba" and r.get(key) is not None]
@@ -224,10 +305,12 @@ def add_parser(sub) -> None:
     p.add_argument("--mitsuba", action="store_true", help="add Mitsuba's regular NxN render time")
     p.add_argument("-o", "--output", default=None, help="output folder (default: results/sweep/<scene>)")
     p.add_argument("--force", action="store_true", help="measure points already cached")
+    cluster.add_arguments(p)
 
 
 def run(args) -> int:
     from beamtracer import backend, scene as scene_mod
+    cluster.check(args.scheduler, args.workers)
     methods = [m.strip() for m in args.method.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
@@ -247,37 +330,64 @@ def run(args) -> int:
     if args.width is not None:
         s = s.with_resolution(args.width, max(1, round(args.width * s.camera.height / s.camera.width)))
     out = Path(args.output) if args.output else result_dir(NAME) / s.name
-    sweep(s, grids, subdivs, methods, args.repeats, out, error=not args.no_error, mitsuba=args.mitsuba,
-          force=args.force, quick=False)
-    print(f"wrote {out / 'sweep.csv'} and plots in {out}")
+    failed = []
+    with cluster.engine(args.scheduler, args.workers) as engine:
+        rows = sweep(s, grids, subdivs, methods, args.repeats, out, error=not args.no_error, mitsuba=args.mitsuba,
+                     force=args.force, quick=False, engine=engine, failed=failed)
+    print(f"wrote {out / 'sweep.csv'} and plots in {out}: "
+          + ", ".join(f"{n} points on {h}" for h, n in hosts(rows).items()))
+    if failed:
+        for f in failed:
+            print(f"beamtracer: point grid {f['grid']} {f['subdiv']}x{f['subdiv']} failed: {f['error']}",
+                  file=sys.stderr)
+        print(f"beamtracer: {len(failed)} points failed (listed in {out / 'meta.json'}); rerun to retry them",
+              file=sys.stderr)
+        return 1
     return 0
 
 
 def sweep(s, grids, subdivs, methods, repeats: int, out: Path, error: bool = True, mitsuba: bool = False,
-          force: bool = False, quick: bool = False) -> list[dict]:
-    """Measure (:func:`measure`) and write ``out/sweep.{csv,json}``, ``meta.json`` and the plots."""
+          force: bool = False, quick: bool = False, engine=None, failed: list | None = None) -> list[dict]:
+    """Measure (:func:`measure`, its points run by ``engine``) and write ``out/sweep.{csv,json}``,
+    ``meta.json`` (with the points that failed) and the plots.
+
+    ``failed``: see :func:`measure`; the points measured are written either way (nothing when none is).
+    """
     from .tables import write_rows
     out.mkdir(parents=True, exist_ok=True)
     gt = harness.ground_truth(s, quick, force) if error else None
+    errors = []
     rows = measure(s, grids, subdivs, methods, repeats, gt, mitsuba, cache=harness.Cache(out / "points", force),
-                   progress=True)
-    write_rows(out, "sweep", rows, {"scene": s.name, "width": s.camera.width, "height": s.camera.height,
-                                   "grids": grids, "subdivs": subdivs, "methods": methods, "repeats": repeats,
-                                   "error": "PSNR, mean CIEDE2000 against the Mitsuba ground truth" if error
-                                   else None, "mitsuba": mitsuba,
-                                   "timing": "median render_s after one warm-up, interleaved, same grid"})
-    plot(rows, out, f"{s.name}, {s.camera.width}x{s.camera.height}")
+                   progress=True, engine=engine, failed=errors)
+    if rows:
+        write_rows(out, "sweep", rows, {"scene": s.name, "width": s.camera.width, "height": s.camera.height,
+                                       "grids": grids, "subdivs": subdivs, "methods": methods, "repeats": repeats,
+                                       "error": "PSNR, mean CIEDE2000 against the Mitsuba ground truth" if error
+                                       else None, "mitsuba": mitsuba,
+                                       "timing": "median render_s after one warm-up, interleaved, on one worker "
+                                                 "per point (host, cpu, backend, threads, worker in each row)",
+                                       "engine": getattr(engine, "name", "in-process"),
+                                       "points_per_host": hosts(rows), "failed": errors})
+        plot(rows, out, f"{s.name}, {s.camera.width}x{s.camera.height}")
+    if failed is not None:
+        failed += errors
+    elif errors:
+        raise PointsFailed(f"{s.name}: {len(errors)} points failed, e.g. grid {errors[0]['grid']} "
+                           f"{errors[0]['subdiv']}x{errors[0]['subdiv']}: {errors[0]['error']} "
+                           f"(the others are cached: rerun to retry these)")
     return rows
 
 
-def main(quick: bool = False, force: bool = False) -> list[dict]:
+def main(quick: bool = False, force: bool = False, engine=None) -> list[dict]:
+    """``beamtracer reproduce sweep``: ``room`` at 256², its points run by ``engine`` (None: in this process)."""
     tiny = harness.tiny()
     width = 32 if tiny else 64 if quick else 256
     grids = [10, 70] if quick else [10, 30, 50, 70, 90]
     subdivs = [1, 8] if quick else [1, 2, 4, 8]
     s = harness.load("room", width)
     out = result_dir(NAME, quick) / s.name
-    rows = sweep(s, grids, subdivs, list(METHODS), 1 if quick else 2, out, error=True, force=force, quick=quick)
+    rows = sweep(s, grids, subdivs, list(METHODS), 1 if quick else 2, out, error=True, force=force, quick=quick,
+                 engine=engine)
     for n in subdivs:
         r = ratio(rows, s.name, 70, n)
         print(f"  room grid 70 {n}x{n}: bt/rt {r:.2f}" if r else f"  room {n}x{n}: no ratio")
@@ -320,4 +430,4 @@ def report(results: Path) -> list[str]:
 
 
 EXPERIMENT = harness.Experiment(NAME, main, TITLE, None, report,
-                                not_run="`beamtracer reproduce sweep`, or `beamtracer sweep SCENE`")
+                                not_run="`beamtracer reproduce sweep`, or `beamtracer sweep SCENE`", points=True)

@@ -1,0 +1,172 @@
+"""Points on a Dask cluster (experiments/cluster.py, DESIGN §8): a local cluster of two worker
+processes (127.0.0.1 only) measures a small sweep with the serial sweep's error to the bit, resumes
+from the same cache, reports a point that fails twice and goes on, and loses no point when a
+worker is killed mid-sweep."""
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import types
+
+import pytest
+
+from beamtracer.errors import BackendError, SettingsError
+from experiments import cluster, fig13, harness, sweep
+
+GRIDS, SUBDIVS = [4, 8], [1, 2]
+#: The columns that must not depend on where a point ran.
+ERROR_COLUMNS = ("psnr", "ciede2000", "rays_per_pixel", "traversals_per_pixel")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return harness.load("tiny_boxes", 24)
+
+
+@pytest.fixture(scope="module")
+def gt(scene):
+    """A stand-in ground truth (our ray tracer at 8×8): the error columns compare with it alike."""
+    return types.SimpleNamespace(image=harness.render(scene, harness.spec("gt", "rt", grid=8, subdiv=8)).image)
+
+
+@pytest.fixture(scope="module")
+def local():
+    with cluster.engine(workers=2, out=lambda line: None) as engine:
+        yield engine
+
+
+def _point_rows(rows):
+    return {(r["grid"], r["subdiv"], r["method"]): r for r in rows}
+
+
+class _NoPoints:
+    """An engine that fails the test when it is handed a point (everything must come from the cache)."""
+
+    name = "none"
+
+    def results(self, tasks, progress):
+        assert not tasks, [t.label for t in tasks]
+        return iter(())
+
+
+@pytest.mark.slow
+def test_local_cluster_sweep_equals_serial_and_resumes_from_its_cache(scene, gt, local, tmp_path):
+    assert isinstance(local, cluster.Cluster) and local.slots() == 2
+    assert local.client.scheduler.address.startswith("tcp://127.0.0.1:")
+    serial = sweep.measure(scene, GRIDS, SUBDIVS, gt=gt, repeats=1, progress=False)
+    cache = harness.Cache(tmp_path / "points")
+    away = sweep.measure(scene, GRIDS, SUBDIVS, gt=gt, repeats=1, cache=cache, progress=False, engine=local)
+    assert [(r["grid"], r["subdiv"], r["method"]) for r in away] == [(r["grid"], r["subdiv"], r["method"])
+                                                                     for r in serial]
+    for r, s in zip(away, serial):
+        for c in ERROR_COLUMNS:
+            assert r[c] == s[c], (r["grid"], r["subdiv"], r["method"], c)
+        assert r["host"] == s["host"] == socket.gethostname() and r["backend"] == s["backend"]
+        assert r["worker"] in ("0", "1") and s["worker"] is None
+        assert r["threads"] == max(1, os.cpu_count() // 2)
+    # The same cache, serially: nothing to measure; one entry lost: only that point measured again.
+    assert sweep.measure(scene, GRIDS, SUBDIVS, gt=gt, repeats=1, cache=cache, progress=False,
+                         engine=_NoPoints()) == away
+    lost = sorted(cache.folder.glob("*.json"))
+    assert len(lost) == len(GRIDS) * len(SUBDIVS)
+    lost[0].unlink()
+    again = sweep.measure(scene, GRIDS, SUBDIVS, gt=gt, repeats=1, cache=cache, progress=False)
+    assert sum(r["worker"] is None for r in again) == len(sweep.METHODS)
+    assert [{c: r[c] for c in ERROR_COLUMNS} for r in again] == [{c: r[c] for c in ERROR_COLUMNS} for r in serial]
+
+
+def _tasks():
+    return [cluster.Task("ok 1", dict, {"a": 1}), cluster.Task("bad", math.sqrt, {"x": 4.0}),
+            cluster.Task("ok 2", dict, {"b": 2})]
+
+
+@pytest.mark.parametrize("where", ["serial", "cluster"])
+def test_a_point_that_fails_is_reported_and_the_others_go_on(where, local):
+    engine = cluster.Serial() if where == "serial" else local
+    bar = cluster.Progress(3, "test", enabled=False)
+    out = {o.task.label: o for o in engine.results(_tasks(), bar)}
+    assert out["ok 1"].value == {"a": 1} and out["ok 2"].value == {"b": 2}
+    assert out["ok 1"].error is None and out["bad"].value is None
+    assert out["bad"].error.startswith("TypeError:") and "keyword" in out["bad"].error
+
+
+class _Killer:
+    """The cluster's engine, killing (SIGKILL) the process of a worker that holds a point, once,
+    when the first point comes back."""
+
+    def __init__(self, inner):
+        self.inner, self.name, self.killed = inner, inner.name, None
+
+    def results(self, tasks, progress):
+        for o in self.inner.results(tasks, progress):
+            if self.killed is None:
+                busy = [w for w, keys in self.inner.client.processing().items() if keys]
+                if busy:
+                    pid = self.inner.client.run(os.getpid, workers=busy[:1])[busy[0]]
+                    os.kill(pid, signal.SIGKILL)
+                    self.killed = (busy[0], pid)
+            yield o
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_no_point(scene, gt, local):
+    grids, subdivs = [4, 8, 16], [1, 2]
+    killer = _Killer(local)
+    failed = []
+    rows = sweep.measure(scene, grids, subdivs, gt=gt, repeats=1, progress=False, engine=killer, failed=failed)
+    assert killer.killed is not None, "no worker held a point when the first came back"
+    assert not failed
+    assert sorted(_point_rows(rows)) == sorted((g, n, m) for g in grids for n in subdivs for m in sweep.METHODS)
+
+
+def test_adopt_refuses_another_backend_or_source():
+    from beamtracer import backend
+    other = "cuda" if backend.NAME == "llvm" else "llvm"
+    with pytest.raises(BackendError, match=f"BEAMTRACER_BACKEND={other}"):
+        cluster.adopt(cluster.Environment(other, harness.source_hash()))
+    with pytest.raises(SettingsError, match="another beamtracer/"):
+        cluster.adopt(cluster.Environment(backend.NAME, "0" * 16))
+    cluster.adopt(cluster.Environment(backend.NAME, harness.source_hash()))
+
+
+def test_no_ratio_across_hosts():
+    rows = [{"scene": "s", "method": m, "grid": g, "subdiv": 1, "time_s": t, "build_s": 0.1, "host": h,
+             "backend": "llvm"}
+            for m, g, t, h in (("bt", 70, 2.0, "a"), ("rt", 70, 1.0, "a"), ("bt", 10, 3.0, "b"), ("rt", 10, 1.5, "a"))]
+    assert sweep.ratio(rows, "s", 70, 1) == 2.0
+    assert sweep.ratio(rows, "s", 10, 1) is None                      # one point on two hosts
+    assert sweep.time_ratio(rows[2], rows[1]) is None and sweep.time_ratio(rows[3], rows[1]) == 1.5
+    assert sweep.hosts(rows) == {"a": 2, "b": 1}
+    summary = fig13.summarise(rows, ["s"])["s"]                       # fastest bt on a, fastest rt on a
+    assert summary["best_grid_bt"] == 70 and summary["bt_over_rt_best"] == 2.0
+    rows[0]["host"] = "b"
+    assert fig13.summarise(rows, ["s"])["s"]["bt_over_rt_best"] is None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--workers", "0"), "--workers must be >= 1, got 0"),
+    (("--workers", "2", "--scheduler", "tcp://127.0.0.1:1"), "--scheduler and --workers: give one"),
+    (("--scheduler", "tcp://127.0.0.1:{port}"), "cannot reach 127.0.0.1:{port}"),
+    (("--scheduler", "nonsense"), "not an address like tcp://HOST:PORT"),
+])
+@pytest.mark.parametrize("command", ["sweep", "reproduce"])
+def test_bad_cluster_arguments_are_one_line(command, args, words, scenes_dir, tmp_path):
+    port = str(_free_port())
+    args = [a.replace("{port}", port) for a in args]
+    first = [str(scenes_dir / "tiny_boxes.json"), "--no-error", "-o", str(tmp_path / "out")] \
+        if command == "sweep" else ["sweep", "--quick"]
+    r = subprocess.run([sys.executable, "-m", "beamtracer", command, *first, *args], capture_output=True, text=True,
+                       env=dict(os.environ, BEAMTRACER_RESULTS=str(tmp_path)), timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("beamtracer: error: ") and words.replace("{port}", port) in lines[0]
+    assert not (tmp_path / "out").exists() and not (tmp_path / "quick").exists()
