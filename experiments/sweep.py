@@ -250,6 +250,8 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
                 st["label"] = f"{'bt / rt' if key == 'bt_over_rt' else st['label']}, {other}"
                 st["alpha"] = 1.0 if len(others) == 1 else 0.35 + 0.65 * (k + 1) / len(others)
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], **st)
+        if key == "bt_over_rt":
+            ax.axhline(1.0, color="grey", lw=0.8)
         ms = [r for r in rows if r["method"] == "mitsuba" and r.get(key) is not None]
         if ms and x == "grid":
             for r in ms:
@@ -405,8 +407,12 @@ def report(results: Path) -> list[str]:
         rows = json.loads(p.read_text())
         rel = p.parent.relative_to(results).as_posix()
         name = rows[0]["scene"]
-        out += [f"`{name}` at {rows[0]['width']}²: `{rel}/sweep.csv`.", ""]
-        for stem in ("time_vs_grid", "time_vs_subdiv", "rays_vs_subdiv", "error_vs_subdiv"):
+        per_host = hosts(rows)
+        out += [f"`{name}` at {rows[0]['width']}²: `{rel}/sweep.csv`." + (
+            f" Its points were measured on {len(per_host)} hosts ("
+            + ", ".join(f"{h}: {n}" for h, n in per_host.items())
+            + "): times compare within a host, ratios within a point." if len(per_host) > 1 else ""), ""]
+        for stem in ("time_vs_grid", "time_vs_subdiv", "rays_vs_subdiv", "ratio_vs_subdiv", "error_vs_subdiv"):
             if (p.parent / f"{stem}.png").exists():
                 out.append(harness.image_link(f"{rel}/{stem}.png", stem))
         out.append("")

@@ -118,6 +118,7 @@ def test_a_killed_worker_loses_no_point(scene, gt, local):
     failed = []
     rows = sweep.measure(scene, grids, subdivs, gt=gt, repeats=1, progress=False, engine=killer, failed=failed)
     assert killer.killed is not None, "no worker held a point when the first came back"
+    assert killer.killed[1] not in local.client.run(os.getpid).values()      # it is gone (the nanny restarts one)
     assert not failed
     assert sorted(_point_rows(rows)) == sorted((g, n, m) for g in grids for n in subdivs for m in sweep.METHODS)
 
