@@ -118,9 +118,9 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         done[N, n] = o.value
         bar.step()
         if progress:
+            at = o.value[0]["host"] + ("" if o.value[0]["worker"] is None else f", worker {o.value[0]['worker']}")
             bar.write("  " + "  ".join(f"{r['method']} g{N} {n}x{n}: {r['time_s']:.3f} s" for r in o.value)
-                      + f"  ({o.value[0]['host']}" + (f", worker {o.value[0]['worker']})" if o.value[0]["worker"]
-                                                      is not None else ")"))
+                      + f"  ({at})")
     bar.close()
     if errors and failed is None:
         raise PointsFailed(f"{scene.name}: {len(errors)} of {len(tasks)} points failed, e.g. grid "
@@ -336,8 +336,9 @@ def run(args) -> int:
     with cluster.engine(args.scheduler, args.workers) as engine:
         rows = sweep(s, grids, subdivs, methods, args.repeats, out, error=not args.no_error, mitsuba=args.mitsuba,
                      force=args.force, quick=False, engine=engine, failed=failed)
-    print(f"wrote {out / 'sweep.csv'} and plots in {out}: "
-          + ", ".join(f"{n} points on {h}" for h, n in hosts(rows).items()))
+    if rows:
+        print(f"wrote {out / 'sweep.csv'} and plots in {out}: "
+              + ", ".join(f"{n} points on {h}" for h, n in hosts(rows).items()))
     if failed:
         for f in failed:
             print(f"beamtracer: point grid {f['grid']} {f['subdiv']}x{f['subdiv']} failed: {f['error']}",

@@ -3,6 +3,7 @@ processes (127.0.0.1 only) measures a small sweep with the serial sweep's error 
 from the same cache, reports a point that fails twice and goes on, and loses no point when a
 worker is killed mid-sweep."""
 
+import json
 import math
 import os
 import signal
@@ -91,6 +92,54 @@ def test_a_point_that_fails_is_reported_and_the_others_go_on(where, local):
     assert out["ok 1"].value == {"a": 1} and out["ok 2"].value == {"b": 2}
     assert out["ok 1"].error is None and out["bad"].value is None
     assert out["bad"].error.startswith("TypeError:") and "keyword" in out["bad"].error
+
+
+class _Points(cluster.Serial):
+    """In this process, recording the grid of every point handed to it; points at ``fail`` grids fail."""
+
+    def __init__(self, fail=()):
+        self.fail, self.handed = fail, []
+
+    def results(self, tasks, progress):
+        for t in tasks:
+            self.handed.append(t.kwargs["N"])
+            if t.kwargs["N"] in self.fail:
+                yield cluster.Outcome(t, error="RuntimeError: boom")
+            else:
+                yield from super().results([t], progress)
+
+
+def test_a_partly_failed_sweep_writes_the_rest_and_resumes(scene, tmp_path):
+    out = tmp_path / "sweep"
+    failed = []
+    rows = sweep.sweep(scene, [4, 8], [1], list(sweep.METHODS), 1, out, error=False, engine=_Points(fail=(8,)),
+                       failed=failed)
+    assert failed == [{"grid": 8, "subdiv": 1, "error": "RuntimeError: boom"}]
+    assert {r["grid"] for r in rows} == {4} and (out / "sweep.csv").exists()
+    assert json.loads((out / "meta.json").read_text())["settings"]["failed"] == failed
+    engine = _Points(fail=(8,))
+    with pytest.raises(sweep.PointsFailed, match="1 points failed.*boom"):
+        sweep.sweep(scene, [4, 8], [1], list(sweep.METHODS), 1, out, error=False, engine=engine)
+    assert engine.handed == [8]                                       # grid 4 came from the cache
+    engine = _Points()
+    rows = sweep.sweep(scene, [4, 8], [1], list(sweep.METHODS), 1, out, error=False, engine=engine)
+    assert engine.handed == [8] and sorted({r["grid"] for r in rows}) == [4, 8]
+
+
+def test_the_command_lists_failed_points_and_exits_1(scenes_dir, tmp_path, monkeypatch, capsys):
+    import argparse
+    import contextlib
+    monkeypatch.setattr(cluster, "engine", lambda scheduler, workers: contextlib.nullcontext(_Points(fail=(4,))))
+    args = argparse.Namespace(scene=str(scenes_dir / "tiny_boxes.json"), method="bt,rt", grid="4", subdiv="1",
+                              width=16, repeats=1, no_error=True, mitsuba=False, output=str(tmp_path / "out"),
+                              force=False, scheduler=None, workers=None)
+    assert sweep.run(args) == 1
+    printed = capsys.readouterr()
+    assert "wrote" not in printed.out
+    err = [line for line in printed.err.splitlines() if line.startswith("beamtracer: ")]
+    assert err[0] == "beamtracer: point grid 4 1x1 failed: RuntimeError: boom" and len(err) == 2
+    assert err[-1].startswith("beamtracer: 1 points failed") and "rerun to retry them" in err[-1]
+    assert not (tmp_path / "out" / "sweep.csv").exists()               # nothing measured, nothing written
 
 
 class _Killer:
