@@ -103,8 +103,19 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
       ``max_depth`` rays, the camera ray included: a specular surface hit by
       the last of them contributes black.
 
-    The loop over path vertices is a Dr.Jit symbolic loop; the inner loops
-    that step through light spheres are symbolic loops nested in it.
+    How it is traced (one kernel per render pass):
+
+    - the loop over path vertices is a Dr.Jit symbolic loop; a scene without
+      mirrors or glass has one vertex per path and no loop;
+    - visibility is Embree's any-hit test (``ray_test``), as in Mitsuba's
+      ``direct`` integrator; only the blocker AOVs, and shadow rays that may
+      have met a light sphere, need the nearest hit (the inner symbolic
+      loops that step through light spheres);
+    - camera rays (in the loop-free case) and shadow rays are traced as
+      coherent, Embree's packet traversal. Its hits are the incoherent ones
+      except at exact ties: a camera ray through an edge between two faces
+      of a polyhedron may get the other face (5 of 4.2 million regular 8×8
+      samples of ``cubes`` at 256², 1 of ``town``).
 
     AOVs (as ``Float``; exact integers below 2²⁴):
 
@@ -150,6 +161,7 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         # (thousands of dataclasses) would cost a second per launch.
         self.scene_name: str | None = None
         self.max_depth = 5
+        self.specular = True
         if "scene_file" in props:
             from beamtracer import scene as scene_mod
             self.configure(scene_mod.load(props["scene_file"]))
@@ -181,6 +193,8 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
                               mi.ScalarColor3f(*map(float, l.intensity)))
                              for k, l in enumerate(scene.lights) if l.type == "point"]
         self.sphere_lights = [k for k, l in enumerate(scene.lights) if l.type == "sphere"]
+        #: Whether any polyhedron is a mirror or glass (else every path is the camera ray alone).
+        self.specular = any(scene.materials[o.material].type != "diffuse" for o in scene.objects)
 
     def aov_names(self) -> list[str]:
         return ["object_id"] + [f"blocker_{k}" for k, _, _ in self.point_lights]
@@ -202,17 +216,22 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         return emitters
 
     @dr.syntax
-    def hit(self, scene: mi.Scene, ray: mi.Ray3f, active: mi.Bool) -> mi.SurfaceInteraction3f:
-        """Nearest hit that is not a light sphere (lights are invisible, DESIGN §2)."""
-        si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=active)
-        on_light = active & si.is_valid() & si.shape.is_emitter()
-        steps = mi.UInt32(0)                        # Light surfaces crossed (capped: no endless loop)
-        while on_light & (steps < 8):
-            ray = _past_light(si, ray.d)
-            steps += 1
-            si_next = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=on_light)
-            si[on_light] = si_next
-            on_light &= si_next.is_valid() & si_next.shape.is_emitter()
+    def hit(self, scene: mi.Scene, ray: mi.Ray3f, active: mi.Bool, coherent: bool = False) -> mi.SurfaceInteraction3f:
+        """Nearest hit that is not a light sphere (lights are invisible, DESIGN §2).
+
+        ``coherent``: trace as coherent rays (Embree's packet traversal, for camera
+        rays; it may break exact ties on polyhedron edges the other way).
+        """
+        si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=coherent, active=active)
+        if dr.hint(len(self.sphere_lights) > 0, mode="scalar"):
+            on_light = active & si.is_valid() & si.shape.is_emitter()
+            steps = mi.UInt32(0)                    # Light surfaces crossed (capped: no endless loop)
+            while on_light & (steps < 8):
+                ray = _past_light(si, ray.d)
+                steps += 1
+                si_next = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=on_light)
+                si[on_light] = si_next
+                on_light &= si_next.is_valid() & si_next.shape.is_emitter()
         return si
 
     @dr.syntax
@@ -240,8 +259,57 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
             searching = on_light & (dr.dot(rest, ray.d) > 0)
         return blocker
 
+    def shadow(self, scene: mi.Scene, si: mi.SurfaceInteraction3f, target: mi.Point3f, active: mi.Bool,
+               record: mi.Bool) -> tuple[mi.Bool, mi.Int32]:
+        """Whether the segment from ``si`` to ``target`` is unblocked, and its first blocker.
+
+        Visibility is Embree's any-hit test (``ray_test``), which stops at
+        the first object it meets; only where that object may be a light
+        sphere (which never blocks) does the segment step through them
+        (:meth:`first_blocker`). The blocker, which needs the nearest hit, is
+        traced only on the ``record`` lanes that are blocked; elsewhere it is
+        −1.
+
+        Returns:
+            ``(visible, blocker)``: ``visible`` is false outside ``active``.
+        """
+        occluded = scene.ray_test(spawn_ray_to(si, target), coherent=True, active=active)
+        if len(self.sphere_lights) > 0:
+            blocker = self.first_blocker(scene, si, target, occluded)
+            return active & (blocker < 0), blocker
+        blocker = self.first_blocker(scene, si, target, occluded & record)
+        return active & ~occluded, blocker
+
+    def direct(self, scene: mi.Scene, sampler: mi.Sampler, si: mi.SurfaceInteraction3f, emitters: list,
+               diffuse: mi.Bool, record: mi.Bool) -> tuple[mi.Spectrum, list]:
+        """Irradiance times visibility at the diffuse hits ``si`` (DESIGN §2), and the blockers.
+
+        Every point light is tested with one shadow ray; every sphere light is
+        sampled once by its area emitter (``E = L cosθ / pdf``, unbiased).
+
+        Returns:
+            ``(E, blockers)``: ``blockers[j]`` is the first blocker of point
+            light ``j`` on the ``record`` lanes (−1 elsewhere and where
+            unblocked).
+        """
+        E = mi.Spectrum(0)                           # Irradiance times visibility
+        blockers = []
+        for _, p_light, I in self.point_lights:
+            to_light = mi.Vector3f(p_light) - si.p
+            r2 = dr.squared_norm(to_light)
+            cos_θ = dr.maximum(dr.dot(si.n, to_light) * dr.rsqrt(r2), 0.0)
+            visible, blocker = self.shadow(scene, si, mi.Point3f(p_light), diffuse, record)
+            blockers.append(blocker)
+            E += dr.select(visible, mi.Spectrum(I) * (cos_θ / r2), 0.0)
+        for emitter in emitters:
+            ds, L_over_pdf = emitter.sample_direction(si, sampler.next_2d(), diffuse)
+            lit = diffuse & (ds.pdf > 0)
+            cos_θ = dr.maximum(dr.dot(si.n, ds.d), 0.0)
+            visible, _ = self.shadow(scene, si, ds.p, lit, mi.Bool(False))
+            E += dr.select(visible, L_over_pdf * cos_θ, 0.0)
+        return E, blockers
+
     # ---------------------------------------------------------------- sample
-    @dr.syntax
     def sample(self, scene: mi.Scene, sampler: mi.Sampler, ray: mi.RayDifferential3f,
                medium: mi.Medium = None, active: mi.Bool = True):
         """Radiance along ``ray`` under the shading model (DESIGN §2).
@@ -249,7 +317,20 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         Returns:
             ``(L, valid, aovs)`` as ``SamplingIntegrator.sample``: the
             radiance, an all-true validity mask and the AOVs of
-            :meth:`aov_names`.
+            :meth:`aov_names`, on every lane.
+        """
+        L, aovs = self.shade(scene, sampler, ray, mi.Bool(True), active)
+        return L, mi.Bool(True), [mi.Float(a) for a in aovs]
+
+    @dr.syntax
+    def shade(self, scene: mi.Scene, sampler: mi.Sampler, ray: mi.Ray3f, record: mi.Bool,
+              active: mi.Bool = True) -> tuple[mi.Spectrum, list]:
+        """Radiance along ``ray`` and the AOVs of :meth:`aov_names` (``Int32``) on the ``record`` lanes.
+
+        ``object_id`` is exact on every lane; the blockers, which need a
+        nearest-hit shadow ray each, only on the ``record`` lanes (−1 elsewhere).
+        A scene without mirrors or glass has one vertex per path, traced
+        without a loop (the camera rays as coherent).
         """
         if dr.hint(self.scene_name is None, mode="scalar"):
             raise RuntimeError("ShadingModelIntegrator: call configure(scene) before rendering")
@@ -265,59 +346,59 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         object_id = mi.Int32(-1)                     # AOV: polyhedron of the first hit
         blockers = [mi.Int32(-1) for _ in range(n_point)]  # AOVs: first blocker per point light
 
-        while dr.hint(active, label="Beamtracer shading model"):
-            # ---------------- Nearest hit, through the lights ----------------
-            si = self.hit(scene, ray, active)
+        if dr.hint(not self.specular, mode="scalar"):
+            # ---------- Diffuse only: the camera ray is the whole path ----------
+            si = self.hit(scene, ray, active, coherent=True)
             found = active & si.is_valid()
-            obj = mi.Int32(si.shape.eval_attribute_1("face_object", si, found))
-            object_id[found & (depth == 0)] = obj
+            object_id[found] = mi.Int32(si.shape.eval_attribute_1("face_object", si, found))
+            L[active & ~found] += self.background
+            albedo = si.bsdf(ray).eval_diffuse_reflectance(si, found)
+            E, blockers_hit = self.direct(scene, sampler, si, emitters, found, record)
+            for j in range(n_point):
+                blockers[j] = blockers_hit[j]
+            L[found] += albedo * (E * (1.0 / math.pi) + self.ambient)
+        else:
+            while dr.hint(active, label="Beamtracer shading model"):
+                # ---------------- Nearest hit, through the lights ----------------
+                si = self.hit(scene, ray, active)
+                found = active & si.is_valid()
+                obj = mi.Int32(si.shape.eval_attribute_1("face_object", si, found))
+                object_id[found & (depth == 0)] = obj
 
-            # ------------------------ Miss: background -----------------------
-            L[active & ~found] += β * self.background
+                # ------------------------ Miss: background -----------------------
+                L[active & ~found] += β * self.background
 
-            # -------------------------- Material lookup ----------------------
-            mat = dr.gather(mi.UInt32, self.object_material, mi.UInt32(obj), found)
-            kind = dr.gather(mi.UInt32, self.material_kind, mat, found)
-            diffuse = found & (kind == DIFFUSE)
-            mirror = found & (kind == MIRROR)
-            dielectric = found & (kind == DIELECTRIC)
+                # -------------------------- Material lookup ----------------------
+                mat = dr.gather(mi.UInt32, self.object_material, mi.UInt32(obj), found)
+                kind = dr.gather(mi.UInt32, self.material_kind, mat, found)
+                diffuse = found & (kind == DIFFUSE)
+                mirror = found & (kind == MIRROR)
+                dielectric = found & (kind == DIELECTRIC)
 
-            # ------------- Diffuse: direct light, then ambient ---------------
-            bsdf = si.bsdf(ray)
-            albedo = bsdf.eval_diffuse_reflectance(si, diffuse)
-            E = mi.Spectrum(0)                       # Irradiance times visibility
-            for j, (_, p_light, I) in enumerate(self.point_lights):
-                to_light = mi.Vector3f(p_light) - si.p
-                r2 = dr.squared_norm(to_light)
-                cos_θ = dr.maximum(dr.dot(si.n, to_light) * dr.rsqrt(r2), 0.0)
-                blocker = self.first_blocker(scene, si, mi.Point3f(p_light), diffuse)
-                blockers[j][diffuse] = blocker
-                E += dr.select(blocker < 0, mi.Spectrum(I) * (cos_θ / r2), 0.0)
-            for emitter in emitters:
-                ds, L_over_pdf = emitter.sample_direction(si, sampler.next_2d(), diffuse)
-                lit = diffuse & (ds.pdf > 0)
-                cos_θ = dr.maximum(dr.dot(si.n, ds.d), 0.0)
-                blocker = self.first_blocker(scene, si, ds.p, lit)
-                E += dr.select(lit & (blocker < 0), L_over_pdf * cos_θ, 0.0)
-            L[diffuse] += β * albedo * (E * (1.0 / math.pi) + self.ambient)
+                # ------------- Diffuse: direct light, then ambient ---------------
+                bsdf = si.bsdf(ray)
+                albedo = bsdf.eval_diffuse_reflectance(si, diffuse)
+                E, blockers_hit = self.direct(scene, sampler, si, emitters, diffuse, record)
+                for j in range(n_point):
+                    blockers[j][diffuse] = blockers_hit[j]
+                L[diffuse] += β * albedo * (E * (1.0 / math.pi) + self.ambient)
 
-            # --------------------- Mirror: reflected ray ---------------------
-            wo = mi.reflect(si.wi)                   # Next direction (local frame)
-            β[mirror] *= dr.gather(mi.Color3f, self.material_reflectance, mat, mirror)
+                # --------------------- Mirror: reflected ray ---------------------
+                wo = mi.reflect(si.wi)                   # Next direction (local frame)
+                β[mirror] *= dr.gather(mi.Color3f, self.material_reflectance, mat, mirror)
 
-            # ------------ Dielectric: reflect with probability F ------------
-            ior = dr.gather(mi.Float, self.material_ior, mat, dielectric)
-            F, cos_θt, _, η_ti = mi.fresnel(mi.Frame3f.cos_theta(si.wi), ior)
-            refract = dielectric & (sampler.next_1d(dielectric) >= F)
-            wo[refract] = mi.refract(si.wi, cos_θt, η_ti)
+                # ------------ Dielectric: reflect with probability F ------------
+                ior = dr.gather(mi.Float, self.material_ior, mat, dielectric)
+                F, cos_θt, _, η_ti = mi.fresnel(mi.Frame3f.cos_theta(si.wi), ior)
+                refract = dielectric & (sampler.next_1d(dielectric) >= F)
+                wo[refract] = mi.refract(si.wi, cos_θt, η_ti)
 
-            # ------------------------- Next ray ---------------------------
-            depth[active] += 1
-            active = (mirror | dielectric) & (depth < self.max_depth)
-            ray[active] = spawn_ray(si, si.to_world(wo))
+                # ------------------------- Next ray ---------------------------
+                depth[active] += 1
+                active = (mirror | dielectric) & (depth < self.max_depth)
+                ray[active] = spawn_ray(si, si.to_world(wo))
 
-        aovs = [mi.Float(object_id)] + [mi.Float(b) for b in blockers]
-        return L, mi.Bool(True), aovs
+        return L, [object_id] + blockers
 
 
 mi.register_integrator("beamtracer_shading", lambda props: ShadingModelIntegrator(props))

@@ -207,21 +207,80 @@ def se_summary(image: np.ndarray, se: np.ndarray) -> dict:
 SHADING_SEED_OFFSET = 1 << 31
 
 
-def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter: bool = True):
-    """One launch of ``spp`` samples per pixel: per-pixel sums (and per-sample records).
+def _seeded(mi, sensor, spp: int, seed: int, n: int):
+    """A clone of the sensor's sampler, ``spp`` samples per pixel, seeded for ``n`` samples."""
+    import drjit as dr
+    sampler = sensor.sampler().clone()
+    sampler.set_sample_count(spp)
+    sampler.set_samples_per_wavefront(spp)
+    sampler.seed(dr.opaque(mi.UInt32, seed), n)
+    return sampler
+
+
+def _camera_samples(mi, sensor, spp: int, seed: int):
+    """The camera samples of a pass: pixel index, sample index within the pixel, raster position.
+
+    A fresh sampler each call: two calls give the same positions.
+    """
+    import drjit as dr
+    W, H = (int(v) for v in sensor.film().crop_size())
+    n = W * H * spp
+    sampler = _seeded(mi, sensor, spp, seed, n)
+    lane = dr.arange(mi.UInt32, n)
+    pixel = lane // dr.opaque(mi.UInt32, spp)                    # Pixel of each sample
+    j = lane - pixel * dr.opaque(mi.UInt32, spp)                 # Its index within the pixel
+    y = pixel // W
+    x = pixel - y * W
+    raster = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
+    return sampler, pixel, j, x, y, raster
+
+
+def _index_bits(spp: int) -> int:
+    """Bits that hold a sample's index within its pixel (at least 1)."""
+    return max(1, (spp - 1).bit_length())
+
+
+def _nearest_samples(mi, sensor, spp: int, seed: int):
+    """Per pixel, the index of its sample nearest the pixel centre (``UInt32``, ``W·H``).
+
+    One launch of the sampler alone (no rays): the minimum over each pixel's
+    samples of the key of :func:`pixel_aovs`.
+    """
+    import drjit as dr
+    _, _, j, x, y, raster = _camera_samples(mi, sensor, spp, seed)
+    dx = mi.Float64(raster.x) - (mi.Float64(x) + 0.5)
+    dy = mi.Float64(raster.y) - (mi.Float64(y) + 0.5)
+    b = _index_bits(spp)
+    key = ((dr.reinterpret_array(mi.UInt64, dx * dx + dy * dy) >> b) << b) | mi.UInt64(j)
+    first = dr.block_reduce(dr.ReduceOp.Min, key, spp, mode="symbolic")
+    nearest = mi.UInt32(first & ((1 << b) - 1))
+    dr.eval(nearest)
+    return nearest
+
+
+def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter: bool = True,
+                moments: bool = True):
+    """One launch of ``spp`` samples per pixel: per-pixel sums, per-pixel AOVs (and per-sample records).
 
     ``jitter``: whether the scene's (stratified) sampler jitters.
+    ``moments``: also sum the squared radiance (for a single pass's standard error).
+
+    Returns:
+        ``(s1, s2, aovs, rec)``: ``(H, W, 3)`` float64 sums of ``L`` and of
+        ``L²`` (``None`` without ``moments``), the per-pixel AOVs (name →
+        ``(H, W)`` int32, the sample nearest the pixel centre as in
+        :func:`pixel_aovs`), and the :class:`Samples` when ``keep``.
     """
     import drjit as dr
     sensor = mscene.sensors()[0]
     W, H = (int(v) for v in sensor.film().crop_size())
     n = W * H * spp
 
+    # ---------------- Which sample of each pixel gives its AOVs ----------------
+    nearest = _nearest_samples(mi, sensor, spp, seed)
+
     # --------------------------- Prepare the samplers --------------------------
-    sampler = sensor.sampler().clone()
-    sampler.set_sample_count(spp)
-    sampler.set_samples_per_wavefront(spp)
-    sampler.seed(dr.opaque(mi.UInt32, seed), n)
+    sampler, pixel, j, _, _, raster = _camera_samples(mi, sensor, spp, seed)
     # Without jitter every dimension of the stratified sampler gives stratum
     # centres (k + ½)/spp, permuted: right for the camera positions of ss8x8,
     # but the integrator's own numbers (Fresnel branch, sphere-light sample)
@@ -237,42 +296,54 @@ def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter:
         shading_sampler = sampler
 
     # --------------------------- Sample camera rays ----------------------------
-    idx = dr.arange(mi.UInt32, n) // dr.opaque(mi.UInt32, spp)   # Pixel of each sample
-    y = idx // W
-    x = idx - y * W
-    raster = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
     ray, weight = sensor.sample_ray(time=0.0, sample1=0.0, sample2=raster * mi.ScalarVector2f(1.0 / W, 1.0 / H),
                                     sample3=mi.Point2f(0.5))
 
     # ----------------------------- Sample radiance -----------------------------
-    L, _, aovs = integrator.sample(mscene, shading_sampler, ray)
+    centre = dr.gather(mi.UInt32, nearest, pixel) == j           # The sample that gives the pixel's AOVs
+    record = mi.Bool(True) if keep else centre
+    L, aovs = integrator.shade(mscene, shading_sampler, ray, record)
     L = L * weight
 
     # --------------------------------- Develop ---------------------------------
+    # One launch: the block sums and the AOV scatters are side effects of the
+    # same kernel (nothing per sample is stored unless ``keep``).
     total = dr.block_sum(L, spp, mode="symbolic")
-    total2 = dr.block_sum(L * L, spp, mode="symbolic")
+    total2 = dr.block_sum(L * L, spp, mode="symbolic") if moments else None
+    pixel_aov = [dr.full(mi.Int32, -1, W * H) for _ in aovs]
+    for target, a in zip(pixel_aov, aovs):
+        dr.scatter(target, a, pixel, active=centre)
     if keep:
-        dr.eval(total, total2, L, raster, aovs)
+        dr.eval(total, total2, pixel_aov, L, raster, aovs)
     else:
-        dr.eval(total, total2)
+        dr.eval(total, total2, pixel_aov)
     dr.sync_thread()
     s1 = np.asarray(total, dtype=np.float64).T.reshape(H, W, 3)
-    s2 = np.asarray(total2, dtype=np.float64).T.reshape(H, W, 3)
+    s2 = np.asarray(total2, dtype=np.float64).T.reshape(H, W, 3) if moments else None
+    names = integrator.aov_names()
+    px = {k: np.asarray(a, dtype=np.int32).reshape(H, W) for k, a in zip(names, pixel_aov)}
     rec = None
     if keep:
-        names = integrator.aov_names()
         rec = Samples(np.asarray(raster).T.reshape(H, W, spp, 2).astype(np.float32),
                       np.asarray(L).T.reshape(H, W, spp, 3).astype(np.float32),
-                      {k: np.rint(np.asarray(a)).astype(np.int32).reshape(H, W, spp) for k, a in zip(names, aovs)})
-    return s1, s2, rec
+                      {k: np.asarray(a, dtype=np.int32).reshape(H, W, spp) for k, a in zip(names, aovs)})
+    return s1, s2, px, rec
 
 
 def pixel_aovs(samples: Samples) -> dict[str, np.ndarray]:
-    """Per pixel, the AOVs of the sample nearest the pixel centre (``(H, W)`` int32)."""
-    H, W = samples.position.shape[:2]
+    """Per pixel, the AOVs of the sample nearest the pixel centre (``(H, W)`` int32).
+
+    Nearest by the float64 squared distance, its lowest bits (as many as a
+    sample index needs) replaced by the sample's index: equal distances go
+    to the lower index, and so do distances within about 2⁻⁴⁶ of each other
+    (64 spp). :func:`_trace_pass` picks the same sample on the device.
+    """
+    H, W, spp = samples.position.shape[:3]
     centre = np.stack(np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5), axis=-1)
     d2 = ((samples.position - centre[:, :, None, :]) ** 2).sum(-1)
-    nearest = np.argmin(d2, axis=-1)[..., None]
+    b = np.uint64(_index_bits(spp))
+    key = ((d2.view(np.uint64) >> b) << b) | np.arange(spp, dtype=np.uint64)
+    nearest = np.argmin(key, axis=-1)[..., None]
     return {k: np.take_along_axis(a, nearest, axis=-1)[..., 0] for k, a in samples.aovs.items()}
 
 
@@ -371,11 +442,12 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
                disable=not progress or s.passes == 1, leave=False)
     for p in bar:
         t0 = time.perf_counter()
-        keep = p == 0
-        s1, s2, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), keep, s.jitter)
+        keep = keep_samples and p == 0
+        s1, s2, px, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), keep, s.jitter,
+                                      moments=s.passes == 1)
         pass_times.append(time.perf_counter() - t0)
-        if keep:
-            samples = rec
+        if p == 0:
+            samples, aovs = rec, px
         m = s1 / s.pass_spp
         delta = m - mean
         mean += delta / (p + 1)
@@ -394,7 +466,6 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
         estimator = "per-sample standard deviation / sqrt(spp) (upper bound under stratification)"
     image = mean.astype(np.float32)
     se = se.astype(np.float32)
-    aovs = pixel_aovs(samples)
     settings = {**asdict(s), "sampler": "stratified", "jitter": s.jitter, "passes": s.passes,
                 "filter": "box", "integrator": "beamtracer_shading", "max_depth": scene.max_depth}
     stats = {
