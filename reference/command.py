@@ -3,9 +3,12 @@
 ::
 
     beamtracer reference SCENE --mode {ss8x8,stochastic,ground-truth} [--spp N]
-                         [--width W --height H] [--seed S] [--force] [-o OUT.exr]
+                         [--target REL --max-spp N] [--width W --height H] [--seed S]
+                         [--force] [-o OUT.exr]
 
 ``SCENE`` is a scene file or the name of a committed scene (``scenes/NAME.json``).
+A ground truth runs passes until its mean relative standard error is below
+``--target`` (at most ``--max-spp`` samples), or exactly ``--spp`` samples.
 The render is cached under ``results/references/`` and reused unless
 ``--force``; ``-o`` also writes ``OUT.exr`` (image and AOV layers),
 ``OUT.png``, ``OUT.json`` and ``OUT_se.exr`` (standard error).
@@ -26,7 +29,14 @@ def add_parser(subparsers) -> None:
     # Modes are checked in run(), so a bad one is a one-line error like every other.
     p.add_argument("--mode", required=True, metavar="MODE", help="ss8x8, stochastic or ground-truth")
     p.add_argument("--spp", type=int, default=None,
-                   help="samples per pixel (default: 64, 64, and the ground-truth default)")
+                   help="samples per pixel (default: 64 for ss8x8 and stochastic; ground-truth: a fixed count "
+                        "instead of --target)")
+    p.add_argument("--target", type=float, default=None,
+                   help="ground-truth: mean relative standard error to stop at (default: "
+                        "reference.render.GROUND_TRUTH_TARGET)")
+    p.add_argument("--max-spp", type=int, default=None,
+                   help="ground-truth: most samples per pixel with --target (default: "
+                        "reference.render.GROUND_TRUTH_MAX_SPP)")
     p.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     p.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
     p.add_argument("--seed", type=int, default=0, help="sampler seed (default: %(default)s)")
@@ -56,12 +66,18 @@ def run(args) -> int:
     if args.output is not None and Path(args.output).suffix.lower() != ".exr":
         raise SettingsError(f"-o {args.output}: the output must end in .exr")
     scene = resolve_scene(args.scene)
-    render.make_settings(scene, args.mode, args.spp, args.width, args.height, args.seed)  # fail before rendering
-    ref = render.render(scene, args.mode, args.spp, args.width, args.height, args.seed, force=args.force)
+    # Fail before rendering.
+    render.make_settings(scene, args.mode, args.spp, args.width, args.height, args.seed, target=args.target,
+                         max_spp=args.max_spp)
+    ref = render.render(scene, args.mode, args.spp, args.width, args.height, args.seed, target=args.target,
+                        max_spp=args.max_spp, force=args.force)
     st, se = ref.stats["settings"], ref.stats["standard_error"]
-    print(f"{scene.name} {st['mode']} {st['width']}x{st['height']} {st['spp']} spp: "
-          f"{ref.stats['time']['render_s']:.1f} s render, mean SE {100 * se['mean_rel']:.3f}% of the image mean"
-          + (" (cached)" if ref.cached else ""))
+    gt = ref.stats.get("ground_truth")
+    passes = (f" ({gt['passes']} passes, stopped by the {gt['stopped_by']}"
+              + (f" {100 * gt['target']:.3g}%" if gt["target"] else "") + ")") if gt else ""
+    print(f"{scene.name} {st['mode']} {st['width']}x{st['height']} {st['spp']} spp{passes}: "
+          f"{ref.stats['time']['render_s']:.1f} s render, mean relative SE {100 * se['mean_pixel_rel']:.3f}%, "
+          f"mean SE {100 * se['mean_rel']:.3f}% of the image mean" + (" (cached)" if ref.cached else ""))
     print(f"cache  {ref.path}")
     if args.output is not None:
         paths = render.write(ref, args.output)

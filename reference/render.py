@@ -15,10 +15,14 @@ shading model, DESIGN §2) and Mitsuba's ``stratified`` sampler:
     jittered 8×8 (64 spp), one area-light sample per camera sample: the
     paper's stochastic ray tracing of soft shadows (Image 4).
 ``ground-truth``
-    many spp (:data:`GROUND_TRUTH_SPP`) in independent passes of
-    :data:`GROUND_TRUTH_PASS_SPP` jittered stratified samples, one seed per
-    pass (Mitsuba's Python path has no multi-pass of its own), with a
-    progress bar.
+    independent passes of :data:`GROUND_TRUTH_PASS_SPP` jittered stratified
+    samples, one seed per pass (Mitsuba's Python path has no multi-pass of
+    its own), with a progress bar: by default until the image's mean
+    relative standard error (:func:`relative_error`) is below
+    :data:`GROUND_TRUTH_TARGET`, after at least
+    :data:`GROUND_TRUTH_MIN_PASSES` passes and at most
+    :data:`GROUND_TRUTH_MAX_SPP` samples; with ``spp``, exactly
+    ``spp / pass_spp`` passes.
 
 Every mode returns a standard-error image beside the image. For
 ``ground-truth`` it comes from the spread of the pass means (``P`` independent
@@ -30,7 +34,8 @@ measures the spread of the 64 fixed samples, not a random error).
 Results are cached under ``results/references/<scene>_<hash>_<mode>_<spp>_<W>x<H>_<seed>/``
 (``image.exr`` with the AOV layers, ``image.png``, ``image.json``,
 ``image_se.exr``) and reused unless ``force``. ``<hash>`` is the content hash of
-the scene at the rendered resolution.
+the scene at the rendered resolution; ``<spp>`` is ``se<target>-max<spp>`` for
+a ground truth run to a target.
 
 .. note::
    Images are ``(H, W, 3)`` float32 numpy arrays, row 0 at the top; samples
@@ -52,21 +57,30 @@ from beamtracer.errors import SettingsError
 from beamtracer.scene import Scene
 
 MODES = ("ss8x8", "stochastic", "ground-truth")
-#: Default total spp of ``ground-truth`` (16 passes). The target is a mean
-#: per-pixel standard error below 0.5 % of the image mean on the paper's four
-#: scenes at 512². Measured at 512 spp (8 passes): 0.19 % (cubes), 0.13 %
-#: (pillars), 0.04 % (room), 0.02 % (town), so 128 spp would just meet it
-#: (0.37 % predicted on cubes); 1024 leaves a 4× margin and gives every
-#: pixel's SE estimate 15 degrees of freedom. The figures of the 1024-spp
-#: renders are in ``results/references_summary.json``.
-GROUND_TRUTH_SPP = 1024
+#: Target of ``ground-truth``: the mean relative standard error
+#: (:func:`relative_error`) below which the passes stop. The paper's four
+#: scenes at 512², 1024 spp (before this rule), had 0.13 % (cubes) or less
+#: by the older measure, the mean SE over the image mean, which the
+#: per-pixel ratio exceeds (1.3× on cubes, 2.3× on pillars at 256²).
+GROUND_TRUTH_TARGET = 0.005
+#: Fewest passes of a ground truth run to a target: every pixel's SE estimate
+#: has at least 7 degrees of freedom (its mean then underestimates the true
+#: SE by 3.5 %, the factor c₄(8) = 0.965 of a sample standard deviation).
+GROUND_TRUTH_MIN_PASSES = 8
+#: Most spp of a ground truth run to a target (64 passes).
+GROUND_TRUTH_MAX_SPP = 4096
 #: Samples per ``ground-truth`` pass (a jittered 8×8 stratification).
 GROUND_TRUTH_PASS_SPP = 64
-DEFAULT_SPP = {"ss8x8": 64, "stochastic": 64, "ground-truth": GROUND_TRUTH_SPP}
+#: Pixels that count in :func:`relative_error`: a mean over the channels
+#: above this fraction of the image mean (background, full shadow without
+#: ambient, where the ratio means nothing, are left out).
+RELATIVE_ERROR_FLOOR = 0.01
+DEFAULT_SPP = {"ss8x8": 64, "stochastic": 64}
 #: Bumped when the integrator or the file layout changes: older caches are re-rendered.
 #: 2: ray origins offset by ``integrator.RAY_OFFSET``, not Mitsuba's ``RayEpsilon``; ss8x8 shading
 #: samples jittered.
-CACHE_VERSION = 2
+#: 3: the JSON records the relative error (:func:`relative_error`) and the passes' stopping rule.
+CACHE_VERSION = 3
 #: Seeds of ground-truth passes: ``seed · 2¹⁶ + pass``.
 _MAX_SEED = _MAX_PASSES = 1 << 16
 
@@ -82,6 +96,7 @@ class Settings:
     height: int
     seed: int = 0
     pass_spp: int = 0          # samples per pass; == spp for the single-pass modes
+    target: float = 0.0        # ground truth: relative error to stop at (spp is then the cap); 0: spp passes
 
     @property
     def jitter(self) -> bool:
@@ -89,13 +104,20 @@ class Settings:
 
     @property
     def passes(self) -> int:
+        """The passes (the most passes, for a ground truth run to a target)."""
         return self.spp // self.pass_spp
+
+    @property
+    def min_passes(self) -> int:
+        """The fewest passes: all of them but for a ground truth run to a target."""
+        return min(GROUND_TRUTH_MIN_PASSES, self.passes) if self.target > 0 else self.passes
 
     def pass_seed(self, p: int) -> int:
         return self.seed if self.mode != "ground-truth" else self.seed * _MAX_PASSES + p
 
     def key(self, scene_hash: str, scene_name: str) -> str:
-        key = f"{scene_name}_{scene_hash}_{self.mode}_{self.spp}_{self.width}x{self.height}_{self.seed}"
+        spp = f"se{self.target:g}-max{self.spp}" if self.target > 0 else f"{self.spp}"
+        key = f"{scene_name}_{scene_hash}_{self.mode}_{spp}_{self.width}x{self.height}_{self.seed}"
         if self.mode == "ground-truth" and self.pass_spp != GROUND_TRUTH_PASS_SPP:
             key += f"_pass{self.pass_spp}"
         return key
@@ -106,7 +128,8 @@ def _is_square(n: int) -> bool:
 
 
 def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int | None = None,
-                  height: int | None = None, seed: int = 0, pass_spp: int | None = None) -> Settings:
+                  height: int | None = None, seed: int = 0, pass_spp: int | None = None,
+                  target: float | None = None, max_spp: int | None = None) -> Settings:
     """Validate the settings of a reference render (DESIGN §7).
 
     Args:
@@ -115,17 +138,32 @@ def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, wid
         mode: ``ss8x8``, ``stochastic`` or ``ground-truth``.
         spp: samples per pixel (default :data:`DEFAULT_SPP`); a perfect square
             for ``ss8x8`` and ``stochastic`` (Mitsuba's stratified sampler);
-            a multiple of ``pass_spp`` giving at least two passes for
-            ``ground-truth``.
+            for ``ground-truth``, a fixed count: a multiple of ``pass_spp``
+            giving at least two passes (default: run to ``target``).
         seed: sampler seed, 0 ≤ seed < 65536.
         pass_spp: ``ground-truth`` samples per pass (a perfect square;
             default :data:`GROUND_TRUTH_PASS_SPP`).
+        target: ``ground-truth`` without ``spp``: the relative error to stop
+            at (default :data:`GROUND_TRUTH_TARGET`).
+        max_spp: ``ground-truth`` without ``spp``: the cap (default
+            :data:`GROUND_TRUTH_MAX_SPP`; a multiple of ``pass_spp``, at least
+            two passes).
 
     Raises:
         SettingsError: one line naming the bad setting.
     """
     if mode not in MODES:
         raise SettingsError(f"unknown reference mode {mode!r} (expected one of: {', '.join(MODES)})")
+    if mode != "ground-truth" and (target is not None or max_spp is not None):
+        raise SettingsError(f"--target and --max-spp are for ground-truth only, not {mode}")
+    if spp is not None and (target is not None or max_spp is not None):
+        raise SettingsError("--spp (a fixed count) excludes --target and --max-spp")
+    to_target = mode == "ground-truth" and spp is None
+    if to_target:
+        target = GROUND_TRUTH_TARGET if target is None else target
+        if isinstance(target, bool) or not isinstance(target, (int, float)) or not 0 < target < math.inf:
+            raise SettingsError(f"--target must be a positive number, got {target!r}")
+        spp = GROUND_TRUTH_MAX_SPP if max_spp is None else max_spp
     spp = DEFAULT_SPP[mode] if spp is None else spp
     W0, H0 = scene.camera.width, scene.camera.height
     if width is None and height is None:
@@ -134,7 +172,7 @@ def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, wid
         height = max(1, round(width * H0 / W0)) if width > 0 else width
     elif width is None:
         width = max(1, round(height * W0 / H0)) if height > 0 else height
-    for name, v in (("width", width), ("height", height), ("spp", spp)):
+    for name, v in (("width", width), ("height", height), ("max-spp" if to_target else "spp", spp)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise SettingsError(f"--{name} must be a positive integer, got {v!r}")
     if not 0 <= seed < _MAX_SEED:
@@ -144,7 +182,8 @@ def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, wid
         if not _is_square(pass_spp):
             raise SettingsError(f"ground-truth pass_spp must be a perfect square, got {pass_spp}")
         if spp % pass_spp or spp // pass_spp < 2 or spp // pass_spp > _MAX_PASSES:
-            raise SettingsError(f"--spp for ground-truth must be a multiple of {pass_spp} (samples per pass) "
+            raise SettingsError(f"--{'max-spp' if to_target else 'spp'} for ground-truth must be a multiple of "
+                                f"{pass_spp} (samples per pass) "
                                 f"with 2 to {_MAX_PASSES} passes, got {spp}")
     else:
         if not _is_square(spp):
@@ -152,7 +191,8 @@ def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, wid
         pass_spp = spp
     if width * height * pass_spp >= 1 << 32:
         raise SettingsError(f"{width}x{height} at {pass_spp} spp per pass exceeds 2^32 samples per launch")
-    return Settings(mode, int(spp), int(width), int(height), int(seed), int(pass_spp))
+    return Settings(mode, int(spp), int(width), int(height), int(seed), int(pass_spp),
+                    float(target) if to_target else 0.0)
 
 
 # ------------------------------------------------------------------ results
@@ -195,11 +235,28 @@ class Reference:
     cached: bool = False
 
 
+def relative_error(image: np.ndarray, se: np.ndarray) -> tuple[float, int]:
+    """The mean relative standard error of ``image``, and the pixels it is taken over.
+
+    Per pixel, the standard error over the value (each the mean over the
+    channels), averaged over the pixels whose value exceeds
+    :data:`RELATIVE_ERROR_FLOOR` times the image mean; ``nan`` if none does.
+    """
+    value = np.mean(image, axis=-1, dtype=np.float64)
+    error = np.mean(se, axis=-1, dtype=np.float64)
+    counted = value > RELATIVE_ERROR_FLOOR * np.mean(value)
+    n = int(np.count_nonzero(counted))
+    return (float(np.mean(error[counted] / value[counted])) if n else float("nan")), n
+
+
 def se_summary(image: np.ndarray, se: np.ndarray) -> dict:
-    """Standard-error figures: mean SE over the image mean (``mean_rel``), and more."""
+    """Standard-error figures: the mean relative error of :func:`relative_error`
+    (``mean_pixel_rel``), the mean SE over the image mean (``mean_rel``), and more."""
     mean = float(np.mean(image))
+    rel, counted = relative_error(image, se)
     return {"image_mean": mean, "mean": float(np.mean(se)), "median": float(np.median(se)),
-            "max": float(np.max(se)), "mean_rel": float(np.mean(se)) / mean if mean > 0 else float("nan")}
+            "max": float(np.max(se)), "mean_rel": float(np.mean(se)) / mean if mean > 0 else float("nan"),
+            "mean_pixel_rel": rel, "mean_pixel_rel_pixels": counted, "mean_pixel_rel_floor": RELATIVE_ERROR_FLOOR}
 
 
 # ------------------------------------------------------------------ passes
@@ -258,18 +315,25 @@ def _nearest_samples(mi, sensor, spp: int, seed: int):
     return nearest
 
 
-def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter: bool = True,
-                moments: bool = True):
-    """One launch of ``spp`` samples per pixel: per-pixel sums, per-pixel AOVs (and per-sample records).
+def _trace_pass(mi, mscene, integrator, spp: int, seed: int, *, jitter: bool = True, moments: bool = True,
+                aovs: bool = True, keep: bool = False):
+    """One pass of ``spp`` samples per pixel: per-pixel sums, per-pixel AOVs (and per-sample records).
 
-    ``jitter``: whether the scene's (stratified) sampler jitters.
-    ``moments``: also sum the squared radiance (for a single pass's standard error).
+    One kernel traces the pass, sums it per pixel and scatters the AOVs
+    (after, for the AOVs, one of the sampler alone).
+
+    Args:
+        jitter: whether the scene's (stratified) sampler jitters.
+        moments: also sum the squared radiance (for a single pass's standard error).
+        aovs: also the per-pixel AOVs.
+        keep: also the per-sample records (every sample's AOVs traced).
 
     Returns:
-        ``(s1, s2, aovs, rec)``: ``(H, W, 3)`` float64 sums of ``L`` and of
+        ``(s1, s2, px, rec)``: ``(H, W, 3)`` float64 sums of ``L`` and of
         ``L²`` (``None`` without ``moments``), the per-pixel AOVs (name →
         ``(H, W)`` int32, the sample nearest the pixel centre as in
-        :func:`pixel_aovs`), and the :class:`Samples` when ``keep``.
+        :func:`pixel_aovs`; ``None`` without ``aovs``), and the
+        :class:`Samples` (``None`` without ``keep``).
     """
     import drjit as dr
     sensor = mscene.sensors()[0]
@@ -277,7 +341,8 @@ def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter:
     n = W * H * spp
 
     # ---------------- Which sample of each pixel gives its AOVs ----------------
-    nearest = _nearest_samples(mi, sensor, spp, seed)
+    aovs = aovs or keep
+    nearest = _nearest_samples(mi, sensor, spp, seed) if aovs else None
 
     # --------------------------- Prepare the samplers --------------------------
     sampler, pixel, j, _, _, raster = _camera_samples(mi, sensor, spp, seed)
@@ -300,33 +365,30 @@ def _trace_pass(mi, mscene, integrator, spp: int, seed: int, keep: bool, jitter:
                                     sample3=mi.Point2f(0.5))
 
     # ----------------------------- Sample radiance -----------------------------
-    centre = dr.gather(mi.UInt32, nearest, pixel) == j           # The sample that gives the pixel's AOVs
+    centre = dr.gather(mi.UInt32, nearest, pixel) == j if aovs else mi.Bool(False)  # Gives its pixel's AOVs
     record = mi.Bool(True) if keep else centre
-    L, aovs = integrator.shade(mscene, shading_sampler, ray, record)
+    L, sample_aovs = integrator.shade(mscene, shading_sampler, ray, record)
     L = L * weight
 
     # --------------------------------- Develop ---------------------------------
-    # One launch: the block sums and the AOV scatters are side effects of the
-    # same kernel (nothing per sample is stored unless ``keep``).
+    # The block sums and the AOV scatters are side effects of the same kernel;
+    # nothing per sample is stored unless ``keep``.
     total = dr.block_sum(L, spp, mode="symbolic")
     total2 = dr.block_sum(L * L, spp, mode="symbolic") if moments else None
-    pixel_aov = [dr.full(mi.Int32, -1, W * H) for _ in aovs]
-    for target, a in zip(pixel_aov, aovs):
+    pixel_aov = [dr.full(mi.Int32, -1, W * H) for _ in sample_aovs] if aovs else []
+    for target, a in zip(pixel_aov, sample_aovs):
         dr.scatter(target, a, pixel, active=centre)
-    if keep:
-        dr.eval(total, total2, pixel_aov, L, raster, aovs)
-    else:
-        dr.eval(total, total2, pixel_aov)
+    dr.eval(total, total2, pixel_aov, (L, raster, sample_aovs) if keep else None)
     dr.sync_thread()
     s1 = np.asarray(total, dtype=np.float64).T.reshape(H, W, 3)
     s2 = np.asarray(total2, dtype=np.float64).T.reshape(H, W, 3) if moments else None
     names = integrator.aov_names()
-    px = {k: np.asarray(a, dtype=np.int32).reshape(H, W) for k, a in zip(names, pixel_aov)}
+    px = {k: np.asarray(a, dtype=np.int32).reshape(H, W) for k, a in zip(names, pixel_aov)} if aovs else None
     rec = None
     if keep:
         rec = Samples(np.asarray(raster).T.reshape(H, W, spp, 2).astype(np.float32),
                       np.asarray(L).T.reshape(H, W, spp, 3).astype(np.float32),
-                      {k: np.asarray(a, dtype=np.int32).reshape(H, W, spp) for k, a in zip(names, aovs)})
+                      {k: np.asarray(a, dtype=np.int32).reshape(H, W, spp) for k, a in zip(names, sample_aovs)})
     return s1, s2, px, rec
 
 
@@ -386,7 +448,8 @@ def read(path: str | Path) -> Reference | None:
 
 # ------------------------------------------------------------------ render
 def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int | None = None,
-           height: int | None = None, seed: int = 0, *, pass_spp: int | None = None, force: bool = False,
+           height: int | None = None, seed: int = 0, *, pass_spp: int | None = None,
+           target: float | None = None, max_spp: int | None = None, force: bool = False,
            cache: bool = True, cache_root: Path | None = None, keep_samples: bool = False,
            progress: bool = True) -> Reference:
     """Render (or reuse) a Mitsuba reference of ``scene`` (DESIGN §7).
@@ -394,7 +457,8 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
     Args:
         scene: the project's scene.
         mode: ``ss8x8``, ``stochastic`` or ``ground-truth``.
-        spp, width, height, seed, pass_spp: see :func:`make_settings`.
+        spp, width, height, seed, pass_spp, target, max_spp: see :func:`make_settings`; a
+            ground truth without ``spp`` runs until its relative error is below ``target``.
         force: render even if the cache holds the result.
         cache: read and write the cache (off: render and return only).
         cache_root: cache folder (default ``results/references/``).
@@ -403,12 +467,13 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
         progress: show a progress bar over ground-truth passes.
 
     Returns:
-        The :class:`Reference`.
+        The :class:`Reference`; a ground truth's JSON records its passes, the
+        error reached and what stopped it (``stats["ground_truth"]``).
 
     Raises:
         SettingsError: impossible settings.
     """
-    s = make_settings(scene, mode, spp, width, height, seed, pass_spp)
+    s = make_settings(scene, mode, spp, width, height, seed, pass_spp, target, max_spp)
     folder = cache_dir(scene, s, cache_root) if cache else None
     if folder is not None and not force and not keep_samples:
         hit = read(folder)
@@ -436,15 +501,15 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
     mean = np.zeros((H, W, 3))                    # Running mean of the pass means
     m2 = np.zeros((H, W, 3))                      # Sum of squared deviations of pass means
     within = np.zeros((H, W, 3))                  # Per-sample variance (single-pass modes)
-    samples = None
+    errors = []                                   # Relative error after each pass (from the second)
+    samples = aovs = None
     pass_times = []
-    bar = tqdm(range(s.passes), desc=f"{scene.name} {s.mode}", unit="pass",
+    bar = tqdm(total=s.passes, desc=f"{scene.name} {s.mode}", unit="pass",
                disable=not progress or s.passes == 1, leave=False)
-    for p in bar:
+    for p in range(s.passes):
         t0 = time.perf_counter()
-        keep = keep_samples and p == 0
-        s1, s2, px, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), keep, s.jitter,
-                                      moments=s.passes == 1)
+        s1, s2, px, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), jitter=s.jitter,
+                                      moments=s.passes == 1, aovs=p == 0, keep=keep_samples and p == 0)
         pass_times.append(time.perf_counter() - t0)
         if p == 0:
             samples, aovs = rec, px
@@ -454,20 +519,28 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
         m2 += delta * (m - mean)
         if s.passes == 1 and s.pass_spp > 1:
             within = np.maximum(s2 - s.pass_spp * m * m, 0.0) / (s.pass_spp - 1)
+        bar.update()
+        if p >= 1:
+            # The error of the image as it would be written (float32).
+            errors.append(relative_error(mean.astype(np.float32), _pass_se(m2, p + 1).astype(np.float32))[0])
+            bar.set_postfix_str(f"rel. SE {100 * errors[-1]:.3f}%")
+            if s.target > 0 and p + 1 >= s.min_passes and errors[-1] < s.target:
+                break
     bar.close()
+    passes = len(pass_times)
     t_done = time.perf_counter()
 
     # ---------------------------------- Develop -----------------------------------
-    if s.passes > 1:
-        se = np.sqrt(m2 / (s.passes * (s.passes - 1)))
+    if passes > 1:
+        se = _pass_se(m2, passes)
         estimator = "spread of the pass means (independent stratified passes)"
     else:
         se = np.sqrt(within / s.pass_spp)
         estimator = "per-sample standard deviation / sqrt(spp) (upper bound under stratification)"
     image = mean.astype(np.float32)
     se = se.astype(np.float32)
-    settings = {**asdict(s), "sampler": "stratified", "jitter": s.jitter, "passes": s.passes,
-                "filter": "box", "integrator": "beamtracer_shading", "max_depth": scene.max_depth}
+    settings = {**asdict(s), "spp": passes * s.pass_spp, "sampler": "stratified", "jitter": s.jitter,
+                "passes": passes, "filter": "box", "integrator": "beamtracer_shading", "max_depth": scene.max_depth}
     stats = {
         "renderer": "mitsuba-reference", "cache_version": CACHE_VERSION,
         "scene": {"name": scene.name, "source": scene.source,
@@ -481,7 +554,27 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
         "mitsuba": mi.__version__, "drjit": dr.__version__,
         "meta": provenance.meta(settings),
     }
+    if s.mode == "ground-truth":
+        stats["ground_truth"] = _stopping_record(s, passes, errors)
     ref = Reference(image, se, aovs, stats, folder, samples if keep_samples else None)
     if folder is not None:
         write(ref, folder / "image.exr")
     return ref
+
+
+def _pass_se(m2: np.ndarray, passes: int) -> np.ndarray:
+    """Standard error of the mean of ``passes`` pass means, from their sum of squared deviations."""
+    return np.sqrt(m2 / (passes * (passes - 1)))
+
+
+def _stopping_record(s: Settings, passes: int, errors: list[float]) -> dict:
+    """How a ground truth's passes ended: the rule, the target, the error reached (the JSON's record)."""
+    rec = {"passes": passes, "spp": passes * s.pass_spp, "achieved": errors[-1],
+           "error": "mean relative standard error (reference.render.relative_error)",
+           "errors_from_pass_2": errors}
+    if s.target <= 0:
+        return {**rec, "rule": "fixed count", "target": None, "stopped_by": "count"}
+    return {**rec, "rule": f"passes until the error is below the target, at least {s.min_passes} "
+                           f"passes, at most {s.passes} ({s.spp} spp)",
+            "target": s.target, "min_passes": s.min_passes, "max_spp": s.spp,
+            "stopped_by": "target" if errors[-1] < s.target else "cap"}

@@ -2,9 +2,12 @@
 
 ``python -m reference.summary [--force]`` renders (or reuses from
 ``results/references/``) the ``ground-truth`` reference of ``cubes``,
-``town``, ``room`` and ``pillars`` at 512² with the default spp and writes
-their times and standard errors to ``results/references_summary.json`` (small;
-committed). The EXRs stay in the cache, which is not committed.
+``town``, ``room`` and ``pillars`` at 512², each run until its mean relative
+standard error is below the same target
+(:data:`reference.render.GROUND_TRUTH_TARGET`), and writes, per scene, the
+passes, the error reached, what stopped it and the time to
+``results/references_summary.json`` (small; committed). The EXRs stay in the
+cache, which is not committed.
 """
 
 from __future__ import annotations
@@ -30,29 +33,37 @@ def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
         ref = render.render(load(scene_file(name)), "ground-truth", width=RESOLUTION, height=RESOLUTION,
                             force=force)
         st = ref.stats
+        gt = st["ground_truth"]
         rows[name] = {
+            "target": gt["target"], "achieved": gt["achieved"], "stopped_by": gt["stopped_by"],
             "spp": st["settings"]["spp"], "passes": st["settings"]["passes"],
-            "pass_spp": st["settings"]["pass_spp"],
+            "pass_spp": st["settings"]["pass_spp"], "max_spp": gt["max_spp"],
             "resolution": [st["settings"]["width"], st["settings"]["height"]],
             "render_s": round(st["time"]["render_s"], 2), "total_s": round(st["time"]["total_s"], 2),
             "median_pass_s": round(st["time"]["median_pass_s"], 3),
+            "mean_pixel_rel_se": st["standard_error"]["mean_pixel_rel"],
             "mean_rel_se": st["standard_error"]["mean_rel"], "mean_se": st["standard_error"]["mean"],
             "max_se": st["standard_error"]["max"], "image_mean": st["standard_error"]["image_mean"],
             "scene_hash": st["scene"]["content_hash"], "cache": ref.path.name,
             "rendered_at_commit": st["meta"]["commit"],
             "load_avg_1min_before": None if ref.cached else round(load_avg, 2),
         }
-        print(f"{name:8s} {rows[name]['spp']} spp  {rows[name]['render_s']:7.1f} s  "
-              f"mean SE {100 * rows[name]['mean_rel_se']:.3f}% of the image mean")
-    first = next(iter(rows.values()))
+        r = rows[name]
+        print(f"{name:8s} {r['spp']:5d} spp ({r['passes']} passes, stopped by the {r['stopped_by']})  "
+              f"{r['render_s']:7.1f} s  mean relative SE {100 * r['achieved']:.3f}% "
+              f"(target {100 * r['target']:.3g}%)")
     meta = provenance.meta()
     summary = {
         "what": "Mitsuba 3 ground-truth references (reference/render.py, mode ground-truth) at 512x512",
         "command": "python -m reference.summary  (each scene: beamtracer reference NAME --mode ground-truth "
                    "--width 512 --height 512)",
-        "se_estimator": "spread of the pass means over independent jittered-stratified passes; "
-                        "mean_rel_se = mean per-pixel SE / image mean (channels averaged)",
-        "target": "mean_rel_se < 0.005",
+        "se_estimator": "spread of the pass means over independent jittered-stratified passes",
+        "error": "achieved = mean_pixel_rel_se: per pixel SE / value (channels averaged), averaged over the "
+                 f"pixels above {render.RELATIVE_ERROR_FLOOR} x the image mean (reference.render.relative_error); "
+                 "mean_rel_se = mean SE / image mean, the older measure",
+        "rule": f"passes of {render.GROUND_TRUTH_PASS_SPP} spp until achieved < target, at least "
+                f"{render.GROUND_TRUTH_MIN_PASSES} passes, at most {render.GROUND_TRUTH_MAX_SPP} spp",
+        "target": render.GROUND_TRUTH_TARGET,
         "scenes": rows,
         "machine": {"cpu": meta["cpu"], "cores": meta["cores"], "backend": meta["backend"],
                     "libllvm": meta.get("libllvm")},
@@ -60,7 +71,6 @@ def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
         "note": "times are wall-clock seconds on a shared 2-core machine (run under nice -n 10; "
                 "load_avg_1min_before is the 1-minute load average when each render started, "
                 "null when read from the cache); compare them only with care",
-        "spp_default": first["spp"],
     }
     atomic_write_text(RESULTS / "references_summary.json", json.dumps(summary, indent=2) + "\n")
     return summary

@@ -230,6 +230,92 @@ def test_object_ids_and_blockers_equal_brute_force(name, load_scene):
     assert set(np.unique(ref.aovs["object_id"])) <= set(np.unique(got))
 
 
+# ------------------------------------------------------- AOVs of the pixels
+@pytest.mark.parametrize("name, mode", [("tiny_effects", "stochastic"), ("tiny_effects", "ss8x8"),
+                                        ("tiny_boxes", "ss8x8")])
+def test_pixel_aovs_are_those_of_the_sample_nearest_the_centre(name, mode, load_scene):
+    """The per-pixel AOVs scattered in the pass kernel (blockers traced for that
+    one sample only) are those of the per-sample records (every sample traced)
+    at the sample that :func:`render.pixel_aovs` picks (numpy, brute force)."""
+    s = load_scene(name).with_resolution(24, 20)
+    full = _reference(s, mode, spp=16, keep_samples=True)
+    lean = _reference(s, mode, spp=16)
+    expected = render.pixel_aovs(full.samples)
+    assert set(lean.aovs) == set(expected) == set(full.aovs)
+    for k in expected:
+        np.testing.assert_array_equal(full.aovs[k], expected[k], err_msg=k)
+        np.testing.assert_array_equal(lean.aovs[k], expected[k], err_msg=k)
+    np.testing.assert_array_equal(lean.image, full.image)
+    assert any((a >= 0).any() for k, a in expected.items() if k.startswith("blocker_"))
+
+
+def test_pixel_aovs_break_ties_to_the_lower_sample_index():
+    """Four samples at one distance from the centre (as ss8x8's four central
+    sub-pixels): the first in sample order gives the AOV; a nearer one wins."""
+    pos = np.array([[0.25, 0.75], [0.75, 0.25], [0.25, 0.25], [0.75, 0.75]], np.float32)
+
+    def pick(p, ids):
+        samples = render.Samples(p[None, None], np.zeros((1, 1, 4, 3), np.float32), {"id": ids[None, None]})
+        return render.pixel_aovs(samples)["id"][0, 0]
+    assert pick(pos, np.array([7, 3, 5, 1], np.int32)) == 7
+    assert pick(pos, np.array([3, 7, 5, 1], np.int32)) == 3
+    nearer = pos.copy()
+    nearer[2] = [0.4, 0.4]
+    assert pick(nearer, np.array([7, 3, 5, 1], np.int32)) == 5
+
+
+# ------------------------------------------------------------- ground truths
+def test_relative_error_equals_brute_force():
+    rng = np.random.default_rng(4)
+    img = rng.uniform(0, 1, (5, 4, 3)).astype(np.float32)
+    img[0, 0] = 0.0                     # below the floor: left out
+    img[1, 2] = [1e-4, 0, 0]            # below the floor: left out
+    se = rng.uniform(0, 0.01, (5, 4, 3)).astype(np.float32)
+    floor = render.RELATIVE_ERROR_FLOOR * np.mean(img.astype(np.float64))
+    ratios = []
+    for y in range(5):
+        for x in range(4):
+            v = sum(float(c) for c in img[y, x]) / 3
+            if v > floor:
+                ratios.append(sum(float(c) for c in se[y, x]) / 3 / v)
+    rel, n = render.relative_error(img, se)
+    assert n == len(ratios) == 18
+    assert rel == pytest.approx(sum(ratios) / len(ratios), rel=1e-12)
+
+
+def test_ground_truth_stops_at_the_first_pass_below_the_target(load_scene):
+    """With a target between the errors of a fixed-count render's passes, the
+    passes stop at the first one (past the minimum) whose error is below it:
+    the same image as that many fixed passes, and the recorded error is that
+    of the image's standard error."""
+    s = _no_ambient(load_scene("tiny_boxes")).with_resolution(16, 16)
+    cap = 16
+    fixed = _reference(s, "ground-truth", spp=cap * 4, pass_spp=4)
+    errors = fixed.stats["ground_truth"]["errors_from_pass_2"]         # after passes 2, 3, ..., cap
+    err = {p: errors[p - 2] for p in range(2, cap + 1)}
+    first = render.GROUND_TRUTH_MIN_PASSES
+    stop = next(p for p in range(first + 1, cap + 1) if err[p] < min(err[q] for q in range(first, p)))
+    target = (err[stop] + min(err[q] for q in range(first, stop))) / 2
+    ref = _reference(s, "ground-truth", pass_spp=4, target=target, max_spp=cap * 4)
+    gt = ref.stats["ground_truth"]
+    assert (gt["passes"], gt["stopped_by"], gt["target"]) == (stop, "target", target)
+    assert ref.stats["settings"]["spp"] == stop * 4
+    assert gt["achieved"] == render.relative_error(ref.image, ref.se)[0] == pytest.approx(err[stop])
+    assert gt["achieved"] < target
+    again = _reference(s, "ground-truth", spp=stop * 4, pass_spp=4)
+    np.testing.assert_array_equal(ref.image, again.image)
+    np.testing.assert_array_equal(ref.se, again.se)
+
+
+def test_ground_truth_stops_at_the_cap(load_scene):
+    s = load_scene("tiny_boxes").with_resolution(16, 16)
+    ref = _reference(s, "ground-truth", pass_spp=4, target=1e-9, max_spp=12)
+    gt = ref.stats["ground_truth"]
+    assert (gt["passes"], gt["stopped_by"], ref.stats["settings"]["spp"]) == (3, "cap", 12)
+    assert gt["achieved"] == render.relative_error(ref.image, ref.se)[0] > 1e-9
+    assert len(gt["errors_from_pass_2"]) == 2
+
+
 # ---------------------------------------------------- Mitsuba's own render path
 def test_registered_plugin_renders_like_the_driver(load_scene, scenes_dir):
     """``mi.render`` with the registered ``beamtracer_shading`` plugin gives the
@@ -276,7 +362,18 @@ def test_settings_are_validated(load_scene):
         render.make_settings(s, "ss8x8", width=-4)
     with pytest.raises(SettingsError, match="multiple of 64"):
         render.make_settings(s, "ground-truth", spp=96)
-    assert render.make_settings(s, "ground-truth").spp == render.GROUND_TRUTH_SPP
+    with pytest.raises(SettingsError, match="ground-truth only"):
+        render.make_settings(s, "stochastic", target=0.01)
+    with pytest.raises(SettingsError, match="excludes"):
+        render.make_settings(s, "ground-truth", spp=128, target=0.01)
+    with pytest.raises(SettingsError, match="--target must be a positive number"):
+        render.make_settings(s, "ground-truth", target=0.0)
+    with pytest.raises(SettingsError, match="--max-spp .* multiple of 64"):
+        render.make_settings(s, "ground-truth", max_spp=100)
+    gt = render.make_settings(s, "ground-truth")
+    assert (gt.target, gt.spp) == (render.GROUND_TRUTH_TARGET, render.GROUND_TRUTH_MAX_SPP)
+    assert gt.min_passes == render.GROUND_TRUTH_MIN_PASSES
+    assert render.make_settings(s, "ground-truth", spp=128).target == 0
     assert render.make_settings(s, "stochastic", width=32).height == 32
 
 
@@ -292,6 +389,8 @@ def _cli(*args, env=None):
     (["tiny_plane", "--mode", "ss8x8", "--spp", "12"], "perfect square"),
     (["no_such_scene.json", "--mode", "ss8x8"], "no such file"),
     (["tiny_plane", "--mode", "ss8x8", "--width", "0"], "positive"),
+    (["tiny_plane", "--mode", "ss8x8", "--target", "0.01"], "ground-truth only"),
+    (["tiny_plane", "--mode", "ground-truth", "--spp", "128", "--target", "0.01"], "excludes"),
 ])
 def test_cli_bad_input_is_one_line(args, words, tmp_path):
     r = _cli(*args, env={"BEAMTRACER_RESULTS": str(tmp_path)})
