@@ -264,11 +264,11 @@ class ShadingModelIntegrator(mi.SamplingIntegrator):
         """Whether the segment from ``si`` to ``target`` is unblocked, and its first blocker.
 
         Visibility is Embree's any-hit test (``ray_test``), which stops at
-        the first object it meets; only where that object may be a light
-        sphere (which never blocks) does the segment step through them
-        (:meth:`first_blocker`). The blocker, which needs the nearest hit, is
-        traced only on the ``record`` lanes that are blocked; elsewhere it is
-        −1.
+        whatever it meets first, light spheres included: in a scene with
+        sphere lights (which never block) a segment it finds blocked steps
+        through them (:meth:`first_blocker`, exact blocker everywhere).
+        Without, the blocker, which needs the nearest hit, is traced only on
+        the ``record`` lanes that are blocked; elsewhere it is −1.
 
         Returns:
             ``(visible, blocker)``: ``visible`` is false outside ``active``.

@@ -274,22 +274,31 @@ def _seeded(mi, sensor, spp: int, seed: int, n: int):
     return sampler
 
 
-def _camera_samples(mi, sensor, spp: int, seed: int):
-    """The camera samples of a pass: pixel index, sample index within the pixel, raster position.
+@dataclass
+class _CameraSamples:
+    """The camera samples of a pass, pixel-major (Dr.Jit arrays)."""
 
-    A fresh sampler each call: two calls give the same positions.
-    """
+    sampler: object            # The seeded sampler, past the raster position's dimensions
+    pixel: object              # UInt32: pixel index y·W + x
+    j: object                  # UInt32: sample index within the pixel
+    x: object                  # UInt32: pixel column
+    y: object                  # UInt32: pixel row
+    raster: object             # Point2f: raster position
+
+
+def _camera_samples(mi, sensor, spp: int, seed: int) -> _CameraSamples:
+    """The camera samples of a pass; a fresh sampler each call, so two calls give the same positions."""
     import drjit as dr
     W, H = (int(v) for v in sensor.film().crop_size())
     n = W * H * spp
     sampler = _seeded(mi, sensor, spp, seed, n)
     lane = dr.arange(mi.UInt32, n)
-    pixel = lane // dr.opaque(mi.UInt32, spp)                    # Pixel of each sample
-    j = lane - pixel * dr.opaque(mi.UInt32, spp)                 # Its index within the pixel
+    pixel = lane // dr.opaque(mi.UInt32, spp)
+    j = lane - pixel * dr.opaque(mi.UInt32, spp)
     y = pixel // W
     x = pixel - y * W
     raster = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
-    return sampler, pixel, j, x, y, raster
+    return _CameraSamples(sampler, pixel, j, x, y, raster)
 
 
 def _index_bits(spp: int) -> int:
@@ -304,11 +313,11 @@ def _nearest_samples(mi, sensor, spp: int, seed: int):
     samples of the key of :func:`pixel_aovs`.
     """
     import drjit as dr
-    _, _, j, x, y, raster = _camera_samples(mi, sensor, spp, seed)
-    dx = mi.Float64(raster.x) - (mi.Float64(x) + 0.5)
-    dy = mi.Float64(raster.y) - (mi.Float64(y) + 0.5)
+    cs = _camera_samples(mi, sensor, spp, seed)
+    dx = mi.Float64(cs.raster.x) - (mi.Float64(cs.x) + 0.5)
+    dy = mi.Float64(cs.raster.y) - (mi.Float64(cs.y) + 0.5)
     b = _index_bits(spp)
-    key = ((dr.reinterpret_array(mi.UInt64, dx * dx + dy * dy) >> b) << b) | mi.UInt64(j)
+    key = ((dr.reinterpret_array(mi.UInt64, dx * dx + dy * dy) >> b) << b) | mi.UInt64(cs.j)
     first = dr.block_reduce(dr.ReduceOp.Min, key, spp, mode="symbolic")
     nearest = mi.UInt32(first & ((1 << b) - 1))
     dr.eval(nearest)
@@ -345,7 +354,8 @@ def _trace_pass(mi, mscene, integrator, spp: int, seed: int, *, jitter: bool = T
     nearest = _nearest_samples(mi, sensor, spp, seed) if aovs else None
 
     # --------------------------- Prepare the samplers --------------------------
-    sampler, pixel, j, _, _, raster = _camera_samples(mi, sensor, spp, seed)
+    cs = _camera_samples(mi, sensor, spp, seed)
+    sampler, pixel, raster = cs.sampler, cs.pixel, cs.raster
     # Without jitter every dimension of the stratified sampler gives stratum
     # centres (k + ½)/spp, permuted: right for the camera positions of ss8x8,
     # but the integrator's own numbers (Fresnel branch, sphere-light sample)
@@ -365,7 +375,7 @@ def _trace_pass(mi, mscene, integrator, spp: int, seed: int, *, jitter: bool = T
                                     sample3=mi.Point2f(0.5))
 
     # ----------------------------- Sample radiance -----------------------------
-    centre = dr.gather(mi.UInt32, nearest, pixel) == j if aovs else mi.Bool(False)  # Gives its pixel's AOVs
+    centre = dr.gather(mi.UInt32, nearest, pixel) == cs.j if aovs else mi.Bool(False)  # Gives its pixel's AOVs
     record = mi.Bool(True) if keep else centre
     L, sample_aovs = integrator.shade(mscene, shading_sampler, ray, record)
     L = L * weight
