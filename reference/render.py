@@ -58,15 +58,21 @@ from beamtracer.scene import Scene
 
 MODES = ("ss8x8", "stochastic", "ground-truth")
 #: Target of ``ground-truth``: the mean relative standard error
-#: (:func:`relative_error`) below which the passes stop. The paper's four
-#: scenes at 512², 1024 spp (before this rule), had 0.13 % (cubes) or less
-#: by the older measure, the mean SE over the image mean, which the
-#: per-pixel ratio exceeds (1.3× on cubes, 2.3× on pillars at 256²).
-GROUND_TRUTH_TARGET = 0.005
+#: (:func:`relative_error`) below which the passes stop, the same for every
+#: scene. At 0.5 % every one of the paper's four scenes at 512² (and
+#: ``pillars``, ``room_soft`` at 1024²) was below it after 8 passes
+#: (0.06–0.29 %), so the count would decide, not the target; at 0.25 % the
+#: noisiest (``cubes``, ``pillars``) take 8–12 passes, about the precision of
+#: the 1024-spp ground truths of before (0.18 % estimated on ``cubes``), the
+#: others stop at :data:`GROUND_TRUTH_MIN_PASSES`. The passes, the error and
+#: the time of each are in ``results/references_summary.json``.
+GROUND_TRUTH_TARGET = 0.0025
 #: Fewest passes of a ground truth run to a target: every pixel's SE estimate
-#: has at least 7 degrees of freedom (its mean then underestimates the true
-#: SE by 3.5 %, the factor c₄(8) = 0.965 of a sample standard deviation).
-GROUND_TRUTH_MIN_PASSES = 8
+#: has at least 3 degrees of freedom. The mean of such estimates
+#: underestimates the true SE by c₄(P) (0.92 at 4 passes, 0.965 at 8, for
+#: Gaussian pass means): ground truths that stop here are far below the
+#: target, those that stop at it have taken more passes.
+GROUND_TRUTH_MIN_PASSES = 4
 #: Most spp of a ground truth run to a target (64 passes).
 GROUND_TRUTH_MAX_SPP = 4096
 #: Samples per ``ground-truth`` pass (a jittered 8×8 stratification).
