@@ -241,7 +241,8 @@ def cached_render(scene: Scene, sp: dict, cache: Cache, progress: bool = False) 
 
 
 def ground_truth(scene: Scene, quick: bool, force: bool = False):
-    """The Mitsuba ground truth (:data:`reference.render.GROUND_TRUTH_SPP`, or :data:`QUICK_GT_SPP`)."""
+    """The Mitsuba ground truth: passes until its mean relative standard error is below
+    :data:`reference.render.GROUND_TRUTH_TARGET` (capped), or :data:`QUICK_GT_SPP` samples with ``quick``."""
     from reference import render as ref
     return ref.render(scene, "ground-truth", spp=QUICK_GT_SPP if quick else None, force=force,
                       progress=not quick)
