@@ -9,10 +9,12 @@ the regular spatial subdivision of 70x70x70 in which the first algorithm
 Here: rt ``--subdiv 1`` and bt ``--subdiv 1`` on the same grid per point,
 interleaved after a warm-up, median of :data:`REPEATS` (render phase only;
 grid build time apart, in ``build_s``), grids 10, 20, …, 90
-(:func:`experiments.sweep.measure`). The reference line is Mitsuba 3 rendering
-the same image at 1 spp with the same shading model (``reference.render``,
-mode ``ss8x8``, spp 1: one ray through each pixel centre; Embree-backed ray
-casting, no grid of ours), timed in the same interleaved group at grid 70.
+(:func:`experiments.sweep.measure`). The reference line is Mitsuba 3's own
+speed: its stock ``direct`` integrator at 1 spp through each pixel centre on the
+same geometry and lights (:mod:`reference.stock`: Embree, no grid of ours; no
+ambient term, black background), timed in the same interleaved group at grid
+70. Results written before timed our Python reference integrator there
+(rows of method ``mitsuba``); the plot and the report label them so.
 
 Writes ``results/fig13/``: ``fig13.csv``, ``fig13.json`` (one row per scene,
 grid, method), ``summary.json`` (best grid, bt/rt at the best grid and at
@@ -24,6 +26,8 @@ grid, method), ``summary.json`` (best grid, bt/rt at the best grid and at
 from __future__ import annotations
 
 from pathlib import Path
+
+from reference.stock import CAVEAT
 
 from . import harness, sweep
 from .paths import result_dir
@@ -56,13 +60,15 @@ def summarise(rows: list[dict], scenes) -> dict:
     for name in scenes:
         b_rt, b_bt = sweep.best_grid(rows, name, "rt"), sweep.best_grid(rows, name, "bt")
         t = {(r["method"], r["grid"]): r["time_s"] for r in rows if r["scene"] == name}
-        mi = [r["time_s"] for r in rows if r["scene"] == name and r["method"] == "mitsuba"]
-        out[name] = {"best_grid_rt": b_rt, "best_grid_bt": b_bt,
+        mm = sweep.mitsuba_method([r for r in rows if r["scene"] == name])
+        mi = [r["time_s"] for r in rows if r["scene"] == name and r["method"] == mm]
+        out[name] = {"mitsuba_method": mm,"best_grid_rt": b_rt, "best_grid_bt": b_bt,
                      "rt_best_s": t.get(("rt", b_rt)), "bt_best_s": t.get(("bt", b_bt)),
                      "bt_over_rt_best": (t[("bt", b_bt)] / t[("rt", b_rt)]) if b_rt and b_bt else None,
                      "bt_over_rt_at_70": sweep.ratio(rows, name, 70, 1),
                      "mitsuba_s": mi[0] if mi else None,
-                     "rt_over_mitsuba_at_70": sweep.ratio(rows, name, 70, 1, "rt", "mitsuba"),
+                     "rt_over_mitsuba_at_70": sweep.ratio(rows, name, 70, 1, "rt", mm) if mm else None,
+                     "bt_over_mitsuba_at_70": sweep.ratio(rows, name, 70, 1, "bt", mm) if mm else None,
                      "build_s_at_70": next((r["build_s"] for r in rows if r["scene"] == name and r["grid"] == 70
                                             and r["build_s"] is not None), None)}
     return out
@@ -77,9 +83,10 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
         for m in ("rt", "bt"):
             pts = sorted((r["grid"], r["time_s"]) for r in rows if r["scene"] == name and r["method"] == m)
             ax.plot([p[0] for p in pts], [p[1] for p in pts], **sweep.STYLE[m])
+        mm = sweep.mitsuba_method([r for r in rows if r["scene"] == name])
         for r in rows:
-            if r["scene"] == name and r["method"] == "mitsuba":
-                ax.axhline(r["time_s"], **sweep.STYLE["mitsuba"])
+            if r["scene"] == name and r["method"] == mm:
+                ax.axhline(r["time_s"], **sweep.STYLE[mm])
         grids = sorted({r["grid"] for r in rows if r["grid"]})
         ax.set_xticks(grids, [f"{g}³" for g in grids])
         ax.set_xlabel("regular spatial subdivision")
@@ -116,7 +123,8 @@ def main(quick: bool = False, force: bool = False) -> dict:
                               cache=harness.Cache(out / "points", force), progress=not quick)
     summary = summarise(rows, st["scenes"])
     write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
-                                 "mitsuba": "reference.render mode ss8x8, spp 1 (pixel centres), at grid 70"})
+                                 "mitsuba": f"Mitsuba 3 stock direct, 1 spp at the pixel centres "
+                                            f"(reference.stock; {CAVEAT}), at grid 70"})
     harness.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
     plot(rows, st["scenes"], out, st["width"])
     for name, v in summary.items():
@@ -131,10 +139,13 @@ def report(results: Path) -> list[str]:
     p, ours, st = s["paper"], s["ours"], s["settings"]
     lo, hi = p["bt_over_rt_at_best"]
     f = harness.fmt
+    mm = next((v.get("mitsuba_method", "mitsuba") for v in ours.values() if v.get("mitsuba_s") is not None), None)
+    head = {"direct": "Mitsuba stock direct 1 spp [s]",
+            "mitsuba": "reference integrator (ours, Python) 1 spp [s]"}.get(mm, "Mitsuba 1 spp [s]")
     out = [f"{st['width']}², subdivision 1×1, grids {', '.join(map(str, st['grids']))}, "
            f"median of {st['repeats']} interleaved runs after a warm-up (render phase only).", "",
            "| scene | best grid rt (paper) | best grid bt (paper) | bt/rt at best (paper) | bt/rt at 70 | "
-           "rt at best [s] | bt at best [s] | Mitsuba 1 spp [s] | grid 70 build [s] |",
+           f"rt at best [s] | bt at best [s] | {head} | grid 70 build [s] |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, v in ours.items():
         out.append(f"| {name} | {v['best_grid_rt']} ({p['best_grid']}) | {v['best_grid_bt']} ({p['best_grid']}) | "
@@ -156,8 +167,14 @@ def report(results: Path) -> list[str]:
                 if dearer else "so, unlike the paper, the beam tracer is not slower than the ray tracer "
                 "without antialiasing") + ".")
         if v.get("rt_over_mitsuba_at_70") is not None:
-            sent.append(f"Our ray tracer takes {v['rt_over_mitsuba_at_70']:.2f}× Mitsuba's time for the same "
-                        f"1-spp image at grid 70.")
+            who = sweep.mitsuba_name(v.get("mitsuba_method", "mitsuba"))
+            bt_part = (f", the beam tracer {v['bt_over_mitsuba_at_70']:.2f}×"
+                       if v.get("bt_over_mitsuba_at_70") is not None else "")
+            sent.append(f"At grid 70 our ray tracer takes {v['rt_over_mitsuba_at_70']:.2f}× the time of {who} "
+                        f"for a 1-spp image on the same sample positions{bt_part}.")
+    if mm == "mitsuba":
+        sent.append("These results were measured before Mitsuba's own speed was: rerun `beamtracer reproduce fig13` "
+                    "for its stock `direct` integrator.")
     if st["width"] != p["width"]:
         sent.append(f"These are {st['width']}² renders (the paper's are {p['width']}²): at this size fixed costs "
                     f"(kernel launches, tile bookkeeping) weigh more, and the ratios are not comparable.")

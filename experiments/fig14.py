@@ -10,8 +10,12 @@ faster than ray tracing" (bt/rt 0.41–0.57 at 8×8).
 Here: rt ``--subdiv N`` (N×N rays per pixel) and bt ``--subdiv N`` (at most
 N×N sub-beams), N = 1, 2, 4, 8, same grid, interleaved after a warm-up,
 median of :data:`REPEATS`, render phase only (:func:`experiments.sweep.measure`);
-Mitsuba 3's regular N×N render of the same image (mode ``ss8x8``, N² spp)
-in the same group as the reference line; camera rays per pixel of each.
+Mitsuba 3's own speed in the same group as the reference line: its stock
+``direct`` integrator at regular N×N (N² spp on the same sample positions, same
+geometry and lights; :mod:`reference.stock`: no ambient term, black
+background); camera rays per pixel of each. Results written before timed our
+Python reference integrator there (rows of method ``mitsuba``); the plot and
+the report label them so.
 
 Writes ``results/fig14/``: ``fig14.csv``, ``fig14.json``, ``summary.json``
 (bt/rt at 1×1 and 8×8, rays per pixel), ``fig14.png`` (time, panels a and
@@ -22,6 +26,8 @@ b), ``fig14_rays.png`` (rays per pixel) and ``meta.json``; points cached in
 from __future__ import annotations
 
 from pathlib import Path
+
+from reference.stock import CAVEAT
 
 from . import harness, sweep
 from .paths import result_dir
@@ -54,10 +60,15 @@ def summarise(rows: list[dict], scenes, subdivs) -> dict:
     for name in scenes:
         rp = {(r["method"], r["subdiv"]): r["rays_per_pixel"] for r in rows if r["scene"] == name}
         t = {(r["method"], r["subdiv"]): r["time_s"] for r in rows if r["scene"] == name}
+        mm = sweep.mitsuba_method([r for r in rows if r["scene"] == name])
         out[name] = {"bt_over_rt": {f"{n}x{n}": sweep.ratio(rows, name, GRID, n) for n in subdivs},
-                     "rt_over_mitsuba": {f"{n}x{n}": sweep.ratio(rows, name, GRID, n, "rt", "mitsuba")
+                     "mitsuba_method": mm,
+                     "rt_over_mitsuba": {f"{n}x{n}": sweep.ratio(rows, name, GRID, n, "rt", mm) if mm else None
                                          for n in subdivs},
-                     "time_s": {m: {f"{n}x{n}": t.get((m, n)) for n in subdivs} for m in ("rt", "bt", "mitsuba")},
+                     "bt_over_mitsuba": {f"{n}x{n}": sweep.ratio(rows, name, GRID, n, "bt", mm) if mm else None
+                                         for n in subdivs},
+                     "time_s": {m: {f"{n}x{n}": t.get((m, n)) for n in subdivs}
+                                for m in ("rt", "bt", *([mm] if mm else []))},
                      "rays_per_pixel": {m: {f"{n}x{n}": rp.get((m, n)) for n in subdivs} for m in ("rt", "bt")}}
     return out
 
@@ -70,9 +81,9 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
                               ("fig14_rays", "rays_per_pixel", "camera rays per pixel")):
         fig, axs = plt.subplots(1, len(scenes), figsize=(6.0 * len(scenes), 4.2), dpi=100, squeeze=False)
         for ax, name, tag in zip(axs[0], scenes, "ab"):
-            for m in ("rt", "bt", "mitsuba"):
+            for m in ("rt", "bt", *sweep.MITSUBA_METHODS):
                 pts = sorted((r["subdiv"], r[key]) for r in rows if r["scene"] == name and r["method"] == m)
-                if pts and not (m == "mitsuba" and key == "rays_per_pixel"):
+                if pts and not (m in sweep.MITSUBA_METHODS and key == "rays_per_pixel"):
                     ax.plot([p[0] for p in pts], [p[1] for p in pts], **sweep.STYLE[m])
             subdivs = sorted({r["subdiv"] for r in rows})
             ax.set_xscale("log", base=2)
@@ -100,7 +111,8 @@ def main(quick: bool = False, force: bool = False) -> dict:
                               cache=harness.Cache(out / "points", force), progress=not quick)
     summary = summarise(rows, st["scenes"], st["subdivs"])
     write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, same grid",
-                                 "mitsuba": "reference.render mode ss8x8 with N² spp (regular NxN)"})
+                                 "mitsuba": f"Mitsuba 3 stock direct, regular NxN, N² spp (reference.stock; "
+                                            f"{CAVEAT})"})
     harness.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
     plot(rows, st["scenes"], out, st["width"])
     for name, v in summary.items():
@@ -124,10 +136,18 @@ def report(results: Path) -> list[str]:
                    + f" | {lo:.2f}–{hi:.2f} (1.76–2.46× faster) | "
                    + " | ".join(f"{f(v['rays_per_pixel']['rt'][k], '.1f')}, {f(v['rays_per_pixel']['bt'][k], '.2f')}"
                                 for k in keys) + " |")
+    out += [""] + mitsuba_table(ours, keys)
     out += ["", harness.image_link("fig14/fig14.png", "Fig. 14"), "",
             harness.image_link("fig14/fig14_rays.png", "Fig. 14 rays"), ""]
     sent = []
     for name, v in ours.items():
+        mm = v.get("mitsuba_method", "mitsuba")
+        t = v["time_s"]
+        bm = (t["bt"].get("8x8") / t[mm]["8x8"]) if t.get(mm, {}).get("8x8") and t["bt"].get("8x8") else None
+        if bm is not None:
+            how = "faster" if harness.verdict(bm, 1.0) == "better" else "slower"
+            sent.append(f"On `{name}` at 8×8 the beam tracer takes {bm:.2f}× the time of {sweep.mitsuba_name(mm)} "
+                        f"at regular 8×8 on the same sample positions ({how}).")
         r8 = v["bt_over_rt"].get("8x8")
         r1 = v["bt_over_rt"].get("1x1")
         if r8 is not None:
@@ -147,6 +167,28 @@ def report(results: Path) -> list[str]:
     if st["width"] != p["width"]:
         sent.append(f"These are {st['width']}² renders (the paper's are {p['width']}²): not comparable.")
     return out + [harness.sentences(*sent)]
+
+
+def mitsuba_table(ours: dict, keys: list[str]) -> list[str]:
+    """Times of rt, bt and Mitsuba per subdivision and bt over Mitsuba, per scene (Markdown), with
+    Mitsuba's line named for what it timed (:func:`experiments.sweep.mitsuba_name`)."""
+    mm = next((v.get("mitsuba_method", "mitsuba") for v in ours.values()
+               if v.get("mitsuba_method", "mitsuba") in v["time_s"]), None)
+    if mm is None:
+        return []
+    head = {"direct": "Mitsuba stock direct [s]", "mitsuba": "reference integrator (ours, Python) [s]"}[mm]
+    f = harness.fmt
+    stale = (" These results were measured before Mitsuba's own speed was: rerun `beamtracer reproduce fig14` "
+             "for its stock `direct` integrator." if mm == "mitsuba" else "")
+    out = [f"Mitsuba's line: {sweep.mitsuba_name(mm)}, regular N×N (N² spp).{stale}", "",
+           f"| scene | subdivision | rt [s] | bt [s] | {head} | bt / Mitsuba |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, v in ours.items():
+        t = v["time_s"]
+        for k in keys:
+            a, m = t["bt"].get(k), t.get(mm, {}).get(k)
+            out.append(f"| {name} | {k} | {f(t['rt'].get(k), '.3f')} | {f(a, '.3f')} | {f(m, '.3f')} | "
+                       f"{f(a / m if a and m else None)} |")
+    return out
 
 
 EXPERIMENT = harness.Experiment(NAME, main, TITLE, CLAIM, report)

@@ -3,8 +3,13 @@
 - **Renders by spec.** A *spec* names one way of rendering an image:
   ``{"label": "bt 8x8", "method": "bt", "settings": {"grid": 70, "subdiv": 8}}``;
   ``method`` is ``rt`` (the ray tracer's ``RTSettings``), ``bt`` (the beam
-  tracer's ``BTSettings``) or ``mitsuba`` (settings ``mode``, ``spp``, ``seed``
-  of :func:`reference.render.render`). :func:`render` renders one;
+  tracer's ``BTSettings``), ``mitsuba`` (our shading model's reference
+  integrator, ours, in Python on Mitsuba: settings ``mode``, ``spp``, ``seed``
+  of :func:`reference.render.render`) or ``direct`` (Mitsuba's stock ``direct``
+  integrator, Mitsuba's own speed: settings ``spp``, ``sampler``, ``seed`` of
+  :class:`reference.stock.StockDirect`). :func:`render` renders one,
+  :func:`warm_renderer` returns a function that renders it again and again
+  (what interleaved timing calls);
   the renderers are imported here and nowhere else in ``experiments/``
   (except the ray-casting benchmark, which times the grid tracer itself).
 - **One cache** (:class:`Cache`): every render and every timing point already
@@ -57,6 +62,8 @@ SEEN_SPP = 64
 #: 0, 1, ... for its passes (``reference.render.Settings.pass_seed``), so a seed-0 render would be
 #: its own first pass, correlated with it (an inflated PSNR).
 MITSUBA_SEED = 1000
+#: What times of the Mitsuba reference renders (``reference.render``) are called wherever shown.
+REFERENCE_INTEGRATOR = "reference integrator (ours, Python)"
 #: Materials of the paper's "small objects" (room: 2–4 mm cubes and thin rods; town: posts).
 SMALL_MATERIALS = ("small", "rod", "post", "speck")
 
@@ -139,6 +146,8 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
     ``cache`` and ``force`` only matter for Mitsuba: use (and fill) the reference cache.
     """
     m, st = sp["method"], dict(sp["settings"])
+    if m == "direct":
+        return warm_renderer(scene, sp)()
     if m == "mitsuba":
         from reference import render as ref
         q = ref.render(scene, st.get("mode", "ss8x8"), spp=st.get("spp"), seed=st.get("seed", 0),
@@ -157,6 +166,41 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
         r = run()
     return Result(sp["label"], r.image, r.layers, r.stats,
                   {int(i) for i in r.seen["objects"]}, {int(i) for i in r.seen["blockers"]})
+
+
+def settings_fields(method: str) -> set[str]:
+    """The field names of the settings of ``method`` (``rt``: ``RTSettings``, ``bt``: ``BTSettings``),
+    so that an experiment can pass a setting only where the renderer has it."""
+    import dataclasses
+    if method == "rt":
+        from beamtracer.raytracer import RTSettings as cls
+    elif method == "bt":
+        from beamtracer.bt import BTSettings as cls
+    else:
+        raise ValueError(f"unknown method {method!r}")
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+def warm_renderer(scene: Scene, sp: dict, grid=None) -> Callable[[], Result]:
+    """A function that renders ``scene`` by spec ``sp`` each time it is called (uncached), for
+    interleaved timing (:func:`experiments.timing.interleaved`).
+
+    What can be prepared once is: the grid (``grid``, prebuilt by the caller) for ``rt`` and
+    ``bt``; the Mitsuba scene for ``direct`` (loaded here, its load time outside the render
+    phase, as a grid build is). Results keep the image and the statistics only.
+    """
+    if sp["method"] != "direct":
+        def run() -> Result:
+            r = render(scene, sp, grid=grid)
+            return Result(r.label, r.image, {}, r.stats, r.seen_objects, r.seen_blockers)
+        return run
+    from reference import stock
+    direct = stock.StockDirect(scene, **sp["settings"])
+
+    def run_direct() -> Result:
+        q = direct.render()
+        return Result(sp["label"], q.image, {}, q.stats)
+    return run_direct
 
 
 # ----------------------------------------------------------------------------
@@ -422,7 +466,7 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
     film.write_png(out / "ground_truth.png", gt.image)
     gt_s = gt.stats["time"]["render_s"]
     cache = Cache(out / "renders", force)
-    columns = [(f"ground truth (Mitsuba, {gt.stats['settings']['spp']} spp)\n{gt_s:.1f} s", gt.image)]
+    columns = [(f"ground truth ({gt.stats['settings']['spp']} spp)\n{gt_s:.1f} s, {REFERENCE_INTEGRATOR}", gt.image)]
     rows = []
     for sp in specs:
         r = cached_render(s, sp, cache, progress=not quick)
@@ -516,6 +560,8 @@ class Experiment:
             section.
         not_run: what to run when its results are missing, as Markdown (default:
             ```beamtracer reproduce <name>```).
+        by_default: whether ``beamtracer reproduce`` without names runs it (False: a long
+            benchmark, run when named; its report section is written all the same).
     """
 
     name: str
@@ -524,6 +570,7 @@ class Experiment:
     claim: str | None = None
     report: Callable[[Path], list[str]] | None = None
     not_run: str | None = None
+    by_default: bool = True
 
 
 # ----------------------------------------------------------------------------
@@ -644,7 +691,10 @@ def image_report(name: str, title: str, results: Path,
     detection = any(r.get("objects_rate") is not None for r in rows)
     out = [f"`{st['scene']}` at {st['width']}×{st['height']}, against a Mitsuba ground truth of {gt['spp']} spp "
            f"(mean relative standard error {gt['mean_rel_se']:.2e}); times are of one render each, kernel "
-           f"compilation included (not interleaved; Figs. 13 and 14 hold the careful timings).", ""]
+           f"compilation included (not interleaved; Figs. 13 and 14 hold the careful timings). Rows named Mitsuba, "
+           f"and the ground truth, are rendered by the {REFERENCE_INTEGRATOR}: our shading model on Mitsuba's ray "
+           f"casting, whose times are not Mitsuba's own speed (for that, see its stock `direct` integrator in "
+           f"Figs. 13 and 14).", ""]
     out += image_table(rows, detection) + ["", image_link(f"{name}/{name}_panel.png", title), ""]
     return out + [paragraph(name, lambda: write(rows, s))]
 
@@ -693,19 +743,35 @@ def below_paper_size(settings: dict) -> str:
 #  The benchmarks' command line
 # ----------------------------------------------------------------------------
 
-def bench_command(main: Callable[..., object], doc: str, argv: list[str] | None = None):
-    """``python -m experiments.bench_<x> [--width W] [--repeats R] [--quick]``: the command line
-    the benchmarks share; calls ``main(quick=, width=, repeats=)``, ``None`` for the defaults.
+def bench_command(main: Callable[..., object], doc: str, argv: list[str] | None = None,
+                  scenes: Callable[[str], str | None] | None = None):
+    """``python -m experiments.bench_<x> [--width W] [--repeats R] [--quick] [--scenes NAME ...]``:
+    the command line the benchmarks share; calls ``main(quick=, width=, repeats=)`` (and
+    ``scenes=`` when the benchmark takes ``--scenes``), ``None`` for the defaults.
 
-    A non-positive ``--width`` or ``--repeats`` is refused (one line, exit status 2).
+    Args:
+        scenes: a benchmark that takes ``--scenes`` gives the check of one name: it returns
+            None for a name it knows, else why not (one line).
+
+    A non-positive ``--width`` or ``--repeats``, or a scene that ``scenes`` refuses, is refused
+    (one line, exit status 2).
     """
     ap = argparse.ArgumentParser(description=doc.strip().splitlines()[0])
     ap.add_argument("--width", type=int, default=None, help="image width in pixels (default: the benchmark's)")
     ap.add_argument("--repeats", type=int, default=None,
                     help="timed runs of each renderer after a warm-up (default: the benchmark's)")
     ap.add_argument("--quick", action="store_true", help="a small, fast run into results/quick/")
+    if scenes is not None:
+        ap.add_argument("--scenes", nargs="+", default=None, metavar="NAME",
+                        help="scenes to run (default: the benchmark's)")
     a = ap.parse_args(argv)
     for flag, v in (("--width", a.width), ("--repeats", a.repeats)):
         if v is not None and v < 1:
             ap.error(f"{flag} must be >= 1, got {v}")
-    return main(quick=a.quick, width=a.width, repeats=a.repeats)
+    if scenes is None:
+        return main(quick=a.quick, width=a.width, repeats=a.repeats)
+    for name in a.scenes or ():
+        why = scenes(name)
+        if why is not None:
+            ap.error(f"--scenes: {why}")
+    return main(quick=a.quick, width=a.width, repeats=a.repeats, scenes=tuple(a.scenes) if a.scenes else None)

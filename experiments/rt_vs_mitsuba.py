@@ -43,6 +43,14 @@ Diagnostics (``room``, in ``diagnostics`` of the JSON and extra CSV rows):
   table (:func:`lift_glass`), which removes a coplanar contact that the two
   renderers resolve differently.
 
+Times (per scene, not for the diagnostics): our ray tracer at 8×8 against
+Mitsuba's own speed, its stock ``direct`` integrator at regular 8×8 on the same
+sample positions (:mod:`reference.stock`; no ambient term, black background),
+warm, interleaved, the median of :data:`REPEATS` render phases
+(:func:`time_against_direct`); beside them ``ref_wall_s``, the wall time of the
+reference render, which is our shading model's reference integrator (ours, in
+Python on Mitsuba's ray casting), not Mitsuba's own speed.
+
 Writes ``results/rt_vs_mitsuba/``: ``rt_vs_mitsuba.csv``, ``rt_vs_mitsuba.json``,
 ``diff_<scene>_x<amp>.png`` (|RT − Mitsuba| averaged over channels, times
 ``amp``, with a colorbar; glass outlined), ``<scene>_panels.png`` (RT,
@@ -69,6 +77,7 @@ import numpy as np
 
 from beamtracer import provenance, scene as scene_mod
 from beamtracer.scene import Scene
+from reference.stock import CAVEAT
 
 from . import harness
 from .paths import result_dir, scene_file
@@ -86,6 +95,8 @@ QUICK_SEEDS = 4
 TOLERANCE = 1e-3
 #: How far the diagnostic variant of ``room`` lifts the glass off the table (metres).
 GLASS_LIFT = 1e-3
+#: Timed runs of rt 8×8 and stock ``direct`` 8×8 after a warm-up (quick: 1).
+REPEATS = 3
 
 
 # --------------------------------------------------------------- renders
@@ -103,6 +114,22 @@ def render_ref(scene: Scene, seed: int = 0, force: bool = False):
     from reference import render
     return render.render(scene, "ss8x8", width=scene.camera.width, height=scene.camera.height, seed=seed,
                          force=force, progress=False)
+
+
+def time_against_direct(scene: Scene, repeats: int) -> dict:
+    """Our ray tracer at 8×8 (grid 70) and Mitsuba's stock ``direct`` at regular 8×8, warm and
+    interleaved (:func:`experiments.timing.interleaved`): median render phases and their ratio."""
+    from beamtracer import grid as grid_mod
+
+    from .timing import interleaved
+    g = grid_mod.build(scene, GRID)
+    specs = {"rt": harness.spec(f"rt {SUBDIV}x{SUBDIV}", "rt", grid=GRID, subdiv=SUBDIV),
+             "direct": harness.spec(f"Mitsuba direct regular {SUBDIV}x{SUBDIV}", "direct", spp=SUBDIV * SUBDIV,
+                                    sampler="regular")}
+    med, _, times = interleaved({k: harness.warm_renderer(scene, sp, grid=g) for k, sp in specs.items()}, repeats,
+                                seconds=lambda r: r.render_s)
+    return {"rt_warm_s": med["rt"], "mitsuba_direct_s": med["direct"], "rt_over_mitsuba_direct": med["rt"] / med["direct"],
+            "times_s": times}
 
 
 def check_sample_positions(scene: Scene, n: int = 8) -> dict:
@@ -311,8 +338,9 @@ def lift_glass(scene: Scene, gap: float = GLASS_LIFT) -> Scene:
 
 
 def run_scene(s: Scene, out: Path, seeds: int, force: bool = False, label: str | None = None,
-              figures: bool = True, unfiltered: bool = False) -> dict:
-    """Render ``s`` with both renderers and compare (one row of the results)."""
+              figures: bool = True, unfiltered: bool = False, repeats: int = 0) -> dict:
+    """Render ``s`` with both renderers and compare (one row of the results); ``repeats`` > 0:
+    also time rt 8×8 against stock ``direct`` 8×8 (:func:`time_against_direct`)."""
     name = label or s.name
     res = s.camera.width
     t0 = time.perf_counter()
@@ -335,7 +363,10 @@ def run_scene(s: Scene, out: Path, seeds: int, force: bool = False, label: str |
            "object_aov_agreement": float(np.mean(np.rint(rt_obj).astype(np.int64) == ref.aovs["object_id"])),
            "rt_render_s": r.stats.get("render_s"), "rt_cached": r.cached,
            "rt_wall_s": t_rt, "ref_wall_s": t_ref, "ref_cached": ref.cached,
+           "reference_integrator_render_s": ref.stats["time"]["render_s"],
            "ref_se_mean": float(ref.se.mean()), "scene_hash": s.content_hash()}
+    if repeats:
+        row.update(time_against_direct(s, repeats))
     row["meets_1e-3"] = bool(row.get("mae_outside_glass", row["mae"]) < TOLERANCE)
     if figures:
         row["diff_png"] = diff_figure(out / f"diff_{name}", name, rt, ref.image, glass).name
@@ -345,14 +376,15 @@ def run_scene(s: Scene, out: Path, seeds: int, force: bool = False, label: str |
           + (f"  outside glass MAE {row['mae_outside_glass']:.3g} max {row['max_abs_outside_glass']:.3g}"
              f"  inside: {row['inside_within_3se']:.1%} within 3 SE; bias {row['inside_bias']:.2g} "
              f"± {row['inside_bias_se']:.1g} (z {row['inside_bias_z']:.1f})"
-             if glass.any() else ""))
+             if glass.any() else "")
+          + (f"  rt {row['rt_warm_s']:.3f} s, Mitsuba direct {row['mitsuba_direct_s']:.3f} s (warm)" if repeats else ""))
     return row
 
 
 CSV_FIELDS = ("scene", "width", "height", "mae", "max_abs", "glass_pixels", "mae_outside_glass",
               "max_abs_outside_glass", "mae_inside_glass", "max_abs_inside_glass", "inside_within_3se",
               "inside_bias", "inside_bias_se", "inside_mae_vs_seed_mean", "seeds", "first_hit_glass_pixels",
-              "meets_1e-3")
+              "meets_1e-3", "rt_warm_s", "mitsuba_direct_s", "rt_over_mitsuba_direct", "reference_integrator_render_s")
 
 
 def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
@@ -362,7 +394,8 @@ def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
     positions = check_sample_positions(scene_mod.load(scene_file(scenes[0])))
     print(f"  sample positions identical (8×8 pixels, sorted per pixel): {positions['same']} "
           f"(max |Δ| {positions['max_abs_difference_sorted']:.2g} px)")
-    rows = [run_scene(scene_mod.load(scene_file(n)).with_resolution(res, res), out, seeds, force) for n in scenes]
+    rows = [run_scene(scene_mod.load(scene_file(n)).with_resolution(res, res), out, seeds, force,
+                      repeats=1 if quick else REPEATS) for n in scenes]
     diagnostics = []
     if "room" in scenes:
         room = scene_mod.load(scene_file("room")).with_resolution(res, res)
@@ -383,7 +416,16 @@ def main(quick: bool = False, force: bool = False, scenes=SCENES) -> list[dict]:
                 "tolerance_mae": TOLERANCE,
                 "glass_mask": "pixels any of whose 8x8 sub-pixel-centre samples meets a dielectric on its "
                               "specular (mirror) chain within max_depth segments, traced with Mitsuba",
-                "error": "absolute difference of linear RGB, all channels pooled"}
+                "error": "absolute difference of linear RGB, all channels pooled",
+                "times": {"rt_warm_s, mitsuba_direct_s": f"rt 8x8 and Mitsuba 3 stock direct at regular 8x8 "
+                                                           f"(reference.stock; {CAVEAT}), warm, interleaved, median "
+                                                           f"of {1 if quick else REPEATS} render phases",
+                          "ref_wall_s": "wall time of the reference render: the reference integrator (ours, "
+                                        "Python), scene load included; not Mitsuba's own speed",
+                          "reference_integrator_render_s": "render phase of the reference render when it was "
+                                                           "rendered (cached renders keep it): the reference "
+                                                           "integrator (ours, Python)",
+                          "rt_wall_s": "wall time of the cached-or-rendered rt 8x8 image"}}
     command = "beamtracer reproduce rt_vs_mitsuba" + (" --quick" if quick else "")
     doc = {"what": __doc__.splitlines()[0], "command": command,
            "settings": settings, "sample_positions": positions, "scenes": rows,

@@ -11,10 +11,14 @@ and error (PSNR and mean CIEDE2000 against the Mitsuba ground truth; none with
 Timing (DESIGN §8): per grid resolution the grid is built once (its build
 time reported apart, in ``build_s``); per point the methods run interleaved
 after a warm-up of each (:func:`experiments.timing.interleaved`), render
-phase only, the median of ``repeats``. ``--mitsuba`` adds Mitsuba's regular
-N×N render of the same image (mode ``ss8x8`` with N² spp, the same shading
-model; 1 spp at N = 1) at one grid point per subdivision (the one nearest 70:
-it has no grid of ours), as the reference line of Figs. 13 and 14.
+phase only, the median of ``repeats``. ``--mitsuba`` adds Mitsuba's own speed:
+its stock ``direct`` integrator on the same geometry, lights and sample
+positions (regular N×N, N² spp; 1 spp at N = 1; :mod:`reference.stock`: no
+ambient term, black background), in the same interleaved group, at one grid
+point per subdivision (the one nearest 70: it has no grid of ours), as the
+reference line of Figs. 13 and 14. Its rows have method ``direct`` and no grid;
+rows of method ``mitsuba`` (results written before) timed our Python
+reference integrator instead, and are labelled so.
 
 Each point's rows are cached in ``DIR/points/`` (:class:`experiments.harness.Cache`:
 keyed by the scene hash, the point, the methods, repeats and the source of
@@ -32,6 +36,7 @@ import time
 from pathlib import Path
 
 from beamtracer.errors import SettingsError
+from reference.stock import CAVEAT
 
 from . import harness
 from .paths import result_dir
@@ -56,7 +61,8 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         methods: ``rt`` and/or ``bt``.
         repeats: timed runs per method and point (after one warm-up).
         gt: the ground truth (:func:`experiments.harness.ground_truth`) for the error, or None.
-        mitsuba: add Mitsuba's regular render at the grid nearest 70.
+        mitsuba: add Mitsuba's stock ``direct`` at regular N×N (method ``direct``) at the grid
+            nearest 70.
         cache: where measured points are kept (resume; its ``force`` measures them again); None: no cache.
         progress: a tqdm bar over points.
     """
@@ -75,8 +81,9 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         build_s = None
         for n in subdivs:
             mi = mitsuba and N == mitsuba_grid
-            key = cache.key(scene, "point", {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats,
-                                             "error": gt is not None, "mitsuba": mi}) if cache else None
+            key = (cache.key(scene, "point", {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats,
+                                             "error": gt is not None, "mitsuba": "direct" if mi else False})
+                   if cache else None)
             done = cache.load(key) if cache else None
             if done is not None:
                 rows += done["rows"]
@@ -88,20 +95,20 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
                 build_s = time.perf_counter() - t0
             specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
             if mi:
-                specs["mitsuba"] = harness.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
-            fns = {m: (lambda sp=sp: harness.render(scene, sp, grid=g)) for m, sp in specs.items()}
+                specs["direct"] = harness.spec(f"Mitsuba direct {n}x{n}", "direct", spp=n * n, sampler="regular")
+            fns = {m: harness.warm_renderer(scene, sp, grid=g) for m, sp in specs.items()}
             med, last, times = interleaved(fns, repeats, seconds=lambda r: r.render_s)
             point = []
             for m, r in last.items():
                 st = r.stats
                 row = {"scene": scene.name, "width": scene.camera.width, "height": scene.camera.height,
-                       "method": m, "grid": N if m != "mitsuba" else None, "subdiv": n,
+                       "method": m, "grid": N if m in METHODS else None, "subdiv": n,
                        "time_s": round(med[m], 4), "times_s": [round(t, 4) for t in times[m]],
-                       "build_s": round(build_s, 4) if m != "mitsuba" else None,
+                       "build_s": round(build_s, 4) if m in METHODS else None,
                        "rays_per_pixel": round(float(st.get("rays_per_pixel", n * n)), 4),
                        "traversals_per_pixel": round(float(st.get("traversals_per_pixel",
                                                                   st.get("rays_per_pixel", n * n))), 4)}
-                if gt is not None:
+                if gt is not None and m in METHODS:   # stock direct's image is not our model's (no ambient)
                     row["psnr"] = round(psnr(r.image, gt.image), 4)
                     row["ciede2000"] = round(ciede2000(r.image, gt.image), 5)
                 point.append(row)
@@ -116,9 +123,10 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
 
 
 def ratio(rows: list[dict], scene: str, grid, subdiv: int, a: str = "bt", b: str = "rt") -> float | None:
-    """``time(a) / time(b)`` at one point, or None when either is missing."""
+    """``time(a) / time(b)`` at one point, or None when either is missing (Mitsuba's rows have no
+    grid: they count at every grid)."""
     t = {r["method"]: r["time_s"] for r in rows
-         if r["scene"] == scene and r["subdiv"] == subdiv and (r["grid"] == grid or r["method"] == "mitsuba")}
+         if r["scene"] == scene and r["subdiv"] == subdiv and (r["grid"] == grid or r["grid"] is None)}
     return t[a] / t[b] if a in t and b in t and t[b] > 0 else None
 
 
@@ -132,9 +140,25 @@ def best_grid(rows: list[dict], scene: str, method: str, subdiv: int = 1) -> int
 #  Plots
 # ----------------------------------------------------------------------------
 
+#: Mitsuba's line: ``direct`` (its stock integrator) in new results, ``mitsuba`` (our reference
+#: integrator) in results written before.
+MITSUBA_METHODS = ("direct", "mitsuba")
 STYLE = {"rt": dict(color="tab:blue", marker="o", label="ray tracing"),
          "bt": dict(color="tab:red", marker="s", label="beam tracing"),
-         "mitsuba": dict(color="grey", ls="--", label="Mitsuba 3 (same image)")}
+         "direct": dict(color="grey", ls="--", label=f"Mitsuba 3 stock direct ({CAVEAT})"),
+         "mitsuba": dict(color="grey", ls=":", label="reference integrator (ours, Python)")}
+
+
+def mitsuba_method(rows: list[dict]) -> str | None:
+    """Which Mitsuba line ``rows`` hold (:data:`MITSUBA_METHODS`), or None."""
+    return next((m for m in MITSUBA_METHODS if any(r["method"] == m for r in rows)), None)
+
+
+def mitsuba_name(method: str | None) -> str:
+    """How a report names the Mitsuba line of ``method`` (:func:`mitsuba_method`)."""
+    return {"direct": f"Mitsuba's stock `direct` ({CAVEAT})",
+            "mitsuba": "our reference integrator (ours, Python, on Mitsuba's ray casting; not Mitsuba's own "
+                       "speed)"}.get(method, "Mitsuba")
 
 
 def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
@@ -169,15 +193,16 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
                 st["label"] = f"{st['label']}, {other}"
                 st["alpha"] = 1.0 if len(others) == 1 else 0.35 + 0.65 * (k + 1) / len(others)
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], **st)
-        ms = [r for r in rows if r["method"] == "mitsuba" and r.get(key) is not None]
+        mm = mitsuba_method(rows)
+        ms = [r for r in rows if r["method"] == mm and r.get(key) is not None]
         if ms and x == "grid":
             for r in ms:
                 ax.axhline(r[key], color="grey", ls="--", lw=1)
-                ax.annotate(f"Mitsuba {r['subdiv']}x{r['subdiv']}", (xs[0], r[key]), fontsize=7,
+                ax.annotate(f"{STYLE[mm]['label']} {r['subdiv']}x{r['subdiv']}", (xs[0], r[key]), fontsize=7,
                             va="bottom", color="grey")
         elif ms:
             pts = sorted((r["subdiv"], r[key]) for r in ms)
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], **STYLE["mitsuba"])
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], **STYLE[mm])
         ax.set_xlabel("grid resolution N (N³ voxels)" if x == "grid" else "pixel subdivision N×N (limit for bt)")
         if x == "subdiv":
             ax.set_xscale("log", base=2)
@@ -221,7 +246,8 @@ def add_parser(sub) -> None:
     p.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per point after a warm-up (default: 3)")
     p.add_argument("--no-error", action="store_true", help="no ground truth, no error columns")
-    p.add_argument("--mitsuba", action="store_true", help="add Mitsuba's regular NxN render time")
+    p.add_argument("--mitsuba", action="store_true",
+                   help="add the render time of Mitsuba's stock direct integrator at regular NxN")
     p.add_argument("-o", "--output", default=None, help="output folder (default: results/sweep/<scene>)")
     p.add_argument("--force", action="store_true", help="measure points already cached")
 
@@ -264,7 +290,9 @@ def sweep(s, grids, subdivs, methods, repeats: int, out: Path, error: bool = Tru
     write_rows(out, "sweep", rows, {"scene": s.name, "width": s.camera.width, "height": s.camera.height,
                                    "grids": grids, "subdivs": subdivs, "methods": methods, "repeats": repeats,
                                    "error": "PSNR, mean CIEDE2000 against the Mitsuba ground truth" if error
-                                   else None, "mitsuba": mitsuba,
+                                   else None,
+                                   "mitsuba": (f"Mitsuba 3 stock direct, regular NxN, N² spp (reference.stock; {CAVEAT})"
+                                               if mitsuba else None),
                                    "timing": "median render_s after one warm-up, interleaved, same grid"})
     plot(rows, out, f"{s.name}, {s.camera.width}x{s.camera.height}")
     return rows

@@ -20,7 +20,7 @@ def write_rows(out: Path, stem: str, rows: list[dict], settings: dict) -> None:
     """
     flat = [{k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in r.items()} for r in rows]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(flat[0]))
+    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in flat for k in r)))  # every row's columns
     w.writeheader()
     w.writerows(flat)
     atomic_write_text(out / f"{stem}.csv", buf.getvalue())

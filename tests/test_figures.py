@@ -23,6 +23,29 @@ def test_ratio_and_best_grid():
     assert sweep.ratio(rows, "town", 70, 8) is None
 
 
+def test_mitsuba_line_is_named_for_what_it_timed(tmp_path):
+    """Stock ``direct`` rows (method ``direct``, no grid) count at every grid; results written
+    before, whose Mitsuba line timed our reference integrator (method ``mitsuba``), say so."""
+    rows = [r if r["method"] != "mitsuba" else {**r, "method": "direct"} for r in _rows()]
+    assert sweep.mitsuba_method(rows) == "direct" and sweep.mitsuba_method(_rows()) == "mitsuba"
+    assert abs(sweep.ratio(rows, "town", 90, 1, "bt", "direct") - 4.0) < 1e-12
+    assert "no ambient term" in sweep.STYLE["direct"]["label"]
+    assert sweep.STYLE["mitsuba"]["label"] == "reference integrator (ours, Python)"
+    for mm, said in (("direct", "Mitsuba's stock `direct` (no ambient term"),
+                     ("mitsuba", "our reference integrator (ours, Python")):
+        d = tmp_path / mm / "fig14"
+        d.mkdir(parents=True)
+        t = {"rt": {"8x8": 9.0}, "bt": {"8x8": 3.0}, mm: {"8x8": 6.0}}
+        v = {"bt_over_rt": {"8x8": 1 / 3}, "mitsuba_method": mm, "time_s": t,
+             "rays_per_pixel": {"rt": {"8x8": 64.0}, "bt": {"8x8": 7.0}}}
+        (d / "summary.json").write_text(json.dumps({"paper": fig14.PAPER, "ours": {"town": v},
+                                                    "settings": {"width": 1024, "grid": 70, "repeats": 3,
+                                                                 "subdivs": [8]}}))
+        text = "\n".join(harness.section(fig14.EXPERIMENT, tmp_path / mm))
+        assert f"the beam tracer takes 0.50× the time of {said}" in text
+        assert "| town | 8x8 | 9.000 | 3.000 | 6.000 | 0.50 |" in text
+
+
 def test_crops_are_apart_and_inside():
     pts = [(0, 0, "a"), (2, 2, "b"), (60, 60, "c"), (63, 10, "d")]
     c = harness.crops_at(pts, (64, 64), 16, 3)
