@@ -4,8 +4,10 @@ The registry: each experiment is a module of this package that defines
 ``EXPERIMENT`` (:class:`experiments.harness.Experiment`: its name, how it
 runs, and what the report says of it); :data:`EXPERIMENTS` lists them in the
 order ``reproduce`` runs them, and ``report`` (``results/REPORT.md``), run last,
-writes a section for each that has one, in the same order. The modules are
-imported when run, so naming an unknown experiment fails at once.
+writes a section for each that has one, in the same order. Without names,
+``reproduce`` runs every experiment but those marked ``by_default=False``
+(long benchmarks: ``beamtracer reproduce bench_vs_mitsuba`` runs one). The
+modules are imported when run, so naming an unknown experiment fails at once.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ EXPERIMENTS = {
     "image4": "experiments.image4",
     "textures": "experiments.textures",
     "sweep": "experiments.sweep",
+    "bench_vs_mitsuba": "experiments.bench_vs_mitsuba",
     "report": "experiments.report",
 }
 
@@ -39,9 +42,10 @@ def experiment(name: str):
 
 
 def run(names=None, quick: bool = False, force: bool = False) -> dict[str, float]:
-    """Run experiments by name (all by default); return seconds per experiment."""
+    """Run experiments by name (by default all those marked ``by_default``); return seconds per
+    experiment."""
     from beamtracer.errors import SettingsError
-    names = list(EXPERIMENTS) if not names else list(names)
+    names = [n for n in EXPERIMENTS if experiment(n).by_default] if not names else list(names)
     for n in names:
         if n not in EXPERIMENTS:
             raise SettingsError(f"unknown experiment {n!r} (known: {', '.join(EXPERIMENTS)})")

@@ -18,7 +18,9 @@ its *time*):
 
 .. note::
    Stock ``direct`` has **no ambient term** and a **black background** (a miss
-   returns 0), so its image is not ours; on a diffuse scene with one point
+   returns 0), and it computes direct light only (with no BSDF samples, mirrors
+   and glass come out black; ``cubes`` and ``town`` have neither), so its image
+   is not ours; on a diffuse scene with one point
    light and no ambient it is (tested). It picks *one* light at random per
    camera sample: on a scene with several lights it traces fewer shadow rays
    than our renderers (one per light), so its time is a lower bound on what
@@ -44,7 +46,7 @@ SAMPLERS = ("regular", "stratified")
 #: Mitsuba's integrator, as a ``mi.load_dict`` dict.
 INTEGRATOR = {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0, "hide_emitters": True}
 #: What the stock image leaves out of our shading model (DESIGN §2), for legends and reports.
-CAVEAT = "no ambient term, black background"
+CAVEAT = "direct light only: no ambient term, black background"
 
 
 @dataclass(frozen=True)

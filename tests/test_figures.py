@@ -31,7 +31,7 @@ def test_mitsuba_line_is_named_for_what_it_timed(tmp_path):
     assert abs(sweep.ratio(rows, "town", 90, 1, "bt", "direct") - 4.0) < 1e-12
     assert "no ambient term" in sweep.STYLE["direct"]["label"]
     assert sweep.STYLE["mitsuba"]["label"] == "reference integrator (ours, Python)"
-    for mm, said in (("direct", "Mitsuba's stock `direct` (no ambient term"),
+    for mm, said in (("direct", "Mitsuba's stock `direct` (direct light only: no ambient term"),
                      ("mitsuba", "our reference integrator (ours, Python")):
         d = tmp_path / mm / "fig14"
         d.mkdir(parents=True)
