@@ -154,3 +154,13 @@ def test_benchmark_is_registered_but_not_run_by_default(monkeypatch):
     ran.clear()
     runner.run(["bench_vs_mitsuba"])
     assert ran == ["bench_vs_mitsuba"]
+
+
+def test_command_line_refuses_an_unknown_scene(capsys):
+    got = {}
+    harness.bench_command(lambda **kw: got.update(kw), bench.__doc__, ["--scenes", "town", "crowd_50", "--width", "32"],
+                          scenes=bench.check_scene)
+    assert got == {"quick": False, "width": 32, "repeats": None, "scenes": ("town", "crowd_50")}
+    with pytest.raises(SystemExit) as e:
+        harness.bench_command(lambda **kw: None, bench.__doc__, ["--scenes", "nope"], scenes=bench.check_scene)
+    assert e.value.code == 2 and "--scenes: unknown scene 'nope'" in capsys.readouterr().err
