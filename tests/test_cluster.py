@@ -79,6 +79,26 @@ def test_local_cluster_sweep_equals_serial_and_resumes_from_its_cache(scene, gt,
     assert [{c: r[c] for c in ERROR_COLUMNS} for r in again] == [{c: r[c] for c in ERROR_COLUMNS} for r in serial]
 
 
+@pytest.mark.slow
+def test_mitsuba_stock_direct_is_timed_in_the_point_nearest_70_on_its_worker(scene, local):
+    """With ``mitsuba``, the point at the grid nearest 70 times stock ``direct`` (method ``direct``, no
+    grid, no error columns) interleaved with bt and rt on one worker, so its ratios are per machine;
+    the other points have no Mitsuba row."""
+    rows = sweep.measure(scene, GRIDS, SUBDIVS, repeats=1, mitsuba=True, progress=False, engine=local)
+    direct = [r for r in rows if r["method"] == "direct"]
+    assert sorted(r["subdiv"] for r in direct) == SUBDIVS
+    near = min(GRIDS, key=lambda g: abs(g - 70))
+    for r in direct:
+        assert r["grid"] is None and r["build_s"] is None and "psnr" not in r and r["time_s"] > 0
+        same = [o for o in rows if o["grid"] == near and o["subdiv"] == r["subdiv"]]
+        assert sorted(o["method"] for o in same) == sorted(sweep.METHODS)
+        assert {o["worker"] for o in same} == {r["worker"]} and r["worker"] in ("0", "1")
+        assert sweep.ratio(rows, scene.name, near, r["subdiv"], "bt", "direct") == same[
+            [o["method"] for o in same].index("bt")]["time_s"] / r["time_s"]
+    assert sweep.hosts(rows) == {socket.gethostname(): len(GRIDS) * len(SUBDIVS)}
+    assert sweep.mitsuba_method(rows) == "direct"
+
+
 def _tasks():
     return [cluster.Task("ok 1", dict, {"a": 1}), cluster.Task("bad", math.sqrt, {"x": 4.0}),
             cluster.Task("ok 2", dict, {"b": 2})]
