@@ -84,8 +84,10 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--no-progress", action="store_true")
     rd.add_argument("-o", "--output", required=True, help="OUT.exr (also writes OUT.png and OUT.json)")
 
-    r = sub.add_parser("reproduce", help="run the experiments into results/ (all by default)")
-    r.add_argument("names", nargs="*", help="experiments to run (default: all)")
+    r = sub.add_parser("reproduce", help="run the experiments into results/ (by default all but the long "
+                                         "benchmarks, which run when named)")
+    r.add_argument("names", nargs="*", help="experiments to run (default: every experiment marked by_default: "
+                                            "all but those run only when named, e.g. bench_vs_mitsuba)")
     r.add_argument("--quick", action="store_true", help="reduced resolution and repeats (a few minutes)")
     r.add_argument("--force", action="store_true", help="recompute results already on disk")
     from experiments import cluster

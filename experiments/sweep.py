@@ -14,11 +14,17 @@ once (its build time reported apart, in ``build_s``); the methods run
 interleaved after a warm-up of each (:func:`experiments.timing.interleaved`),
 render phase only, the median of ``repeats``, all in one process on one
 machine, so the ratio at a point is measured under one load. ``--mitsuba``
-adds Mitsuba's regular N×N render of the same image (mode ``ss8x8`` with N²
-spp, the same shading model; 1 spp at N = 1) at one grid point per subdivision
-(the one nearest 70: it has no grid of ours), as the reference line of Figs.
-13 and 14. Every row records where it was measured (host, CPU, backend, Dr.Jit
-threads, Dask worker); no ratio is taken across two hosts (:func:`time_ratio`).
+adds Mitsuba's own speed to one point per subdivision (the one nearest grid
+70: Mitsuba has no grid of ours): its stock ``direct`` integrator on the same
+geometry, lights and sample positions (regular N×N, N² spp; 1 spp at N = 1;
+:mod:`reference.stock`: no ambient term, black background), loaded once where
+the point runs and timed in the same interleaved group as bt and rt, so bt and
+rt over Mitsuba are ratios on one machine too; it is the reference line of
+Figs. 13 and 14. Its rows have method ``direct`` and no grid; rows of method
+``mitsuba`` (results written before) timed our Python reference integrator
+instead, and are labelled so. Every row records where it was measured (host,
+CPU, backend, Dr.Jit threads, Dask worker); no ratio is taken across two hosts
+(:func:`time_ratio`).
 
 Points run in this process one after the other, or on a Dask cluster
 (:mod:`experiments.cluster`): ``--scheduler`` sends them to an existing one,
@@ -42,6 +48,7 @@ import time
 from pathlib import Path
 
 from beamtracer.errors import BeamtracerError, SettingsError
+from reference.stock import CAVEAT
 
 from . import cluster, harness
 from .paths import result_dir
@@ -49,6 +56,9 @@ from .paths import result_dir
 NAME = "sweep"
 TITLE = "Sweep: grid resolution × pixel subdivision"
 METHODS = ("rt", "bt")
+#: Mitsuba's line: ``direct`` (its stock integrator) in new results, ``mitsuba`` (our reference
+#: integrator) in results written before. Its rows have no grid.
+MITSUBA_METHODS = ("direct", "mitsuba")
 #: The layout of a point's rows (part of its cache key): 2 added where each was measured.
 ROWS = 2
 
@@ -78,7 +88,8 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         methods: ``rt`` and/or ``bt``.
         repeats: timed runs per method and point (after one warm-up).
         gt: the ground truth (:func:`experiments.harness.ground_truth`) for the error, or None.
-        mitsuba: add Mitsuba's regular render at the grid nearest 70.
+        mitsuba: add Mitsuba's stock ``direct`` at regular N×N (method ``direct``) to the point at
+            the grid nearest 70, timed there interleaved with the methods.
         cache: where measured points are kept (resume; its ``force`` measures them again); None: no cache.
         progress: a tqdm bar over points (done, running, failed).
         engine: where points run (:func:`experiments.cluster.engine`); None: in this process.
@@ -94,7 +105,8 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         for n in subdivs:
             mi = mitsuba and N == mitsuba_grid
             key = cache.key(scene, "point", {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats,
-                                             "error": gt is not None, "mitsuba": mi, "rows": ROWS}) if cache else None
+                                             "error": gt is not None, "mitsuba": "direct" if mi else False,
+                                             "rows": ROWS}) if cache else None
             rec = cache.load(key) if cache else None
             if rec is not None:
                 done[N, n] = rec["rows"]
@@ -134,10 +146,14 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
 def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=None, mitsuba: bool = False) -> list[dict]:
     """One point of a sweep, measured whole where it runs: grid ``N``, subdivision ``n``.
 
-    The grid is built once (its time in ``build_s``); the methods (and Mitsuba's regular ``n×n``
-    render when ``mitsuba``) run interleaved after a warm-up of each (:func:`experiments.timing.interleaved`),
-    so their ratio is taken on one machine under one load; the error is against ``gt_image``. Every
-    row records where it was measured (:func:`experiments.cluster.where`).
+    The grid is built once (its time in ``build_s``); with ``mitsuba``, Mitsuba's stock ``direct``
+    scene is loaded once too (:func:`experiments.harness.warm_renderer`: its load outside the render
+    phase, as a grid build is). The methods and stock ``direct`` at regular ``n×n`` (method
+    ``direct``, no grid) then run interleaved after a warm-up of each
+    (:func:`experiments.timing.interleaved`), so their ratios are taken on one machine under one
+    load. The error is against ``gt_image``, for our methods only (stock ``direct``'s image is not
+    our shading model's: no ambient term). Every row records where it was measured
+    (:func:`experiments.cluster.where`).
     """
     from beamtracer import grid as grid_mod
 
@@ -149,21 +165,22 @@ def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=Non
     build_s = time.perf_counter() - t0
     specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
     if mitsuba:
-        specs["mitsuba"] = harness.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
-    fns = {m: (lambda sp=sp: harness.render(scene, sp, grid=g)) for m, sp in specs.items()}
+        specs["direct"] = harness.spec(f"Mitsuba direct {n}x{n}", "direct", spp=n * n, sampler="regular")
+    fns = {m: harness.warm_renderer(scene, sp, grid=g) for m, sp in specs.items()}
     med, last, times = interleaved(fns, repeats, seconds=lambda r: r.render_s)
     machine = where()
     rows = []
     for m, r in last.items():
+        ours = m in METHODS
         st = r.stats
         row = {"scene": scene.name, "width": scene.camera.width, "height": scene.camera.height,
-               "method": m, "grid": N if m != "mitsuba" else None, "subdiv": n,
+               "method": m, "grid": N if ours else None, "subdiv": n,
                "time_s": round(med[m], 4), "times_s": [round(t, 4) for t in times[m]],
-               "build_s": round(build_s, 4) if m != "mitsuba" else None,
+               "build_s": round(build_s, 4) if ours else None,
                "rays_per_pixel": round(float(st.get("rays_per_pixel", n * n)), 4),
                "traversals_per_pixel": round(float(st.get("traversals_per_pixel",
                                                           st.get("rays_per_pixel", n * n))), 4)}
-        if gt_image is not None:
+        if gt_image is not None and ours:
             row["psnr"] = round(psnr(r.image, gt_image), 4)
             row["ciede2000"] = round(ciede2000(r.image, gt_image), 5)
         rows.append({**row, **machine})
@@ -172,9 +189,10 @@ def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=Non
 
 def ratio(rows: list[dict], scene: str, grid, subdiv: int, a: str = "bt", b: str = "rt") -> float | None:
     """``time(a) / time(b)`` at one point, or None when either is missing or they were measured on two
-    machines (:func:`experiments.cluster.same_machine`; a point's rows never are)."""
+    machines (:func:`experiments.cluster.same_machine`; a point's rows never are). Mitsuba's rows have
+    no grid: they count at every grid (measured at the point nearest 70)."""
     t = {r["method"]: r for r in rows
-         if r["scene"] == scene and r["subdiv"] == subdiv and (r["grid"] == grid or r["method"] == "mitsuba")}
+         if r["scene"] == scene and r["subdiv"] == subdiv and (r["grid"] == grid or r["grid"] is None)}
     return time_ratio(t.get(a), t.get(b))
 
 
@@ -191,7 +209,7 @@ def hosts(rows: list[dict]) -> dict[str, int]:
     """Points per host (a point's rows share one), in order of first appearance."""
     points = {}
     for r in rows:
-        if r["method"] != "mitsuba":
+        if r["method"] not in MITSUBA_METHODS:
             points.setdefault(r.get("host") or "unknown", set()).add((r["scene"], r["grid"], r["subdiv"]))
     return {h: len(p) for h, p in points.items()}
 
@@ -208,7 +226,20 @@ def best_grid(rows: list[dict], scene: str, method: str, subdiv: int = 1) -> int
 
 STYLE = {"rt": dict(color="tab:blue", marker="o", label="ray tracing"),
          "bt": dict(color="tab:red", marker="s", label="beam tracing"),
-         "mitsuba": dict(color="grey", ls="--", label="Mitsuba 3 (same image)")}
+         "direct": dict(color="grey", ls="--", label=f"Mitsuba 3 stock direct ({CAVEAT})"),
+         "mitsuba": dict(color="grey", ls=":", label="reference integrator (ours, Python)")}
+
+
+def mitsuba_method(rows: list[dict]) -> str | None:
+    """Which Mitsuba line ``rows`` hold (:data:`MITSUBA_METHODS`), or None."""
+    return next((m for m in MITSUBA_METHODS if any(r["method"] == m for r in rows)), None)
+
+
+def mitsuba_name(method: str | None) -> str:
+    """How a report names the Mitsuba line of ``method`` (:func:`mitsuba_method`)."""
+    return {"direct": f"Mitsuba's stock `direct` ({CAVEAT})",
+            "mitsuba": "our reference integrator (ours, Python, on Mitsuba's ray casting; not Mitsuba's own "
+                       "speed)"}.get(method, "Mitsuba")
 
 
 def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
@@ -252,15 +283,16 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], **st)
         if key == "bt_over_rt":
             ax.axhline(1.0, color="grey", lw=0.8)
-        ms = [r for r in rows if r["method"] == "mitsuba" and r.get(key) is not None]
+        mm = mitsuba_method(rows)
+        ms = [r for r in rows if r["method"] == mm and r.get(key) is not None]
         if ms and x == "grid":
             for r in ms:
                 ax.axhline(r[key], color="grey", ls="--", lw=1)
-                ax.annotate(f"Mitsuba {r['subdiv']}x{r['subdiv']}", (xs[0], r[key]), fontsize=7,
+                ax.annotate(f"{STYLE[mm]['label']} {r['subdiv']}x{r['subdiv']}", (xs[0], r[key]), fontsize=7,
                             va="bottom", color="grey")
         elif ms:
             pts = sorted((r["subdiv"], r[key]) for r in ms)
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], **STYLE["mitsuba"])
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], **STYLE[mm])
         ax.set_xlabel("grid resolution N (N³ voxels)" if x == "grid" else "pixel subdivision N×N (limit for bt)")
         if x == "subdiv":
             ax.set_xscale("log", base=2)
@@ -304,7 +336,8 @@ def add_parser(sub) -> None:
     p.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per point after a warm-up (default: 3)")
     p.add_argument("--no-error", action="store_true", help="no ground truth, no error columns")
-    p.add_argument("--mitsuba", action="store_true", help="add Mitsuba's regular NxN render time")
+    p.add_argument("--mitsuba", action="store_true",
+                   help="add the render time of Mitsuba's stock direct integrator at regular NxN")
     p.add_argument("-o", "--output", default=None, help="output folder (default: results/sweep/<scene>)")
     p.add_argument("--force", action="store_true", help="measure points already cached")
     cluster.add_arguments(p)
@@ -366,7 +399,10 @@ def sweep(s, grids, subdivs, methods, repeats: int, out: Path, error: bool = Tru
         write_rows(out, "sweep", rows, {"scene": s.name, "width": s.camera.width, "height": s.camera.height,
                                        "grids": grids, "subdivs": subdivs, "methods": methods, "repeats": repeats,
                                        "error": "PSNR, mean CIEDE2000 against the Mitsuba ground truth" if error
-                                       else None, "mitsuba": mitsuba,
+                                       else None,
+                                       "mitsuba": (f"Mitsuba 3 stock direct, regular NxN, N² spp, in the point at "
+                                                   f"the grid nearest 70 (reference.stock; {CAVEAT})"
+                                                   if mitsuba else None),
                                        "timing": "median render_s after one warm-up, interleaved, on one worker "
                                                  "per point (host, cpu, backend, threads, worker in each row)",
                                        "engine": getattr(engine, "name", "in-process"),
