@@ -13,12 +13,16 @@ rewrites the files byte-identically (tested). The paper's scenes:
   (Image 2);
 - ``pillars``: seven pillars on a floor under a large sphere light (Image 4).
 
+and, on demand only (``beamtracer scenes generate crowd --count N``, not
+committed), ``crowd``: N small cubes on a floor, the scaling test.
+
 .. note::
    The y axis points up; scenes are in metres.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -346,6 +350,71 @@ def specks(seed: int = 11, count: int = 40, width: int = 64, height: int = 64) -
     b.lights.append(Light("point", (0.6, 0.8, -4.0), (30.0, 30.0, 30.0)))
     cam = Camera((0.0, 0.0, -dist_cam), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), fov, width, height)
     return b.build(cam, ambient=(0.05, 0.05, 0.05), background=(0.1, 0.1, 0.2))
+
+
+# ------------------------------------------------------------------- crowd
+#: A box's faces over its corners ``(x, y, z)`` in ``{lo, hi}³``, ``z`` fastest,
+#: counter-clockwise from outside: what :func:`polyhedra.box` builds.
+BOX_FACES = ((0, 1, 3, 2), (0, 2, 6, 4), (0, 4, 5, 1), (1, 5, 7, 3), (2, 3, 7, 6), (4, 6, 7, 5))
+#: ``crowd``'s default cube count (``beamtracer scenes generate crowd --count N``).
+CROWD_COUNT = 2000
+
+
+def crowd(seed: int = DEFAULT_SEED, count: int = CROWD_COUNT, width: int = 1024, height: int = 1024) -> Scene:
+    """``count`` small cubes standing on a floor: the scaling test of loading and rendering.
+
+    One cube per cell of a square lattice of 1 m cells (filled row by row),
+    each with a random edge (0.25 to 0.6 m), a random turn about the vertical
+    and a random offset that keeps it inside its cell, so no two overlap. The
+    camera and the two point lights scale with the lattice, so the picture
+    looks alike at any count. The cubes are built as arrays and validated at
+    once (:class:`~beamtracer.polyhedra.PolyhedronSet`), not one hull each.
+    """
+    if count < 1:
+        raise ValueError(f"crowd needs at least one cube, got {count}")
+    rng = np.random.default_rng(seed)
+    b = _Builder(f"crowd_{count}")
+    m_floor = b.material(_diffuse("floor", (0.6, 0.6, 0.6)))
+    palette = [(0.75, 0.25, 0.2), (0.25, 0.6, 0.3), (0.25, 0.35, 0.75), (0.8, 0.7, 0.3)]
+    mats = np.array([b.material(_diffuse(f"cube{k}", c)) for k, c in enumerate(palette)])
+    side = math.ceil(math.sqrt(count))     # cells per row
+    rows = math.ceil(count / side)
+    b.add(ph.box([-0.5, -0.2, -0.5], [side + 0.5, 0.0, rows + 0.5]), m_floor)
+
+    edge = rng.uniform(0.25, 0.6, count)
+    turn = rng.uniform(0.0, np.pi / 2, count)
+    room = 0.48 - edge / np.sqrt(2)        # the turned cube's bounding circle stays in its cell
+    offset = rng.uniform(-1.0, 1.0, (count, 2)) * room[:, None]
+    material = mats[rng.integers(len(palette), size=count)]
+    cell = np.arange(count)
+    cx = cell % side + 0.5 + offset[:, 0]
+    cz = cell // side + 0.5 + offset[:, 1]
+    corner = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+    local = corner[None, :, :] * (edge / 2)[:, None, None]                     # (count, 8, 3)
+    c, s = np.cos(turn)[:, None], np.sin(turn)[:, None]
+    verts = np.stack([cx[:, None] + c * local[..., 0] + s * local[..., 2],
+                      local[..., 1] + (edge / 2)[:, None],
+                      cz[:, None] - s * local[..., 0] + c * local[..., 2]], axis=-1)
+    faces = np.tile(np.array(BOX_FACES).ravel(), count)
+    cubes = ph.PolyhedronSet.build(verts.reshape(-1, 3), np.arange(count + 1) * 8, faces,
+                                   np.arange(6 * count + 1) * 4, np.arange(count + 1) * 6)
+    b.objects += map(Object, cubes.polyhedra(), material.tolist(), [None] * count)
+
+    M = max(side, rows)
+    b.lights += [Light("point", (-0.3 * M, 1.4 * M, -0.4 * M), (3.0 * M * M,) * 3),
+                 Light("point", (1.2 * M, 0.9 * M, 0.2 * M), (1.2 * M * M, 1.15 * M * M, 1.1 * M * M))]
+    cam = Camera((side / 2, 0.75 * M, -0.45 * M), (side / 2, 0.0, 0.42 * rows), (0.0, 1.0, 0.0), 50.0,
+                 width, height)
+    return b.build(cam, ambient=(0.03, 0.03, 0.03), background=(0.05, 0.05, 0.08))
+
+
+def crowd_file(directory: str | Path, count: int = CROWD_COUNT, seed: int = DEFAULT_SEED) -> Path:
+    """Write ``crowd_<count>.json`` (``crowd_<count>_seed<seed>.json`` for another seed)
+    into ``directory``, atomically; generated on demand, not committed."""
+    name = f"crowd_{count}" if seed == DEFAULT_SEED else f"crowd_{count}_seed{seed}"
+    path = Path(directory) / f"{name}.json"
+    save(crowd(seed, count), path)
+    return path
 
 
 #: Every generated scene: name → generator (no arguments: the canonical scene).

@@ -19,19 +19,25 @@ face. On disk it is versioned JSON (``"format": "beamtracer-scene",
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from functools import cached_property
+from itertools import chain, compress, repeat
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import limits
 from .errors import SceneError
-from .polyhedra import Polyhedron, PolyhedronError, penetration
+from .polyhedra import (Polyhedron, PolyhedronError, PolyhedronSet, box_pairs, penetrations, segment_reduce,
+                        segments)
 
 FORMAT = "beamtracer-scene"
 VERSION = 1
@@ -110,12 +116,17 @@ class Scene:
     source: str = "<memory>"
 
     # ------------------------------------------------------------- queries
+    @cached_property
+    def polyhedra(self) -> PolyhedronSet:
+        """All polyhedra in flat arrays, in the order of ``objects`` (a loaded
+        scene has them from validation; a scene built in memory gathers them once)."""
+        return PolyhedronSet.of(o.polyhedron for o in self.objects)
+
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounding box of all polyhedra."""
-        lo = np.min([o.polyhedron.bounds[0] for o in self.objects], axis=0)
-        hi = np.max([o.polyhedron.bounds[1] for o in self.objects], axis=0)
-        return lo, hi
+        v = self.polyhedra.vertices
+        return v.min(axis=0), v.max(axis=0)
 
     def material_of(self, obj: Object) -> Material:
         return self.materials[obj.material]
@@ -125,11 +136,11 @@ class Scene:
         return {
             "name": self.name,
             "polyhedra": len(self.objects),
-            "faces": int(sum(len(o.polyhedron.faces) for o in self.objects)),
-            "vertices": int(sum(len(o.polyhedron.vertices) for o in self.objects)),
+            "faces": int(self.polyhedra.first_face[-1]),
+            "vertices": int(self.polyhedra.first_vertex[-1]),
             "lights": {t: sum(l.type == t for l in self.lights) for t in ("point", "sphere")},
-            "materials": {m.name: sum(o.material == i for o in self.objects)
-                          for i, m in enumerate(self.materials)},
+            "materials": dict(zip((m.name for m in self.materials), np.bincount(
+                [o.material for o in self.objects], minlength=len(self.materials)).tolist())),
             "bounds": [lo.tolist(), hi.tolist()],
             "camera": {"width": self.camera.width, "height": self.camera.height,
                        "fov": self.camera.fov},
@@ -262,8 +273,11 @@ class _Reader:
     def number(self, value, path: str, lo: float | None = None, hi: float | None = None,
                lo_open: bool = False, hi_open: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(path, f"expected a number, got {json.dumps(value)}")
-        x = float(value)
+            self.fail(path, f"expected a number, got {_show(value)}")
+        try:
+            x = float(value)
+        except OverflowError:
+            self.fail(path, f"must be finite, got an integer of {len(str(value))} digits")
         if not math.isfinite(x):
             self.fail(path, f"must be finite, got {value}")
         if lo is not None and (x < lo or (lo_open and x == lo)):
@@ -272,22 +286,45 @@ class _Reader:
             self.fail(path, f"must be {'<' if hi_open else '<='} {hi:g}, got {x:g}")
         return x
 
-    def integer(self, value, path: str, lo: int | None = None) -> int:
+    def integer(self, value, path: str, lo: int | None = None, hi: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(path, f"expected an integer, got {json.dumps(value)}")
+            self.fail(path, f"expected an integer, got {_show(value)}")
         if lo is not None and value < lo:
-            self.fail(path, f"must be >= {lo}, got {value}")
+            self.fail(path, f"must be >= {lo}, got {_show(value)}")
+        if hi is not None and value > hi:
+            self.fail(path, f"must be <= {hi}, got {_show(value)}")
         return int(value)
 
     def vector(self, value, path: str, n: int = 3, nonneg: bool = False) -> tuple[float, ...]:
         if not isinstance(value, list) or len(value) != n:
-            self.fail(path, f"expected a list of {n} numbers, got {json.dumps(value)[:60]}")
+            self.fail(path, f"expected a list of {n} numbers, got {_show(value)}")
         return tuple(self.number(x, f"{path}[{i}]", lo=0.0 if nonneg else None) for i, x in enumerate(value))
 
     def string(self, value, path: str) -> str:
         if not isinstance(value, str) or not value:
-            self.fail(path, f"expected a non-empty string, got {json.dumps(value)}")
+            self.fail(path, f"expected a non-empty string, got {_show(value)}")
         return value
+
+
+def _show(value, limit: int = 60) -> str:
+    """A value for an error message: its JSON text, cut to ``limit`` characters.
+
+    Containers of more than a few items are summarised, so that a message on a
+    huge or deeply nested value costs nothing.
+    """
+    if isinstance(value, (list, dict)) and len(value) > 16:
+        return f"a {'list' if isinstance(value, list) else 'object'} of {len(value):,} items"
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of {len(str(value))} digits"
+    try:
+        text = json.dumps(value)
+    except (RecursionError, ValueError, TypeError):
+        text = f"a deeply nested {type(value).__name__}"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _offsets(counts) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
 
 
 def _reject_constant(name: str):
@@ -307,18 +344,37 @@ def load(path: str | os.PathLike, validate_geometry: bool = True) -> Scene:
     """
     source = str(path)
     try:
+        size = os.stat(path).st_size
+        if size > limits.MAX_SCENE_BYTES:
+            raise SceneError(source, "", f"{size:,} bytes, more than the limit of {limits.MAX_SCENE_BYTES:,} "
+                                         "for a scene file")
         text = Path(path).read_text()
     except FileNotFoundError:
         raise SceneError(source, "", "no such file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise SceneError(source, "", f"cannot read: {e}") from None
+    # The cyclic garbage collector is paused while the file becomes objects:
+    # its millions of lists hold no cycles, and the collector's passes over
+    # them would cost more than the parsing and the checks.
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return _parse(text, source, Path(path).parent, validate_geometry)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _parse(text: str, source: str, base_dir: Path, validate_geometry: bool) -> Scene:
     try:
         data = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
         raise SceneError(source, f"line {e.lineno} column {e.colno}", f"malformed JSON: {e.msg}") from None
-    except ValueError as e:  # NaN / Infinity literals
+    except RecursionError:
+        raise SceneError(source, "", "malformed JSON: nested too deeply") from None
+    except ValueError as e:  # NaN / Infinity literals, integers of too many digits
         raise SceneError(source, "", f"malformed JSON: {e}") from None
-    return from_dict(data, source, base_dir=Path(path).parent, validate_geometry=validate_geometry)
+    return from_dict(data, source, base_dir=base_dir, validate_geometry=validate_geometry)
 
 
 def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
@@ -327,17 +383,20 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
     top = r.table(data, "", ("format", "version", "camera", "materials", "lights", "objects"),
                   ("name", "background", "ambient", "max_depth"))
     if top["format"] != FORMAT:
-        r.fail("format", f"expected {FORMAT!r}, got {json.dumps(top['format'])}")
+        r.fail("format", f"expected {FORMAT!r}, got {_show(top['format'])}")
     if top["version"] != VERSION:
-        r.fail("version", f"unsupported version {json.dumps(top['version'])} (this build reads {VERSION})")
+        r.fail("version", f"unsupported version {_show(top['version'])} (this build reads {VERSION})")
     name = r.string(top.get("name", Path(source).stem), "name")
 
     # Camera.
     c = r.table(top["camera"], "camera", ("eye", "target", "up", "fov", "width", "height"))
     eye, target, up = (np.array(r.vector(c[k], f"camera.{k}")) for k in ("eye", "target", "up"))
     fov = r.number(c["fov"], "camera.fov", 0, 180, lo_open=True, hi_open=True)
-    width = r.integer(c["width"], "camera.width", 1)
-    height = r.integer(c["height"], "camera.height", 1)
+    width = r.integer(c["width"], "camera.width", 1, limits.MAX_IMAGE_SIDE)
+    height = r.integer(c["height"], "camera.height", 1, limits.MAX_IMAGE_SIDE)
+    if width * height > limits.MAX_IMAGE_PIXELS:
+        r.fail("camera", f"{width}x{height} is {width * height:,} pixels, more than the limit of "
+                         f"{limits.MAX_IMAGE_PIXELS:,}")
     view = target - eye
     if np.linalg.norm(view) == 0:
         r.fail("camera.target", "equals camera.eye")
@@ -347,7 +406,7 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
 
     background = r.vector(top.get("background", [0, 0, 0]), "background", nonneg=True)
     ambient = r.vector(top.get("ambient", [0, 0, 0]), "ambient", nonneg=True)
-    max_depth = r.integer(top.get("max_depth", 5), "max_depth", 1)
+    max_depth = r.integer(top.get("max_depth", 5), "max_depth", 1, limits.MAX_DEPTH)
 
     # Materials.
     if not isinstance(top["materials"], dict) or not top["materials"]:
@@ -371,13 +430,15 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
             r.table(m, p, ("type", "ior"))
             mat = Material(mname, "dielectric", ior=r.number(m["ior"], f"{p}.ior", 1.0, lo_open=True))
         else:
-            r.fail(f"{p}.type", f"unknown material type {json.dumps(kind)} (expected diffuse, mirror or dielectric)")
+            r.fail(f"{p}.type", f"unknown material type {_show(kind)} (expected diffuse, mirror or dielectric)")
         index[mname] = len(materials)
         materials.append(mat)
 
     # Lights.
     if not isinstance(top["lights"], list):
         r.fail("lights", "expected a list")
+    if len(top["lights"]) > limits.MAX_LIGHTS:
+        r.fail("lights", f"{len(top['lights']):,} lights, more than the limit of {limits.MAX_LIGHTS}")
     lights = []
     for i, l in enumerate(top["lights"]):
         p = f"lights[{i}]"
@@ -393,43 +454,215 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
                                 r.vector(l["intensity"], f"{p}.intensity", nonneg=True),
                                 r.number(l["radius"], f"{p}.radius", 0.0, lo_open=True)))
         else:
-            r.fail(f"{p}.type", f"unknown light type {json.dumps(l['type'])} (expected point or sphere)")
+            r.fail(f"{p}.type", f"unknown light type {_show(l['type'])} (expected point or sphere)")
 
     # Objects.
     if not isinstance(top["objects"], list) or not top["objects"]:
         r.fail("objects", "expected a non-empty list of polyhedra")
-    objects = []
-    for i, o in enumerate(top["objects"]):
-        p = f"objects[{i}]"
-        r.table(o, p, ("material", "vertices", "faces"), ("uv",))
-        mname = o["material"]
-        if not isinstance(mname, str) or mname not in index:
-            r.fail(f"{p}.material", f"unknown material {json.dumps(mname)} (defined: {', '.join(index)})")
-        if not isinstance(o["vertices"], list):
-            r.fail(f"{p}.vertices", "expected a list of [x, y, z]")
-        verts = [r.vector(v, f"{p}.vertices[{j}]") for j, v in enumerate(o["vertices"])]
-        if not isinstance(o["faces"], list) or not all(
-                isinstance(f, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in f)
-                for f in o["faces"]):
-            r.fail(f"{p}.faces", "expected a list of lists of vertex indices")
-        try:
-            poly = Polyhedron.from_faces(verts, o["faces"])
-        except PolyhedronError as e:
-            r.fail(f"{p}.{e.field}", str(e))
-        uv = None
-        if "uv" in o:
-            if not isinstance(o["uv"], list) or len(o["uv"]) != len(poly.faces):
-                r.fail(f"{p}.uv", f"expected one frame [o, U, V] (9 numbers) per face ({len(poly.faces)})")
-            uv = np.array([r.vector(f, f"{p}.uv[{j}]", n=9) for j, f in enumerate(o["uv"])])
-        elif materials[index[mname]].texture is not None:
-            uv = default_uv_frames(poly)
-        objects.append(Object(poly, index[mname], uv))
+    objects, polyhedra = _read_objects(r, top["objects"], index, materials)
 
-    scene = Scene(name, camera, tuple(materials), tuple(lights), tuple(objects),
+    scene = Scene(name, camera, tuple(materials), tuple(lights), objects,
                   ambient, background, max_depth, source)
+    scene.__dict__["polyhedra"] = polyhedra  # the cached property, already known
     if validate_geometry:
         validate_placement(scene)
     return scene
+
+
+def _read_object(r: _Reader, o, i: int, index: dict, materials: list) -> Object:
+    """One entry of ``objects``, field by field: the reference reading, which
+    names the first bad field of an object that :func:`_read_objects` flags."""
+    p = f"objects[{i}]"
+    r.table(o, p, ("material", "vertices", "faces"), ("uv",))
+    mname = o["material"]
+    if not isinstance(mname, str) or mname not in index:
+        r.fail(f"{p}.material", f"unknown material {_show(mname)} (defined: {', '.join(index)})")
+    if not isinstance(o["vertices"], list):
+        r.fail(f"{p}.vertices", "expected a list of [x, y, z]")
+    if len(o["vertices"]) > limits.MAX_POLYHEDRON_VERTICES:
+        r.fail(f"{p}.vertices", f"{len(o['vertices'])} vertices, more than the limit of "
+                                f"{limits.MAX_POLYHEDRON_VERTICES} per polyhedron")
+    verts = [r.vector(v, f"{p}.vertices[{j}]") for j, v in enumerate(o["vertices"])]
+    if not isinstance(o["faces"], list) or not all(
+            isinstance(f, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in f)
+            for f in o["faces"]):
+        r.fail(f"{p}.faces", "expected a list of lists of vertex indices")
+    if len(o["faces"]) > limits.MAX_POLYHEDRON_FACES:
+        r.fail(f"{p}.faces", f"{len(o['faces'])} faces, more than the limit of "
+                             f"{limits.MAX_POLYHEDRON_FACES} per polyhedron")
+    try:
+        poly = Polyhedron.from_faces(verts, o["faces"])
+    except PolyhedronError as e:
+        r.fail(f"{p}.{e.field}", str(e))
+    uv = None
+    if "uv" in o:
+        if not isinstance(o["uv"], list) or len(o["uv"]) != len(poly.faces):
+            r.fail(f"{p}.uv", f"expected one frame [o, U, V] (9 numbers) per face ({len(poly.faces)})")
+        uv = np.array([r.vector(f, f"{p}.uv[{j}]", n=9) for j, f in enumerate(o["uv"])])
+    elif materials[index[mname]].texture is not None:
+        uv = default_uv_frames(poly)
+    return Object(poly, index[mname], uv)
+
+
+def _pieces(a: np.ndarray, first: np.ndarray, which: np.ndarray) -> list[np.ndarray]:
+    """Views ``a[first[k]:first[k+1]]`` for each ``k`` of ``which``."""
+    return list(map(a.__getitem__, map(slice, first[which].tolist(), first[which + 1].tolist())))
+
+
+_DICT, _STR, _LIST = frozenset((dict,)), frozenset((str,)), frozenset((list,))
+_INT, _NUMBER = frozenset((int,)), frozenset((int, float))
+
+
+def _first_false(flags: np.ndarray) -> int:
+    bad = np.flatnonzero(~flags)
+    return int(bad[0]) if len(bad) else len(flags)
+
+
+def _first_not(kinds: frozenset, items: list) -> int:
+    """The first item whose type is not one of ``kinds`` (exactly: ``bool`` is
+    not ``int``), ``len(items)`` if none."""
+    if set(map(type, items)) <= kinds:
+        return len(items)
+    return _first_false(np.fromiter(map(kinds.__contains__, map(type, items)), dtype=bool, count=len(items)))
+
+
+def _first_not_list(items: list, length=None) -> int:
+    """The first item that is not a list (of ``length`` items: a number, or
+    one per item), ``len(items)`` if none."""
+    k = _first_not(_LIST, items)
+    if length is None:
+        return k
+    if np.isscalar(length) and set(map(len, items[:k])) <= {length}:
+        return k
+    lengths = np.fromiter(map(len, items[:k]), dtype=np.int64, count=k)
+    return _first_false(lengths == (length if np.isscalar(length) else length[:k]))
+
+
+def _owner(first: np.ndarray, k: int) -> int:
+    """The segment (of CSR offsets ``first``) that holds element ``k``
+    (``len(first) - 1`` for the end)."""
+    return int(np.searchsorted(first, k, side="right") - 1)
+
+
+def _numbers(values: list, dtype) -> tuple[np.ndarray, int]:
+    """``values`` (ints and floats) as an array, up to the first that does not
+    fit (an integer beyond the range of ``dtype``), and that one's index."""
+    try:
+        return np.array(values, dtype=dtype), len(values)
+    except OverflowError:
+        limit = float(np.finfo(dtype).max) if dtype == np.float64 else float(np.iinfo(dtype).max)
+        bad = _first_false(np.fromiter(map(lambda x: -limit <= x <= limit, values), dtype=bool,
+                                       count=len(values)))
+        return np.array(values[:bad], dtype=dtype), bad
+
+
+def _read_objects(r: _Reader, objs: list, index: dict, materials: list) -> tuple[tuple[Object, ...], PolyhedronSet]:
+    """Every entry of ``objects`` at once: types, counts and numbers checked on
+    flat lists of all polyhedra, geometry by :meth:`PolyhedronSet.build`.
+
+    Each check runs on the objects before the first one that an earlier check
+    rejected (``s``); the geometry of those is validated, and the first
+    rejected object, if any, is read again by :func:`_read_object`, which names
+    its bad field. So the first bad object is reported, with the same message
+    as reading the objects one by one.
+    """
+    s = len(objs)
+
+    def cut(k: int) -> None:
+        nonlocal s
+        s = min(s, k)
+
+    # ---- entries: objects with the right keys and a known material
+    cut(_first_not(_DICT, objs))
+    keys = list(map(frozenset, objs[:s]))
+    plain, with_uv = frozenset(("material", "vertices", "faces")), frozenset(("material", "vertices", "faces", "uv"))
+    cut(_first_false(np.fromiter(map({plain, with_uv}.__contains__, keys), dtype=bool, count=s)))
+    names = list(map(itemgetter("material"), objs[:s]))
+    cut(_first_not(_STR, names))
+    mat = np.fromiter(map(index.get, names[:s], repeat(-1)), dtype=np.int64, count=s)
+    cut(_first_false(mat >= 0))
+
+    # ---- vertices: lists of [x, y, z] of finite numbers
+    vlists = list(map(itemgetter("vertices"), objs[:s]))
+    cut(_first_not_list(vlists))
+    nv = np.fromiter(map(len, vlists[:s]), dtype=np.int64, count=s)
+    cut(_first_false(nv <= limits.MAX_POLYHEDRON_VERTICES))
+    fv = _offsets(nv[:s])
+    rows = list(chain.from_iterable(vlists[:s]))
+    cut(_owner(fv, _first_not_list(rows, 3)))
+    coords = list(chain.from_iterable(rows[:fv[s]]))
+    cut(_owner(fv, _first_not(_NUMBER, coords) // 3))
+    xyz, bad = _numbers(coords[:3 * fv[s]], np.float64)
+    cut(_owner(fv, min(bad, _first_false(np.isfinite(xyz))) // 3))
+
+    # ---- faces: lists of lists of integers
+    flists = list(map(itemgetter("faces"), objs[:s]))
+    cut(_first_not_list(flists))
+    nf = np.fromiter(map(len, flists[:s]), dtype=np.int64, count=s)
+    cut(_first_false(nf <= limits.MAX_POLYHEDRON_FACES))
+    ff = _offsets(nf[:s])
+    faces = list(chain.from_iterable(flists[:s]))
+    cut(_owner(ff, _first_not_list(faces)))
+    fi = _offsets(np.fromiter(map(len, faces[:ff[s]]), dtype=np.int64, count=int(ff[s])))
+    ints = list(chain.from_iterable(faces[:ff[s]]))
+    cut(_owner(ff, _owner(fi, _first_not(_INT, ints))))
+    idx, bad = _numbers(ints[:fi[ff[s]]], np.int64)
+    if bad < fi[ff[s]]:  # beyond int64: out of range anyway, as -1
+        idx = np.fromiter(map(lambda k: k if -1 <= k < (1 << 62) else -1, ints[:fi[ff[s]]]),
+                          dtype=np.int64, count=int(fi[ff[s]]))
+
+    # ---- texture frames: one [o, U, V] of 9 finite numbers per face
+    has_uv = np.fromiter(map(with_uv.__eq__, keys[:s]), dtype=bool, count=s)
+    owners = np.flatnonzero(has_uv)
+    ulists = list(map(itemgetter("uv"), compress(objs[:s], has_uv)))
+    bad = _first_not_list(ulists, nf[owners])
+    if bad < len(owners):
+        cut(int(owners[bad]))
+    keep = int(np.searchsorted(owners, s))
+    owners, ulists = owners[:keep], ulists[:keep]
+    fu = _offsets(nf[owners])
+    frames = list(chain.from_iterable(ulists))
+    bad = _first_not_list(frames, 9)
+    if bad < len(frames):
+        cut(int(owners[_owner(fu, bad)]))
+    keep = int(np.searchsorted(owners, s))
+    owners, fu = owners[:keep], fu[:keep + 1]
+    nums = list(chain.from_iterable(frames[:fu[-1]]))
+    bad = _first_not(_NUMBER, nums)
+    uv, bad = _numbers(nums[:bad], np.float64)
+    bad = min(bad, _first_false(np.isfinite(uv)))
+    if bad < len(nums):
+        cut(int(owners[_owner(fu, bad // 9)]))
+
+    # ---- geometry of the objects before the first bad one, all at once
+    fv, ff = fv[:s + 1], ff[:s + 1]
+    fi = fi[:ff[-1] + 1]
+    try:
+        polyhedra = PolyhedronSet.build(xyz[:3 * fv[-1]].reshape(-1, 3), fv, idx[:fi[-1]], fi, ff)
+    except PolyhedronError as e:
+        r.fail(f"objects[{e.index}].{e.field}", str(e))
+    if s < len(objs):
+        _read_object(r, objs[s], s, index, materials)
+        raise AssertionError(f"objects[{s}] was rejected by the batch checks but reads fine")
+
+    # ---- the objects: polyhedra (views of the set), materials, frames
+    keep = int(np.searchsorted(owners, s))
+    owners, fu = owners[:keep], fu[:keep + 1]
+    given = _pieces(uv[:9 * fu[-1]].reshape(-1, 9), fu, np.arange(keep))
+    textured = np.array([m.texture is not None for m in materials])[mat[:s]]
+    textured[owners] = False
+    textured = np.flatnonzero(textured)
+    defaults = _pieces(_default_frames(polyhedra.planes), ff, textured)
+    # One list of candidates, picked per object: None, a given frame or a default one.
+    pick = np.zeros(s, dtype=np.int64)
+    pick[owners] = 1 + np.arange(keep)
+    pick[textured] = 1 + keep + np.arange(len(textured))
+    candidates = [None, *given, *defaults]
+    uvs = list(map(candidates.__getitem__, pick.tolist()))
+    tuples = list(map(tuple, faces[:ff[-1]]))
+    per_object = list(map(tuple, map(tuples.__getitem__, map(slice, ff[:-1].tolist(), ff[1:].tolist()))))
+    objects = tuple(map(Object, polyhedra.polyhedra(per_object), mat[:s].tolist(), uvs))
+    return objects, polyhedra
 
 
 def _texture(r: _Reader, t, p: str, base_dir: Path | None) -> Texture:
@@ -455,7 +688,7 @@ def _texture(r: _Reader, t, p: str, base_dir: Path | None) -> Texture:
         if img.ndim < 2 or img.shape[0] == 0 or img.shape[1] == 0:
             r.fail(f"{p}.path", f"zero-size image {str(full)!r}")
         return Texture("image", path=rel, scale=scale, image=_srgb_to_linear_image(img))
-    r.fail(f"{p}.type", f"unknown texture type {json.dumps(t['type'])} (expected checkerboard or image)")
+    r.fail(f"{p}.type", f"unknown texture type {_show(t['type'])} (expected checkerboard or image)")
 
 
 def _srgb_to_linear_image(img: np.ndarray) -> np.ndarray:
@@ -476,12 +709,19 @@ def default_uv_frames(poly: Polyhedron, scale: float = 1.0) -> np.ndarray:
 
     Adjacent coplanar faces (a floor of many tiles) get continuous coordinates.
     """
-    frames = []
-    for n in poly.planes[:, :3]:
-        k = int(np.argmax(np.abs(n)))
-        U, V = {0: ((0, 0, 1), (0, 1, 0)), 1: ((1, 0, 0), (0, 0, 1)), 2: ((1, 0, 0), (0, 1, 0))}[k]
-        frames.append([0, 0, 0, *(np.array(U) / scale), *(np.array(V) / scale)])
-    return np.array(frames, dtype=np.float64)
+    frames = _default_frames(poly.planes)
+    frames[:, 3:] /= scale
+    return frames
+
+
+#: Per dominant axis of a face's normal, its frame ``(o, U, V)``.
+_FRAMES = np.array([[0, 0, 0, 0, 0, 1, 0, 1, 0], [0, 0, 0, 1, 0, 0, 0, 0, 1], [0, 0, 0, 1, 0, 0, 0, 1, 0]],
+                   dtype=np.float64)
+
+
+def _default_frames(planes: np.ndarray) -> np.ndarray:
+    """:func:`default_uv_frames` of many faces at once, from their planes."""
+    return _FRAMES[np.argmax(np.abs(planes[:, :3]), axis=1)]
 
 
 def validate_placement(scene: Scene) -> None:
@@ -489,38 +729,49 @@ def validate_placement(scene: Scene) -> None:
 
     Touching is allowed (a box standing on the floor): only interiors that
     intersect deeper than a tolerance of 1e-7 of the scene size are rejected.
+    All polyhedra at once: the camera and the lights are tested against those
+    whose bounding box holds them (grown by a sphere light's radius), overlaps
+    by a sort and sweep of the bounding boxes
+    (:func:`~beamtracer.polyhedra.box_pairs`) and the separating-axis test of
+    the pairs it finds (:func:`~beamtracer.polyhedra.penetrations`).
     """
     src = scene.source
-    lo = np.array([o.polyhedron.bounds[0] for o in scene.objects])
-    hi = np.array([o.polyhedron.bounds[1] for o in scene.objects])
+    ps = scene.polyhedra
+    lo, hi = ps.bounds
     size = float(np.max(hi.max(0) - lo.min(0)))
     tol = 1e-7 * max(size, 1.0)
 
     eye = np.array(scene.camera.eye)
-    inside = np.all((eye > lo) & (eye < hi), axis=1)
-    for i in np.flatnonzero(inside):
-        if scene.objects[i].polyhedron.contains(eye[None])[0]:
-            raise SceneError(src, "camera.eye", f"lies inside objects[{i}]")
+    near = np.flatnonzero(np.all((eye > lo) & (eye < hi), axis=1))
+    inside = near[_plane_distance(ps, eye, near) < 0]
+    if len(inside):
+        raise SceneError(src, "camera.eye", f"lies inside objects[{inside[0]}]")
     for k, l in enumerate(scene.lights):
         c = np.array(l.position)
-        near = np.all((c > lo - l.radius) & (c < hi + l.radius), axis=1)
-        for i in np.flatnonzero(near):
-            poly = scene.objects[i].polyhedron
-            if l.type == "point":
-                if poly.contains(c[None])[0]:
-                    raise SceneError(src, f"lights[{k}].position", f"lies inside objects[{i}]")
-            elif poly.distance(c) < l.radius:
+        near = np.flatnonzero(np.all((c > lo - l.radius) & (c < hi + l.radius), axis=1))
+        gap = _plane_distance(ps, c, near)  # exact inside, a lower bound of the distance outside
+        if l.type == "point":
+            inside = near[gap < 0]
+            if len(inside):
+                raise SceneError(src, f"lights[{k}].position", f"lies inside objects[{inside[0]}]")
+            continue
+        for i in near[gap < l.radius]:  # the few within reach: exact distance
+            if scene.objects[i].polyhedron.distance(c) < l.radius:
                 raise SceneError(src, f"lights[{k}]", f"sphere light (radius {l.radius:g}) intersects objects[{i}]")
 
-    # Broad phase on bounding boxes (vectorised), narrow phase by SAT.
-    n = len(scene.objects)
-    for start in range(0, n, 512):
-        a = slice(start, min(n, start + 512))
-        ov = np.all((lo[a, None, :] < hi[None, :, :] - tol) & (hi[a, None, :] > lo[None, :, :] + tol), axis=2)
-        ii, jj = np.nonzero(ov)
-        for i, j in zip(ii + start, jj):
-            if j <= i:
-                continue
-            depth = penetration(scene.objects[i].polyhedron, scene.objects[j].polyhedron)
-            if depth > tol:
-                raise SceneError(src, f"objects[{j}]", f"overlaps objects[{i}] (penetration {depth:.3g} m)")
+    # Broad phase on bounding boxes, narrow phase by the separating-axis test.
+    ii, jj = box_pairs(lo, hi, tol)
+    depth = penetrations(ps, ii, jj)
+    bad = np.flatnonzero(depth > tol)
+    if len(bad):
+        i, j, d = int(ii[bad[0]]), int(jj[bad[0]]), float(depth[bad[0]])
+        raise SceneError(src, f"objects[{j}]", f"overlaps objects[{i}] (penetration {d:.3g} m)")
+
+
+def _plane_distance(ps: PolyhedronSet, point: np.ndarray, objects: np.ndarray) -> np.ndarray:
+    """Per polyhedron of ``objects``, the largest ``n · p - d`` over its faces:
+    negative strictly inside (:meth:`Polyhedron.signed_distance_planes`)."""
+    counts = np.diff(ps.first_face)[objects]
+    seg, local = segments(counts)
+    planes = ps.planes[ps.first_face[objects][seg] + local]
+    return segment_reduce(np.maximum, planes[:, :3] @ point - planes[:, 3], _offsets(counts), -np.inf)
