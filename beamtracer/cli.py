@@ -2,16 +2,17 @@
 
 Subcommands::
 
-    beamtracer scenes generate [NAME ...] [--dir scenes]
+    beamtracer scenes generate [NAME ...] [--dir scenes] [--count N] [--seed S]
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
     beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force]
     beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
 
-Bad input (a malformed scene, an impossible setting, a missing or too old
-libLLVM) is reported as one line on stderr with exit status 2, never as a
-traceback.
+Bad input (a malformed scene, an impossible or absurd setting, an option of
+the other rendering method, a missing or too old libLLVM) is reported as one
+line on stderr with exit status 2, never as a traceback; output cut short by a
+closed pipe (``beamtracer scenes info X | head -1``) ends quietly.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import os
 import sys
 from pathlib import Path
 
+from . import limits
 from .errors import BeamtracerError, SettingsError
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
@@ -47,8 +49,12 @@ def _parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("scenes", help="generate the paper's scenes or describe a scene file")
     scs = sc.add_subparsers(dest="scenes_command", required=True, metavar="ACTION")
     g = scs.add_parser("generate", help="(re)write the generated scenes, byte-identically")
-    g.add_argument("names", nargs="*", help="scene names (default: all)")
+    g.add_argument("names", nargs="*", help="scene names (default: all committed ones; "
+                                            "crowd only when named)")
     g.add_argument("--dir", default=str(SCENES_DIR), help="output folder (default: %(default)s)")
+    g.add_argument("--count", type=int, default=None,
+                   help="crowd: the number of cubes (default 2000); writes crowd_<count>.json")
+    g.add_argument("--seed", type=int, default=None, help="crowd: the random seed (default 1998)")
     i = scs.add_parser("info", help="print counts of a scene file (polyhedra, faces, lights, materials, bounds)")
     i.add_argument("file")
     i.add_argument("--json", action="store_true", help="print JSON")
@@ -62,20 +68,22 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--method", default="rt", help="rt (ray tracing) or bt (beam tracing)")
     rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70)")
     rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per pixel: 1, 2, 4, 8")
-    rd.add_argument("--adaptive", action="store_true", help="rt: adaptive over-sampling up to N×N")
-    rd.add_argument("--threshold", type=float, default=0.05, help="rt --adaptive: corner colour difference that splits")
-    rd.add_argument("--light-samples", type=int, default=1, help="rt: K×K stratified shadow rays per sphere light")
-    rd.add_argument("--light-subdiv", type=int, default=8,
-                    help="bt: sphere lights' P′ split into at most N×N cells per penumbra sample (a power of two)")
+    # The options of one method default to None: given explicitly to the other
+    # method with a value other than their default, they are refused (METHOD_OPTIONS).
+    rd.add_argument("--adaptive", action="store_true", default=None, help="rt: adaptive over-sampling up to N×N")
+    rd.add_argument("--threshold", type=float, default=None, help="rt --adaptive: corner colour difference that splits (default 0.05)")
+    rd.add_argument("--light-samples", type=int, default=None, help="rt: K×K stratified shadow rays per sphere light (default 1)")
+    rd.add_argument("--light-subdiv", type=int, default=None,
+                    help="bt: sphere lights' P′ split into at most N×N cells per penumbra sample (a power of two, default 8)")
     rd.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     rd.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
-    rd.add_argument("--tile", type=int, default=16, help="bt: level-0 tile side in pixels (a power of two; "
-                    "the image size reproduces the paper's single root)")
-    rd.add_argument("--paper-planes", action="store_true",
+    rd.add_argument("--tile", type=int, default=None, help="bt: level-0 tile side in pixels (a power of two, "
+                    "default 16; the image size reproduces the paper's single root)")
+    rd.add_argument("--paper-planes", action="store_true", default=None,
                     help="bt: the paper's separating planes only (without the polyhedra's face planes)")
-    rd.add_argument("--no-specular-beams", action="store_true",
+    rd.add_argument("--no-specular-beams", action="store_true", default=None,
                     help="bt: no reflection and refraction beams (regions on mirrors and glass subdivide to the limit)")
-    rd.add_argument("--texture-filter", default="pixel",
+    rd.add_argument("--texture-filter", default=None,
                     help="bt: a uniform pixel's texture filtered over the pixel's ABCD (pixel, the default) "
                          "or the mean of its four corner rays' lookups (corners, the paper's colour rule)")
     rd.add_argument("--seed", type=int, default=0)
@@ -92,43 +100,93 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _resolution(scene, width, height):
+#: ``render`` options that only one method reads, with their defaults: given to
+#: the other method with another value, they are refused rather than ignored.
+METHOD_OPTIONS: dict[str, dict[str, tuple[str, object]]] = {
+    "rt": {"adaptive": ("--adaptive", False), "threshold": ("--threshold", 0.05),
+           "light_samples": ("--light-samples", 1)},
+    "bt": {"tile": ("--tile", 16), "light_subdiv": ("--light-subdiv", 8), "paper_planes": ("--paper-planes", False),
+           "no_specular_beams": ("--no-specular-beams", False), "texture_filter": ("--texture-filter", "pixel")},
+}
+
+
+def _method_options(args) -> None:
+    """Refuse the other method's options; fill in this method's defaults."""
+    for method, options in METHOD_OPTIONS.items():
+        for attr, (flag, default) in options.items():
+            value = getattr(args, attr)
+            if method != args.method and value is not None and value != default:
+                raise SettingsError(f"{flag} is an option of --method {method}, not of --method {args.method}")
+            if value is None:
+                setattr(args, attr, default)
+
+
+def _resolution(scene, width, height, subdiv: int = 1):
     w = scene.camera.width if width is None else width
     h = scene.camera.height if height is None else height
     if width is not None and height is None:
         h = max(1, round(width * scene.camera.height / scene.camera.width))
     if height is not None and width is None:
         w = max(1, round(height * scene.camera.width / scene.camera.height))
-    if w < 1 or h < 1:
-        raise SettingsError(f"--width/--height must be positive, got {w}x{h}")
+    limits.check_image(w, h, subdiv)
     return w, h
+
+
+def _check_lattice(settings, width: int, height: int) -> None:
+    """``--tile`` at most one tile over the image (or the default), and the beam tracer's
+    per-chunk corner lattice, ``(C N + 1)²`` records for chunks of ``C`` pixels
+    (its chunk size rounded up to whole tiles, at most the image rounded up to
+    a tile) and ``--subdiv N``, within bounds."""
+    def ceil_to(x, m):
+        return -(-x // m) * m
+    # One tile over the whole image (the paper's single root), or the default.
+    root = max(1 << (max(width, height) - 1).bit_length(), METHOD_OPTIONS["bt"]["tile"][1])
+    if settings.tile > root:
+        raise SettingsError(f"--tile {settings.tile} is larger than the image ({width}x{height}): at most {root}")
+    C = min(ceil_to(settings.chunk, settings.tile), ceil_to(max(width, height), settings.tile))
+    points = (C * settings.subdiv + 1) ** 2
+    if points > limits.MAX_LATTICE_POINTS:
+        raise SettingsError(f"--tile {settings.tile} with --subdiv {settings.subdiv} at {width}x{height}: chunks of "
+                            f"{C}x{C} pixels need {points:,} corner records, more than the limit of "
+                            f"{limits.MAX_LATTICE_POINTS:,}")
 
 
 def _cmd_render(args) -> int:
     from . import backend, film, provenance, scene as scene_mod
     if args.method not in ("rt", "bt"):
         raise SettingsError(f"--method must be rt or bt, got {args.method!r}")
+    _method_options(args)
     if not args.output.lower().endswith(".exr"):
         raise SettingsError(f"-o/--output must end in .exr, got {args.output!r}")
+    # Absurd sizes fail here, before the scene is read or anything allocated.
+    for name, v in (("--width", args.width), ("--height", args.height)):
+        if v is not None:
+            if v < 1:
+                raise SettingsError(f"--width/--height must be positive, got {v}")
+            limits.check_at_most(name, v, limits.MAX_IMAGE_SIDE, " pixels per side")
+    limits.check_at_most("--light-samples", args.light_samples, limits.MAX_LIGHT_SAMPLES)
+    if args.max_depth is not None:
+        limits.check_at_most("--max-depth", args.max_depth, limits.MAX_DEPTH)
     backend.check()
     from . import grid as grid_mod
     grid_res = grid_mod.parse_resolution(args.grid)
-    s = scene_mod.load(args.scene)
-    s = s.with_resolution(*_resolution(s, args.width, args.height))
     if args.method == "rt":
-        from . import raytracer
-        settings = raytracer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
-                                        threshold=args.threshold, light_samples=args.light_samples,
-                                        seed=args.seed, max_depth=args.max_depth).validate()
-        r = raytracer.render(s, settings, progress=not args.no_progress)
+        from . import raytracer as renderer
+        settings = renderer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
+                                       threshold=args.threshold, light_samples=args.light_samples,
+                                       seed=args.seed, max_depth=args.max_depth).validate()
     else:
-        from . import beamtracer as bt
-        settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
-                                 face_normals=not args.paper_planes, max_depth=args.max_depth,
-                                 specular_beams=not args.no_specular_beams,
-                                 light_subdiv=args.light_subdiv,
-                                 texture_filter=args.texture_filter).validate()
-        r = bt.render(s, settings, progress=not args.no_progress)
+        from . import beamtracer as renderer
+        settings = renderer.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
+                                       face_normals=not args.paper_planes, max_depth=args.max_depth,
+                                       specular_beams=not args.no_specular_beams,
+                                       light_subdiv=args.light_subdiv,
+                                       texture_filter=args.texture_filter).validate()
+    s = scene_mod.load(args.scene)
+    s = s.with_resolution(*_resolution(s, args.width, args.height, args.subdiv))
+    if args.method == "bt":
+        _check_lattice(settings, s.camera.width, s.camera.height)
+    r = renderer.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
     paths = film.write_render(args.output, r.image, stats, r.layers)
     film.write_aov_pngs(args.output, r.layers)
@@ -150,11 +208,26 @@ def _cmd_reproduce(args) -> int:
 def _cmd_scenes(args) -> int:
     from . import catalog
     if args.scenes_command == "generate":
-        unknown = [n for n in args.names if n not in catalog.GENERATORS]
+        known = [*catalog.GENERATORS, "crowd"]
+        unknown = [n for n in args.names if n not in known]
         if unknown:
-            raise SettingsError(f"unknown scene {unknown[0]!r} (known: {', '.join(catalog.GENERATORS)})")
+            raise SettingsError(f"unknown scene {unknown[0]!r} (known: {', '.join(known)})")
+        crowd = "crowd" in args.names
+        for flag, v in (("--count", args.count), ("--seed", args.seed)):
+            if v is not None and not crowd:
+                raise SettingsError(f"{flag} applies to the crowd scene only (beamtracer scenes generate crowd {flag} N)")
+        count = catalog.CROWD_COUNT if args.count is None else args.count
+        if count < 1:
+            raise SettingsError(f"--count must be >= 1, got {count}")
+        limits.check_at_most("--count", count, limits.MAX_CROWD_COUNT, " cubes")
         print(f"writing scenes into {args.dir}")
-        catalog.generate_all(args.dir, args.names or None, progress=True)
+        names = [n for n in args.names if n != "crowd"]
+        if names or not crowd:
+            catalog.generate_all(args.dir, names or None, progress=True)
+        if crowd:
+            seed = catalog.DEFAULT_SEED if args.seed is None else args.seed
+            path = catalog.crowd_file(args.dir, count, seed)
+            print(f"  {path}: {count + 1} polyhedra")
         return 0
     from . import scene as scene_mod
     s = scene_mod.load(args.file)
@@ -181,6 +254,7 @@ def _cmd_export(args) -> int:
     from reference import export
     if args.spp < 1:
         raise SettingsError(f"--spp must be >= 1, got {args.spp}")
+    limits.check_at_most("--spp", args.spp, limits.MAX_SPP, " samples per pixel")
     s = scene_mod.load(args.scene)
     path = export.write_xml(s, args.out, spp=args.spp)
     print(f"wrote {path} and {path.parent / (path.stem + '_meshes')}/")
@@ -191,24 +265,36 @@ COMMANDS = {"scenes": _cmd_scenes, "export-mitsuba": _cmd_export, "render": _cmd
             "reproduce": _cmd_reproduce}
 
 
+def _run(args) -> int:
+    if args.command in COMMANDS:
+        return COMMANDS[args.command](args)
+    for module in EXTENSIONS:
+        ext = importlib.import_module(module)
+        if ext.NAME == args.command:
+            return ext.run(args)
+    raise AssertionError(f"no handler for {args.command}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.backend:
         os.environ["BEAMTRACER_BACKEND"] = args.backend
     try:
-        if args.command in COMMANDS:
-            return COMMANDS[args.command](args)
-        for module in EXTENSIONS:
-            ext = importlib.import_module(module)
-            if ext.NAME == args.command:
-                return ext.run(args)
-        raise AssertionError(f"no handler for {args.command}")
+        status = _run(args)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler
+        return status
     except BeamtracerError as e:
         print(f"beamtracer: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("beamtracer: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (``| head``): Python's documented way out, so
+        # that the interpreter's own flush at exit does not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

@@ -52,3 +52,7 @@ def check_image(width: int, height: int, subdiv: int = 1, what: str = "--width/-
     if width * height * subdiv * subdiv > MAX_IMAGE_SAMPLES:
         raise SettingsError(f"--subdiv {subdiv} at {width}x{height} is {width * height * subdiv * subdiv:,} "
                             f"samples, more than the limit of {MAX_IMAGE_SAMPLES:,}")
+#: Cubes of the generated ``crowd`` scene (its file grows by 400 bytes a cube).
+MAX_CROWD_COUNT = 2_000_000
+#: Corner records of one chunk of the beam tracer, ``(C N + 1)²``.
+MAX_LATTICE_POINTS = 1 << 28

@@ -193,6 +193,15 @@ def _running_sum(values: np.ndarray, first: np.ndarray) -> np.ndarray:
     return out
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of ``(N, 3)`` arrays: ``np.cross`` without its copies."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.multiply(a[..., i], b[..., j], out=out[..., k])
+        out[..., k] -= a[..., j] * b[..., i]
+    return out
+
+
 def _offsets(counts) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
 
@@ -326,7 +335,7 @@ def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     nonempty = fl > 0
     nxt[fi[1:][nonempty] - 1] = fi[:-1][nonempty]
     q = p[nxt]
-    normal = _running_sum(np.cross(p, q), fi)                          # Newell: twice the area
+    normal = _running_sum(_cross(p, q), fi)                          # Newell: twice the area
     area2 = np.linalg.norm(normal, axis=1)
     extent2 = segment_reduce(np.maximum, np.sum((q - p) ** 2, axis=1), fi, 0.0)
     tol = REL_TOL * np.sqrt(extent2) + ABS_TOL
@@ -502,12 +511,12 @@ def _distinct_directions_many(v, fv, nv, nf, edges, edge_obj, first_edge):
     kept = np.zeros(len(edges), dtype=bool)
     for a, b, K in shape_classes(nv, nf, np.arange(len(nv))):
         ek = first_edge[K][:, None] + np.arange(a + b - 2)          # (G, E)
-        d = dirs[ek]
-        parallel = np.abs(d @ d.transpose(0, 2, 1)) >= PARALLEL_COS   # (G, E, E)
+        x, y, z = np.moveaxis(dirs[ek], 2, 0).copy()                  # each (G, E)
         keep = np.zeros(ek.shape, dtype=bool)
         keep[:, 0] = True
         for r in range(1, ek.shape[1]):
-            keep[:, r] = ~np.any(parallel[:, r, :r] & keep[:, :r], axis=1)
+            cos = np.abs(x[:, r, None] * x[:, :r] + y[:, r, None] * y[:, :r] + z[:, r, None] * z[:, :r])
+            keep[:, r] = ~np.any((cos >= PARALLEL_COS) & keep[:, :r], axis=1)
         kept[ek] = keep
     k = np.argmax(np.abs(dirs) > 1e-12, axis=1)
     dirs = np.where((dirs[np.arange(len(dirs)), k] > 0)[:, None], dirs, -dirs)
@@ -661,7 +670,7 @@ def penetrations(polyhedra: PolyhedronSet, a: np.ndarray, b: np.ndarray) -> np.n
         axes[in_b] = ps.planes[ff[B][seg[in_b]] + (local - na[seg])[in_b], :3]
         sc = seg[in_c]
         t = (local - (na + nb)[seg])[in_c]
-        cr = np.cross(ps.directions[fd[A][sc] + t // nd[B][sc]], ps.directions[fd[B][sc] + t % nd[B][sc]])
+        cr = _cross(ps.directions[fd[A][sc] + t // nd[B][sc]], ps.directions[fd[B][sc] + t % nd[B][sc]])
         ln = np.linalg.norm(cr, axis=1)
         # Parallel edges give no axis: use the pair's first face normal again instead.
         axes[in_c] = np.where((ln > 1e-9)[:, None], cr / np.where(ln > 1e-9, ln, 1.0)[:, None],

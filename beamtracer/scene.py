@@ -519,11 +519,13 @@ def _first_false(flags: np.ndarray) -> int:
 
 
 def _first_not(kinds: frozenset, items: list) -> int:
-    """The first item whose type is not one of ``kinds`` (exactly: ``bool`` is
-    not ``int``), ``len(items)`` if none."""
-    if set(map(type, items)) <= kinds:
+    """The first item that is not an instance of ``kinds`` (``bool`` is not an
+    ``int`` here), ``len(items)`` if none: one test per distinct type."""
+    types = set(map(type, items))
+    good = {t for t in types if issubclass(t, tuple(kinds)) and not issubclass(t, bool)}
+    if good == types:
         return len(items)
-    return _first_false(np.fromiter(map(kinds.__contains__, map(type, items)), dtype=bool, count=len(items)))
+    return _first_false(np.fromiter(map(good.__contains__, map(type, items)), dtype=bool, count=len(items)))
 
 
 def _first_not_list(items: list, length=None) -> int:

@@ -31,7 +31,7 @@ import json
 import time
 from pathlib import Path
 
-
+from beamtracer import limits
 from beamtracer.errors import SettingsError
 
 from . import figures
@@ -244,6 +244,8 @@ def run(args) -> int:
         raise SettingsError(f"--repeats must be >= 1, got {args.repeats}")
     if args.width is not None and args.width < 1:
         raise SettingsError(f"--width must be positive, got {args.width}")
+    if args.width is not None:
+        limits.check_at_most("--width", args.width, limits.MAX_IMAGE_SIDE, " pixels per side")
     path = Path(args.scene)
     if not path.exists() and not path.suffix:
         from .paths import scene_file
@@ -252,6 +254,7 @@ def run(args) -> int:
     s = scene_mod.load(path, validate_geometry=False)
     if args.width is not None:
         s = s.with_resolution(args.width, max(1, round(args.width * s.camera.height / s.camera.width)))
+    limits.check_image(s.camera.width, s.camera.height, max(subdivs), what="--width")
     out = Path(args.output) if args.output else result_dir(NAME) / s.name
     sweep(s, grids, subdivs, methods, args.repeats, out, error=not args.no_error, mitsuba=args.mitsuba,
           force=args.force, quick=False)

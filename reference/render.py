@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from beamtracer import limits
 from beamtracer.errors import SettingsError
 from beamtracer.scene import Scene
 
@@ -137,6 +138,12 @@ def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, wid
     for name, v in (("width", width), ("height", height), ("spp", spp)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise SettingsError(f"--{name} must be a positive integer, got {v!r}")
+    for name, v in (("--width", width), ("--height", height)):
+        limits.check_at_most(name, int(v), limits.MAX_IMAGE_SIDE, " pixels per side")
+    limits.check_at_most("--spp", int(spp), limits.MAX_SPP, " samples per pixel")
+    if width * height > limits.MAX_IMAGE_PIXELS:
+        raise SettingsError(f"--width/--height {width}x{height} is {width * height:,} pixels, more than the "
+                            f"limit of {limits.MAX_IMAGE_PIXELS:,}")
     if not 0 <= seed < _MAX_SEED:
         raise SettingsError(f"--seed must be in [0, {_MAX_SEED}), got {seed}")
     if mode == "ground-truth":

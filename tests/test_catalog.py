@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from beamtracer import catalog, scene
@@ -46,3 +47,24 @@ def test_town_has_roofs_and_posts(load_scene):
     assert names.count("post") > 50
     faces = {len(o.polyhedron.faces) for o in town.objects}
     assert {5, 6} <= faces  # prisms and pyramids have 5 faces, boxes 6
+
+
+def test_crowd_is_deterministic_and_valid(tmp_path):
+    from beamtracer import polyhedra as ph
+    assert catalog.BOX_FACES == ph.box([0, 0, 0], [1, 2, 3]).faces
+    a = catalog.crowd_file(tmp_path, 500)
+    b = catalog.crowd_file(tmp_path / "again", 500)
+    assert a.name == "crowd_500.json" and a.read_bytes() == b.read_bytes()
+    c = catalog.crowd_file(tmp_path, 500, seed=7)
+    assert c.name == "crowd_500_seed7.json" and c.read_bytes() != a.read_bytes()
+    s = scene.load(a)  # validates: no overlaps, camera and lights outside
+    assert len(s.objects) == 501 and {len(o.polyhedron.faces) for o in s.objects} == {6}
+    # The cubes are those the hull builder makes of the same corners.
+    p = s.objects[17].polyhedron
+    hull = ph.convex_hull(p.vertices)
+    assert hull.faces == p.faces
+    np.testing.assert_allclose(hull.planes, p.planes, atol=1e-12)
+
+
+def test_crowd_is_not_among_the_committed_scenes():
+    assert "crowd" not in catalog.GENERATORS

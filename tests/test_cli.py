@@ -2,6 +2,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -99,3 +100,92 @@ def test_bad_texture_filter_is_one_line(scenes_dir, tmp_path):
     line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), "--method", "bt",
                                "--texture-filter", "box", "-o", str(out)))
     assert "--texture-filter must be one of pixel, corners" in line and not out.exists()
+
+
+# ------------------------------------------------------------- bad input
+@pytest.mark.parametrize("args, words", [
+    (("--width", "99999999"), "--width 99999999 is more than the limit of 16,384 pixels per side"),
+    (("--method", "bt", "--height", "99999999"), "--height 99999999 is more than the limit"),
+    (("--width", "10000", "--height", "10000"), "10000x10000 is 100,000,000 pixels, more than the limit"),
+    (("--subdiv", "16", "--width", "8192"), "--subdiv 16 at 8192x8192 is 17,179,869,184 samples"),
+    (("--grid", "5000"), "--grid: (5000, 5000, 5000) has too many voxels"),
+    (("--light-samples", "100000"), "--light-samples 100000 is more than the limit of 64"),
+    (("--max-depth", "1000000"), "--max-depth 1000000 is more than the limit of 64"),
+    (("--method", "bt", "--tile", "4096"), "--tile 4096 is larger than the image (64x64): at most 64"),
+    (("--method", "bt", "--tile", "1024", "--subdiv", "16", "--width", "1024"), "corner records, more than the limit"),
+    # Options of the other method, given with a value other than their default.
+    (("--method", "bt", "--light-samples", "4"), "--light-samples is an option of --method rt, not of --method bt"),
+    (("--method", "bt", "--adaptive"), "--adaptive is an option of --method rt"),
+    (("--method", "bt", "--threshold", "0.1"), "--threshold is an option of --method rt"),
+    (("--method", "rt", "--tile", "32"), "--tile is an option of --method bt, not of --method rt"),
+    (("--light-subdiv", "4"), "--light-subdiv is an option of --method bt"),
+    (("--paper-planes",), "--paper-planes is an option of --method bt"),
+    (("--no-specular-beams",), "--no-specular-beams is an option of --method bt"),
+    (("--texture-filter", "corners"), "--texture-filter is an option of --method bt"),
+])
+def test_absurd_or_foreign_render_settings_are_one_line(scenes_dir, tmp_path, args, words):
+    out = tmp_path / "never.exr"
+    line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), *args, "-o", str(out)))
+    assert words in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_other_methods_defaults_given_explicitly_are_accepted(scenes_dir, tmp_path):
+    r = run("render", str(scenes_dir / "tiny_plane.json"), "--method", "rt", "--tile", "16", "--light-subdiv", "8",
+            "--texture-filter", "pixel", "--width", "8", "--no-progress", "-o", str(tmp_path / "a.exr"))
+    assert r.returncode == 0, r.stderr
+    r = run("render", str(scenes_dir / "tiny_plane.json"), "--method", "bt", "--light-samples", "1",
+            "--threshold", "0.05", "--width", "8", "--no-progress", "-o", str(tmp_path / "b.exr"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "a.exr").exists() and (tmp_path / "b.exr").exists()
+
+
+def test_bad_scene_files_are_one_line(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    line = _one_line_error(run("render", str(deep), "-o", str(tmp_path / "never.exr")))
+    assert str(deep) in line and "nested too deeply" in line
+    wide = tmp_path / "wide.json"
+    d = json.loads((Path(__file__).parent.parent / "scenes" / "tiny_plane.json").read_text())
+    d["camera"]["width"] = 99999999
+    wide.write_text(json.dumps(d))
+    line = _one_line_error(run("scenes", "info", str(wide)))
+    assert f"{wide}: camera.width: must be <= 16384, got 99999999" in line
+    assert not (tmp_path / "never.exr").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ("export-mitsuba", "{scene}", "{out}/t.xml", "--spp", "100000000"),
+    ("sweep", "{scene}", "--width", "99999999", "-o", "{out}/sweep"),
+    ("reference", "{scene}", "--mode", "ss8x8", "--spp", "100000000", "-o", "{out}/ref.exr"),
+])
+def test_absurd_sizes_elsewhere_are_one_line(scenes_dir, tmp_path, command):
+    out = tmp_path / "out"
+    args = [a.format(scene=scenes_dir / "tiny_plane.json", out=out) for a in command]
+    line = _one_line_error(run(*args))
+    assert "more than the limit" in line
+    assert not out.exists()
+
+
+def test_a_closed_pipe_ends_quietly(scenes_dir):
+    # The reader is gone before the first line is written (``| head -0``).
+    p = subprocess.Popen([sys.executable, "-m", "beamtracer", "scenes", "info", str(scenes_dir / "cubes.json")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait() == 1
+    assert err == ""
+
+
+def test_generate_crowd_on_demand(tmp_path):
+    r = run("scenes", "generate", "crowd", "--count", "60", "--dir", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["crowd_60.json"]
+    first = (tmp_path / "crowd_60.json").read_bytes()
+    assert run("scenes", "generate", "crowd", "--count", "60", "--dir", str(tmp_path)).returncode == 0
+    assert (tmp_path / "crowd_60.json").read_bytes() == first
+    assert "polyhedra  61" in run("scenes", "info", str(tmp_path / "crowd_60.json")).stdout
+    assert "--count applies to the crowd scene only" in _one_line_error(
+        run("scenes", "generate", "tiny_plane", "--count", "60", "--dir", str(tmp_path)))
+    assert "--count must be >= 1, got 0" in _one_line_error(run("scenes", "generate", "crowd", "--count", "0",
+                                                                 "--dir", str(tmp_path)))

@@ -171,3 +171,129 @@ def test_wrong_version(tmp_path):
     d = _base()
     d["version"] = 2
     _expect(tmp_path, d, "version", "unsupported version")
+
+
+# ------------------------------------------------ bad input, many objects
+def _crowd(count=300):
+    return json.loads(scene.dumps(catalog.crowd(count=count)))
+
+
+@pytest.mark.parametrize("where, value, field, match", [
+    (("vertices", 2, 1), True, "objects[150].vertices[2][1]", "expected a number"),
+    (("vertices", 2, 1), "1", "objects[150].vertices[2][1]", "expected a number"),
+    (("vertices", 2, 1), 10 ** 400, "objects[150].vertices[2][1]", "must be finite"),
+    (("vertices", 2), [0.0, 1.0], "objects[150].vertices[2]", "expected a list of 3 numbers"),
+    (("faces", 1, 2), 2.0, "objects[150].faces", "expected a list of lists of vertex indices"),
+    (("faces", 1, 2), 10 ** 30, "objects[150].faces[1]", "in range"),
+    (("faces", 1, 2), -1, "objects[150].faces[1]", "in range"),
+    (("material",), "nosuch", "objects[150].material", "unknown material"),
+])
+def test_a_bad_field_among_many_objects_is_named(tmp_path, where, value, field, match):
+    d = _crowd()
+    target = d["objects"][150]
+    for k in where[:-1]:
+        target = target[k]
+    target[where[-1]] = value
+    _expect(tmp_path, d, field, match)
+
+
+def test_the_first_bad_object_is_reported(tmp_path):
+    d = _crowd()
+    d["objects"][200]["vertices"][0] = "x"             # a type error, later
+    d["objects"][120]["faces"][0].reverse()            # a geometry error, earlier
+    _expect(tmp_path, d, "objects[120].faces", "edge")
+    d = _crowd()
+    d["objects"][200]["faces"][3].reverse()            # a geometry error, later
+    d["objects"][120]["colour"] = 1                    # a key error, earlier
+    _expect(tmp_path, d, "objects[120].colour", "unknown key")
+
+
+def test_bad_texture_frames(tmp_path):
+    d = json.loads(scene.dumps(catalog.tiny_effects()))
+    uv = d["objects"][0]["uv"]
+    d["objects"][0]["uv"] = uv[:-1]
+    _expect(tmp_path, d, "objects[0].uv", "one frame")
+    d["objects"][0]["uv"] = [f[:] for f in uv]
+    d["objects"][0]["uv"][2][4] = None
+    _expect(tmp_path, d, "objects[0].uv[2][4]", "expected a number")
+    d["objects"][0]["uv"][2][4] = 0.5
+    s = scene.from_dict(d)
+    assert s.objects[0].uv[2][4] == 0.5 and s.objects[0].uv.shape == (6, 9)
+    del d["objects"][0]["uv"]                          # textured without frames: world-aligned ones
+    s = scene.from_dict(d)
+    np.testing.assert_array_equal(s.objects[0].uv, scene.default_uv_frames(s.objects[0].polyhedron))
+
+
+def test_deeply_nested_json(tmp_path):
+    p = tmp_path / "deep.json"
+    p.write_text('{"format": "beamtracer-scene", "objects": ' + "[" * 200000 + "]" * 200000 + "}")
+    with pytest.raises(SceneError, match="nested too deeply"):
+        scene.load(p)
+
+
+def test_huge_file_and_absurd_sizes(tmp_path, monkeypatch):
+    from beamtracer import limits
+    d = _base()
+    p = _write(tmp_path, d)
+    monkeypatch.setattr(limits, "MAX_SCENE_BYTES", 1000)
+    with pytest.raises(SceneError, match="more than the limit of 1,000"):
+        scene.load(p)
+    monkeypatch.undo()
+    d["camera"]["width"] = 99999999
+    _expect(tmp_path, d, "camera.width", "must be <= 16384")
+    d = _base()
+    d["camera"]["width"] = d["camera"]["height"] = 10000
+    _expect(tmp_path, d, "camera", "pixels, more than the limit")
+    d = _base()
+    d["max_depth"] = 10 ** 9
+    _expect(tmp_path, d, "max_depth", "must be <=")
+    d = _base()
+    d["lights"] = d["lights"] * 200
+    _expect(tmp_path, d, "lights", "more than the limit")
+    d = _base()
+    d["objects"][1]["vertices"] = d["objects"][1]["vertices"] * 600
+    _expect(tmp_path, d, "objects[1].vertices", "more than the limit of 4096")
+
+
+def test_thin_rod_in_a_scene(tmp_path):
+    from beamtracer import polyhedra as ph
+    d = _base()
+    rod = ph.oriented_box([0.0, 0.7, 0.0], [0.5, 0.0005, 0.0005], ph.rotation([0, 0, 1], 0.3))  # 1 m × 1 mm
+    d["objects"].append({"material": "red", **rod.to_json()})
+    s = scene.load(_write(tmp_path, d))
+    assert s.objects[-1].polyhedron.volume() == pytest.approx(1e-6, rel=1e-3)
+
+
+def test_placement_agrees_with_pair_by_pair(tmp_path):
+    """Overlaps found through the broad phase are those of testing every pair."""
+    from beamtracer import polyhedra as ph
+    rng = np.random.default_rng(2)
+    outcomes = set()
+    for trial in range(6):
+        d = _crowd(200)
+        objs = d["objects"]
+        for o in rng.choice(np.arange(1, len(objs)), 3, replace=False):
+            shift = rng.uniform(-0.6, 0.6, 2)
+            for v in objs[o]["vertices"]:
+                v[0] += shift[0]
+                v[2] += shift[1]
+        s = scene.from_dict(d, validate_geometry=False)
+        P = [o.polyhedron for o in s.objects]
+        size = float(np.max(s.bounds[1] - s.bounds[0]))
+        expected = None
+        for i in range(len(P)):
+            for j in range(i + 1, len(P)):
+                depth = ph.penetration(P[i], P[j])
+                if depth > 1e-7 * size:
+                    expected = (i, j)
+                    break
+            if expected:
+                break
+        outcomes.add(expected is None)
+        if expected is None:
+            scene.validate_placement(s)
+        else:
+            with pytest.raises(SceneError) as e:
+                scene.validate_placement(s)
+            assert e.value.field == f"objects[{expected[1]}]" and f"overlaps objects[{expected[0]}]" in str(e.value)
+    assert outcomes == {True, False}
