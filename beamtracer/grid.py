@@ -27,6 +27,7 @@ import numpy as np
 
 from .backend import Float, UInt32
 from .errors import SettingsError
+from .polyhedra import running_sum, segment_reduce, segments
 from .scene import Scene
 
 
@@ -78,13 +79,13 @@ class Grid:
 
 
 def _bounding_spheres(scene: Scene) -> np.ndarray:
-    out = []
-    for o in scene.objects:
-        v = o.polyhedron.vertices
-        c = v.mean(axis=0)
-        r = float(np.max(np.linalg.norm(v - c, axis=1)))
-        out.append((*c, r * (1 + 1e-6) + 1e-6 * (np.abs(c).max() + r)))
-    return np.array(out)
+    """Per polyhedron ``(cx, cy, cz, r)``: the centroid of its vertices, all polyhedra at once."""
+    ps = scene.polyhedra
+    nv = np.diff(ps.first_vertex)
+    c = running_sum(ps.vertices, ps.first_vertex) / nv[:, None]  # as numpy sums one polyhedron's
+    reach = np.linalg.norm(ps.vertices - np.repeat(c, nv, axis=0), axis=1)
+    r = segment_reduce(np.maximum, reach, ps.first_vertex, 0.0)
+    return np.column_stack([c, r * (1 + 1e-6) + 1e-6 * (np.abs(c).max(axis=1) + r)])
 
 
 def parse_resolution(value) -> tuple[int, int, int]:
@@ -107,76 +108,101 @@ def parse_resolution(value) -> tuple[int, int, int]:
     return res  # type: ignore[return-value]
 
 
-def _sat_axes(scene: Scene):
-    """Per object: candidate axes (face normals, box-axis × edge directions) and
-    the polyhedron's projection interval on each, padded to a common count."""
-    axes_list, lo_list, hi_list = [], [], []
-    eye = np.eye(3)
-    for o in scene.objects:
-        p = o.polyhedron
-        cr = np.cross(eye[:, None, :], p.edge_directions[None, :, :]).reshape(-1, 3)
-        ln = np.linalg.norm(cr, axis=1)
-        cr = cr[ln > 1e-9] / ln[ln > 1e-9, None]
-        ax = np.vstack([p.planes[:, :3], cr])
-        proj = p.vertices @ ax.T
-        axes_list.append(ax)
-        lo_list.append(proj.min(axis=0))
-        hi_list.append(proj.max(axis=0))
-    m = max(len(a) for a in axes_list)
-    n = len(axes_list)
+def _sat_axes(scene: Scene, which: np.ndarray | None = None):
+    """Per object of ``which`` (default all): candidate axes (face normals, then
+    box-axis × edge directions) and the polyhedron's projection interval on
+    each, padded to a common count (``±inf`` beyond an object's own axes).
+
+    All objects at once; the projections per group of objects with the same
+    numbers of vertices and axes, one batched matrix product each.
+    """
+    ps = scene.polyhedra
+    which = np.arange(len(ps)) if which is None else np.asarray(which, dtype=np.int64)
+    n = len(which)
+    nf = np.diff(ps.first_face)[which]
+    nd = np.diff(ps.first_direction)[which]
+    nv = np.diff(ps.first_vertex)[which]
+    # Box axis i × edge direction j, i-major, the near-zero ones dropped.
+    seg, local = segments(3 * nd)
+    cr = np.cross(np.eye(3)[local // nd[seg]], ps.directions[ps.first_direction[which][seg] + local % nd[seg]])
+    ln = np.linalg.norm(cr, axis=1)
+    keep = ln > 1e-9
+    cr, cseg = cr[keep] / ln[keep, None], seg[keep]
+    ncr = np.bincount(cseg, minlength=n)
+    count = nf + ncr
+    m = int(count.max(initial=0))
     axes = np.zeros((n, m, 3))
+    fseg, flocal = segments(nf)
+    axes[fseg, flocal] = ps.planes[ps.first_face[which][fseg] + flocal, :3]
+    axes[cseg, nf[cseg] + np.arange(len(cseg)) - (np.cumsum(ncr) - ncr)[cseg]] = cr
     plo = np.full((n, m), -np.inf)
     phi = np.full((n, m), np.inf)
-    for k, (a, l, h) in enumerate(zip(axes_list, lo_list, hi_list)):
-        axes[k, :len(a)] = a
-        plo[k, :len(a)] = l
-        phi[k, :len(a)] = h
+    key = nv * (m + 1) + count
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.concatenate([[True], key[order][1:] != key[order][:-1]])) if n else []
+    for s, e in zip(starts, np.append(starts[1:], n)):
+        K = order[s:e]
+        a, c = int(nv[K[0]]), int(count[K[0]])
+        verts = ps.vertices[ps.first_vertex[which][K][:, None] + np.arange(a)]       # (G, a, 3)
+        proj = verts @ axes[K, :c].transpose(0, 2, 1)                                # (G, a, c)
+        plo[K, :c] = proj.min(axis=1)
+        phi[K, :c] = proj.max(axis=1)
     return axes, plo, phi
+
+
+#: (voxel, object) candidate pairs per chunk of the separating-axis test.
+_PAIRS_PER_CHUNK = 2_000_000
 
 
 def overlap_pairs(scene: Scene, lo: np.ndarray, cell: np.ndarray, res) -> tuple[np.ndarray, np.ndarray]:
     """All (voxel, object) pairs whose solids overlap, by the separating-axis test.
 
     Vectorised over the candidate pairs of each chunk of objects (those voxels
-    that the object's bounding box touches).
+    that the object's bounding box touches); an object whose box lies in one
+    voxel is listed there without a test.
     """
     res = np.asarray(res)
-    axes, plo, phi = _sat_axes(scene)
-    blo = np.array([o.polyhedron.bounds[0] for o in scene.objects])
-    bhi = np.array([o.polyhedron.bounds[1] for o in scene.objects])
+    blo, bhi = scene.polyhedra.bounds
     i0 = np.clip(np.floor((blo - lo) / cell).astype(np.int64), 0, res - 1)
     i1 = np.clip(np.floor((bhi - lo) / cell).astype(np.int64), 0, res - 1)
     counts = np.prod(i1 - i0 + 1, axis=1)
-    out_vox, out_obj = [], []
+    # An object whose box lies in one voxel overlaps it: no test needed.
+    one = np.flatnonzero(counts == 1)
+    out_vox = [i0[one, 0] + res[0] * (i0[one, 1] + res[1] * i0[one, 2])]
+    out_obj = [one]
     half = cell / 2
-    # Chunks of objects bound the temporary arrays (pairs × axes).
-    order = np.arange(len(counts))
-    chunk_pairs = 2_000_000
-    start = 0
-    while start < len(order):
-        stop = start + 1
-        total = counts[start]
-        while stop < len(order) and total + counts[stop] <= chunk_pairs:
-            total += counts[stop]
-            stop += 1
-        objs = order[start:stop]
-        obj = np.repeat(objs, counts[objs])
-        # Offset of each pair inside its object's box of voxels.
-        first = np.repeat(np.cumsum(counts[objs]) - counts[objs], counts[objs])
-        local = np.arange(len(obj)) - first
+    # The others in chunks that bound the temporary arrays (pairs × axes);
+    # their axes are indexed by position in ``order``.
+    order = np.flatnonzero(counts > 1)
+    axes, plo, phi = _sat_axes(scene, order)
+    reach = np.abs(axes) @ half                                   # (objects, M)
+    n_pairs = counts[order]
+    csum = np.cumsum(n_pairs)
+    cuts = np.unique(np.concatenate([[0], np.searchsorted(csum, np.arange(_PAIRS_PER_CHUNK, csum[-1] if len(csum) else 0,
+                                                                          _PAIRS_PER_CHUNK), side="right"),
+                                     [len(order)]]))
+    for p0, p1 in zip(cuts[:-1], cuts[1:]):
+        pos, local = segments(n_pairs[p0:p1])    # offset of each pair inside its object's box of voxels
+        pos += p0
+        obj = order[pos]
         ext = (i1 - i0 + 1)[obj]
         ix = i0[obj, 0] + local % ext[:, 0]
         iy = i0[obj, 1] + (local // ext[:, 0]) % ext[:, 1]
         iz = i0[obj, 2] + local // (ext[:, 0] * ext[:, 1])
         centre = lo + (np.stack([ix, iy, iz], axis=1) + 0.5) * cell
-        ax = axes[obj]                                            # (P, M, 3)
-        c = np.einsum("pmk,pk->pm", ax, centre)
-        r = np.abs(ax) @ half                                     # (P, M)
-        separated = np.any((c + r < plo[obj]) | (c - r > phi[obj]), axis=1)
+        # Per axis slot (a few dozen at most): the voxel centre's projection c
+        # and the voxel's half-width r along the axis, against the object's interval.
+        separated = np.zeros(len(pos), dtype=bool)
+        for m in range(axes.shape[1]):
+            a = axes[pos, m]
+            # (x + z) + y: the order einsum("pmk,pk->pm") adds them in, so the
+            # voxel lists are bit for bit those of the per-pair contraction.
+            c = (a[:, 0] * centre[:, 0] + a[:, 2] * centre[:, 2]) + a[:, 1] * centre[:, 1]
+            r = reach[pos, m]
+            separated |= (c + r < plo[pos, m]) | (c - r > phi[pos, m])
         keep = ~separated
         out_vox.append((ix + res[0] * (iy + res[1] * iz))[keep])
         out_obj.append(obj[keep])
-        start = stop
     return np.concatenate(out_vox), np.concatenate(out_obj)
 
 
@@ -195,15 +221,10 @@ def build(scene: Scene, resolution=70) -> Grid:
     offsets = np.zeros(n_vox + 1, dtype=np.uint32)
     np.cumsum(np.bincount(vox, minlength=n_vox), out=offsets[1:])
 
-    planes = np.vstack([o.polyhedron.planes for o in scene.objects])
-    first_plane = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
-    np.cumsum([len(o.polyhedron.faces) for o in scene.objects], out=first_plane[1:])
-    verts = np.vstack([o.polyhedron.vertices for o in scene.objects])
-    first_vertex = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
-    np.cumsum([len(o.polyhedron.vertices) for o in scene.objects], out=first_vertex[1:])
-    dirs = np.vstack([o.polyhedron.edge_directions for o in scene.objects])
-    first_dir = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
-    np.cumsum([len(o.polyhedron.edge_directions) for o in scene.objects], out=first_dir[1:])
+    ps = scene.polyhedra
+    planes, first_plane = ps.planes, ps.first_face.astype(np.uint32)
+    verts, first_vertex = ps.vertices, ps.first_vertex.astype(np.uint32)
+    dirs, first_dir = ps.directions, ps.first_direction.astype(np.uint32)
     g = Grid(lo=tuple(map(float, lo)), hi=tuple(map(float, hi)), res=res, cell=tuple(map(float, cell)),
              offsets=UInt32(offsets), indices=UInt32(obj.astype(np.uint32)),
              ranges=UInt32(np.stack([offsets[:-1], offsets[1:]], axis=1).ravel()),

@@ -177,7 +177,7 @@ def segment_reduce(ufunc, values: np.ndarray, first: np.ndarray, identity) -> np
     return out
 
 
-def _running_sum(values: np.ndarray, first: np.ndarray) -> np.ndarray:
+def running_sum(values: np.ndarray, first: np.ndarray) -> np.ndarray:
     """Each segment's sum, added left to right (one step per rank in the segments).
 
     The order in which numpy sums one short ``(K, 3)`` array along its first
@@ -335,7 +335,7 @@ def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     nonempty = fl > 0
     nxt[fi[1:][nonempty] - 1] = fi[:-1][nonempty]
     q = p[nxt]
-    normal = _running_sum(_cross(p, q), fi)                          # Newell: twice the area
+    normal = running_sum(_cross(p, q), fi)                          # Newell: twice the area
     area2 = np.linalg.norm(normal, axis=1)
     extent2 = segment_reduce(np.maximum, np.sum((q - p) ** 2, axis=1), fi, 0.0)
     tol = REL_TOL * np.sqrt(extent2) + ABS_TOL
