@@ -41,35 +41,42 @@ def mitsuba():
 def triangulate(scene: Scene, material: int | None = None) -> dict[str, np.ndarray]:
     """Flat-shaded triangle soup of the scene's polyhedra (of one material, or all).
 
+    Every face corner of every polyhedron at once (``scene.polyhedra``); each
+    convex face becomes a fan of triangles from its first corner.
+
     Returns:
         ``positions`` (V, 3), ``uv`` (V, 2), ``faces`` (T, 3), and per triangle
         ``object`` and ``face`` indices, all numpy.
     """
-    pos, uvs, tris, obj_ids, face_ids = [], [], [], [], []
-    base = 0
-    for oi, o in enumerate(scene.objects):
-        if material is not None and o.material != material:
-            continue
-        poly = o.polyhedron
-        for fi, f in enumerate(poly.faces):
-            p = poly.vertices[list(f)]
-            if o.uv is not None:
-                frame = o.uv[fi]
-                q = p - frame[0:3]
-                uv = np.stack([q @ frame[3:6], q @ frame[6:9]], axis=1)
-            else:
-                uv = np.zeros((len(f), 2))
-            pos.append(p)
-            uvs.append(uv)
-            for k in range(1, len(f) - 1):  # fan: faces are convex
-                tris.append((base, base + k, base + k + 1))
-                obj_ids.append(oi)
-                face_ids.append(fi)
-            base += len(f)
-    if not tris:
+    from beamtracer.polyhedra import segments
+    ps = scene.polyhedra
+    mats = np.array([o.material for o in scene.objects])
+    objs = np.arange(len(mats)) if material is None else np.flatnonzero(mats == material)
+    if len(objs) == 0:
         return {}
-    return {"positions": np.vstack(pos), "uv": np.vstack(uvs), "faces": np.array(tris, dtype=np.uint32),
-            "object": np.array(obj_ids, dtype=np.float32), "face": np.array(face_ids, dtype=np.float32)}
+    nf = np.diff(ps.first_face)
+    fobj, flocal = segments(nf[objs])                       # the faces of those objects
+    fobj = objs[fobj]
+    face = ps.first_face[fobj] + flocal
+    length = np.diff(ps.first_index)[face]
+    cface, ck = segments(length)                            # their corners
+    corner = ps.first_index[face][cface] + ck
+    pos = ps.vertices[ps.first_vertex[fobj][cface] + ps.index[corner]]
+    uv = np.zeros((len(pos), 2))
+    framed = np.array([scene.objects[k].uv is not None for k in objs])
+    if framed.any():
+        # The framed objects' frames, concatenated in face order: one per framed face.
+        frame = np.zeros((len(face), 9))
+        frame[framed[np.searchsorted(objs, fobj)]] = np.concatenate([scene.objects[k].uv for k in objs[framed]])
+        fr = frame[cface]
+        q = pos - fr[:, 0:3]
+        uv = np.stack([np.einsum("ij,ij->i", q, fr[:, 3:6]), np.einsum("ij,ij->i", q, fr[:, 6:9])], axis=1)
+        uv[~framed[np.searchsorted(objs, fobj)][cface]] = 0.0
+    base = np.concatenate([[0], np.cumsum(length)])[:-1]    # each face's first corner in the soup
+    tface, tk = segments(length - 2)
+    tris = np.stack([base[tface], base[tface] + tk + 1, base[tface] + tk + 2], axis=1).astype(np.uint32)
+    return {"positions": pos, "uv": uv, "faces": tris,
+            "object": fobj[tface].astype(np.float32), "face": flocal[tface].astype(np.float32)}
 
 
 def _material_soups(scene: Scene):
