@@ -7,6 +7,12 @@ Fig. 4.d). The builders (:func:`box`, :func:`oriented_box`, :func:`prism`,
 :func:`pyramid`, :func:`convex_hull`) all go through the convex hull of a point
 set, so every polyhedron they return is valid by construction.
 
+Many polyhedra at once (DESIGN §3, a scene file): a :class:`PolyhedronSet`
+holds them in flat arrays, validated by :func:`check` with numpy over all
+faces of all polyhedra together (one polyhedron is a set of one); the overlap
+tests of a scene go through :func:`box_pairs` (a broad phase on a grid of
+cells) and :func:`penetrations` (the separating-axis test of many pairs).
+
 .. note::
    Planes are stored as ``(n, d)`` with ``|n| = 1`` and ``n · x = d`` on the
    face; the interior is ``n · x < d``. Faces list their vertex indices

@@ -7,7 +7,11 @@ and ``sphere``), an ambient term, a background colour and a list of convex
 polyhedra, each with a material and, when textured, one planar (u, v) frame per
 face. On disk it is versioned JSON (``"format": "beamtracer-scene",
 "version": 1``); :func:`load` validates everything and rejects bad input with a
-:class:`~beamtracer.errors.SceneError` that names the file and the field.
+:class:`~beamtracer.errors.SceneError` that names the file and the field
+(DESIGN §3). The objects are validated all at once, on flat lists and arrays
+of every polyhedron (:func:`_read_objects`, :class:`~beamtracer.polyhedra.PolyhedronSet`),
+so that 200,000 polyhedra load in seconds; files, sizes and counts beyond
+:mod:`~beamtracer.limits` are refused before anything is built.
 
 .. note::
    Units are metres; colours are linear RGB. Point and sphere light
@@ -277,7 +281,7 @@ class _Reader:
         try:
             x = float(value)
         except OverflowError:
-            self.fail(path, f"must be finite, got an integer of {len(str(value))} digits")
+            self.fail(path, f"must be finite, got an integer of about {_digits(value)} digits")
         if not math.isfinite(x):
             self.fail(path, f"must be finite, got {value}")
         if lo is not None and (x < lo or (lo_open and x == lo)):
@@ -315,12 +319,17 @@ def _show(value, limit: int = 60) -> str:
     if isinstance(value, (list, dict)) and len(value) > 16:
         return f"a {'list' if isinstance(value, list) else 'object'} of {len(value):,} items"
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
-        return f"an integer of {len(str(value))} digits"
+        return f"an integer of about {_digits(value)} digits"
     try:
         text = json.dumps(value)
     except (RecursionError, ValueError, TypeError):
         text = f"a deeply nested {type(value).__name__}"
     return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _digits(n: int) -> int:
+    """Decimal digits of a (huge) integer, without printing it."""
+    return int(abs(n).bit_length() * math.log10(2)) + 1
 
 
 def _offsets(counts) -> np.ndarray:
