@@ -190,6 +190,13 @@ def running_sum(values: np.ndarray, first: np.ndarray) -> np.ndarray:
     axis: a face's Newell normal is bit for bit the one computed alone.
     """
     counts = np.diff(first)
+    if len(counts) and counts[0] > 0 and np.all(counts == counts[0]):
+        # Segments of one length (faces of boxes, ...): views instead of gathers.
+        rows = values[first[0]:first[-1]].reshape(len(counts), int(counts[0]), *values.shape[1:])
+        out = rows[:, 0].copy()
+        for r in range(1, rows.shape[1]):
+            out += rows[:, r]
+        return out
     out = np.zeros((len(counts),) + values.shape[1:], dtype=values.dtype)
     has = counts > 0
     out[has] = values[first[:-1][has]]
@@ -340,7 +347,10 @@ def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     nxt = np.arange(I) + 1
     nonempty = fl > 0
     nxt[fi[1:][nonempty] - 1] = fi[:-1][nonempty]
-    q = p[nxt]
+    if np.all(fl == fl[0]):  # faces of one length: each face's next corners by a roll
+        q = np.roll(p.reshape(F, int(fl[0]), 3), -1, axis=1).reshape(-1, 3)
+    else:
+        q = p[nxt]
     normal = running_sum(_cross(p, q), fi)                          # Newell: twice the area
     area2 = np.linalg.norm(normal, axis=1)
     extent2 = segment_reduce(np.maximum, np.sum((q - p) ** 2, axis=1), fi, 0.0)
