@@ -47,6 +47,7 @@ import sys
 import time
 from pathlib import Path
 
+from beamtracer import limits
 from beamtracer.errors import BeamtracerError, SettingsError
 from reference.stock import CAVEAT
 
@@ -356,6 +357,8 @@ def run(args) -> int:
         raise SettingsError(f"--repeats must be >= 1, got {args.repeats}")
     if args.width is not None and args.width < 1:
         raise SettingsError(f"--width must be positive, got {args.width}")
+    if args.width is not None:
+        limits.check_at_most("--width", args.width, limits.MAX_IMAGE_SIDE, " pixels per side")
     path = Path(args.scene)
     if not path.exists() and not path.suffix:
         from .paths import scene_file
@@ -364,6 +367,7 @@ def run(args) -> int:
     s = scene_mod.load(path, validate_geometry=False)
     if args.width is not None:
         s = s.with_resolution(args.width, max(1, round(args.width * s.camera.height / s.camera.width)))
+    limits.check_image(s.camera.width, s.camera.height, max(subdivs), what="--width")
     out = Path(args.output) if args.output else result_dir(NAME) / s.name
     failed = []
     with cluster.engine(args.scheduler, args.workers) as engine:
