@@ -5,9 +5,10 @@ property tests share.
   :func:`occluded` (is a segment blocked), :func:`ray_tree` (the whole ray tree of mirrors and
   glass, paper §2.1.2), :func:`hulls_meet` (a beam's hull against polyhedra, exact, paper
   §2.1.1), :func:`voxel_lists` (the grid's lists, DESIGN §4), :func:`overlap` (two polyhedra by
-  sampling), :func:`face_planes`, :func:`corner_mean` (the paper's colour rule, §2.2.1, by the
-  ray tracer) and :func:`light_fraction` (the received fraction of a sphere light, §3.3, by
-  Monte Carlo).
+  sampling), :func:`polyhedron` (a polyhedron validated face by face), :func:`box_pairs`
+  (overlapping boxes, pair by pair), :func:`face_planes`, :func:`corner_mean` (the paper's
+  colour rule, §2.2.1, by the ray tracer) and :func:`light_fraction` (the received fraction of a
+  sphere light, §3.3, by Monte Carlo).
 - The property tests' scenes: :func:`random_scene` (diffuse boxes; or mirrors and glass; under
   point lights, a sphere light, or both).
 - Their check: :func:`check_regions`, 16×16 rays traced inside every region the beam tracer called
@@ -227,6 +228,87 @@ def overlap(a, b, n: int = 200000) -> bool:
     m = int(np.ceil(n * np.prod(hi - lo) / np.prod(a.bounds[1] - a.bounds[0])))
     pts = np.random.default_rng(1).uniform(lo, hi, size=(m, 3))
     return bool(np.any(a.contains(pts, 1e-9) & b.contains(pts, 1e-9)))
+
+
+def polyhedron(vertices, faces):
+    """A polyhedron validated face by face, edge by edge (the checks of
+    ``polyhedra.check`` in their order, each face against its own extent).
+
+    Returns:
+        ``(None, planes, edges, directions)`` for a valid polyhedron, else
+        ``((field, message), None, None, None)`` for the first failed check.
+    """
+    from beamtracer.polyhedra import ABS_TOL, PARALLEL_COS, REL_TOL
+
+    def bad(field, msg):
+        return (field, msg), None, None, None
+
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    if len(v) < 4:
+        return bad("vertices", "needs at least 4 points of 3 coordinates")
+    if not np.all(np.isfinite(v)):
+        return bad("vertices", "contains NaN or infinity")
+    if np.max(np.ptp(v, axis=0)) <= 0:
+        return bad("vertices", "degenerate: all vertices coincide")
+    if len(faces) < 4:
+        return bad("faces", "a closed polyhedron needs at least 4 faces")
+    planes, tols = [], []
+    for j, f in enumerate(faces):
+        f = [int(i) for i in f]
+        if len(f) < 3 or len(set(f)) != len(f) or min(f) < 0 or max(f) >= len(v):
+            return bad(f"faces[{j}]", "needs 3 or more distinct vertex indices in range")
+        p = v[f]
+        n = np.zeros(3)
+        for a, b in zip(p, np.roll(p, -1, axis=0)):
+            n = n + np.cross(a, b)
+        extent = max(np.linalg.norm(b - a) for a, b in zip(p, np.roll(p, -1, axis=0)))
+        tol = REL_TOL * extent + ABS_TOL
+        if np.linalg.norm(n) <= REL_TOL * extent ** 2:
+            return bad(f"faces[{j}]", "degenerate face (zero area)")
+        n = n / np.linalg.norm(n)
+        d = float(np.mean(p @ n))
+        if np.max(np.abs(p @ n - d)) > tol:
+            return bad(f"faces[{j}]", "face is not planar")
+        planes.append((*n, d))
+        tols.append(tol)
+    planes, tols = np.array(planes), np.array(tols)
+    directed = {}
+    for j, f in enumerate(faces):
+        for a, b in zip(f, list(f[1:]) + [f[0]]):
+            if (a, b) in directed:
+                return bad(f"faces[{j}]", f"edge {a}-{b} is used twice in the same direction "
+                                          "(faces inconsistently oriented)")
+            directed[(a, b)] = j
+    for (a, b), j in directed.items():
+        if (b, a) not in directed:
+            return bad(f"faces[{j}]", f"edge {a}-{b} has no neighbouring face (polyhedron not closed)")
+    if len({i for f in faces for i in f}) != len(v):
+        return bad("vertices", "some vertices belong to no face")
+    for j in range(len(faces)):
+        if np.max(v @ planes[j, :3] - planes[j, 3]) > tols[j]:
+            return bad(f"faces[{j}]", "polyhedron is not convex (a vertex lies outside this face's plane, "
+                                      "or faces are oriented inward)")
+    c = v.mean(axis=0)
+    if np.any(planes[:, 3] - planes[:, :3] @ c <= tols):
+        return bad("vertices", "degenerate polyhedron (zero volume)")
+    edges = np.array(sorted({(min(a, b), max(a, b)) for a, b in directed}), dtype=np.int64)
+    dirs = []
+    for a, b in edges:
+        d = (v[b] - v[a]) / np.linalg.norm(v[b] - v[a])
+        if not any(abs(float(d @ e)) >= PARALLEL_COS for e in dirs):
+            k = int(np.argmax(np.abs(d) > 1e-12))
+            dirs.append(d if d[k] > 0 else -d)
+    return None, planes, edges, np.array(dirs)
+
+
+def box_pairs(lo, hi, tol):
+    """Every pair ``i < j`` of boxes overlapping deeper than ``tol`` on every axis, by brute force."""
+    out = []
+    for i in range(len(lo)):
+        for j in range(i + 1, len(lo)):
+            if np.all((lo[i] < hi[j] - tol) & (hi[i] > lo[j] + tol)):
+                out.append((i, j))
+    return out
 
 
 def corner_mean(scene, grid_res):
