@@ -45,6 +45,7 @@ from pathlib import Path
 
 from beamtracer.common import atomic_write_text
 
+from . import harness
 from .paths import ROOT, result_dir
 from .tables import write_rows
 
@@ -226,10 +227,8 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
     ax_t.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    tmp = path.with_name("." + path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    fig.set_dpi(110)
+    harness.save_plot(fig, path)
 
 
 if __name__ == "__main__":

@@ -414,11 +414,7 @@ def panel(path: Path, columns: list[tuple[str, np.ndarray]], crops: list[tuple],
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_plot(fig, path)
 
 
 def save_plot(fig, path: Path) -> Path:

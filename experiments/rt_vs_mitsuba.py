@@ -281,11 +281,7 @@ def diff_figure(path_stem: Path, name: str, rt: np.ndarray, ref: np.ndarray, gla
                  + ("; cyan: glass pixels (any sample meets a dielectric)" if glass is not None and glass.any()
                     else ""), fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    harness.atomic_write_bytes(path, buf.getvalue())
-    return path
+    return harness.save_plot(fig, path)
 
 
 def panels_figure(path: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass: np.ndarray) -> Path:
@@ -311,11 +307,7 @@ def panels_figure(path: Path, name: str, rt: np.ndarray, ref: np.ndarray, glass:
         a.set_axis_off()
     fig.suptitle(name)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    harness.atomic_write_bytes(path, buf.getvalue())
-    return path
+    return harness.save_plot(fig, path)
 
 
 # ------------------------------------------------------------------- main
