@@ -41,6 +41,7 @@ import hashlib
 import json
 import os
 import sys
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -152,6 +153,7 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
         from reference import render as ref
         q = ref.render(scene, st.get("mode", "ss8x8"), spp=st.get("spp"), seed=st.get("seed", 0),
                        cache=cache, force=force, progress=progress)
+        TALLY["references reused" if q.cached else "references rendered"] += 1
         layers = {("object" if k == "object_id" else k): v for k, v in q.aovs.items()}
         return Result(sp["label"], q.image, layers, q.stats, cached=q.cached)
     if m == "rt":
@@ -218,6 +220,11 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
+#: What this process took from caches and what it computed (renders and timing points of
+#: :class:`Cache`, Mitsuba references and ground truths): ``beamtracer reproduce``'s summary.
+TALLY: Counter = Counter()
+
+
 @dataclass(frozen=True)
 class Cache:
     """Results already computed, in one folder, reused unless ``force``: renders and timing points.
@@ -244,9 +251,11 @@ class Cache:
         if self.force or not path.exists():
             return None
         try:
-            return json.loads(path.read_text())
+            record = json.loads(path.read_text())
         except (OSError, ValueError):   # a broken entry is computed again
             return None
+        TALLY["reused"] += 1
+        return record
 
     def store(self, key: str, record: dict, image: np.ndarray | None = None, layers: dict | None = None) -> None:
         """Write ``<key>.exr`` (when ``image``), then the record ``<key>.json``; drop stale entries."""
@@ -257,6 +266,7 @@ class Cache:
                 raise BeamtracerError(f"{self.folder / key}: the render has NaN or infinite pixels; nothing cached")
             film.write_exr(self.folder / f"{key}.exr", image, layers)
         write_json(self.folder / f"{key}.json", record)
+        TALLY["computed"] += 1
         stem, src = key.rsplit("_", 1)
         for old in self.folder.glob(f"{stem}_*"):
             other = old.name[len(stem) + 1:].split(".")[0]
@@ -288,8 +298,9 @@ def ground_truth(scene: Scene, quick: bool, force: bool = False):
     """The Mitsuba ground truth: passes until its mean relative standard error is below
     :data:`reference.render.GROUND_TRUTH_TARGET` (capped), or :data:`QUICK_GT_SPP` samples with ``quick``."""
     from reference import render as ref
-    return ref.render(scene, "ground-truth", spp=QUICK_GT_SPP if quick else None, force=force,
-                      progress=not quick)
+    q = ref.render(scene, "ground-truth", spp=QUICK_GT_SPP if quick else None, force=force, progress=not quick)
+    TALLY["ground truths reused" if q.cached else "ground truths rendered"] += 1
+    return q
 
 
 def reference_seen(scene: Scene, force: bool = False) -> dict:
