@@ -5,7 +5,7 @@ Subcommands::
     beamtracer scenes generate [NAME ...] [--dir scenes]
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
-    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
+    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] [--sphere-light exact|paper] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force]
     beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
 
@@ -67,6 +67,10 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--light-samples", type=int, default=1, help="rt: K×K stratified shadow rays per sphere light")
     rd.add_argument("--light-subdiv", type=int, default=8,
                     help="bt: sphere lights' P′ split into at most N×N cells per penumbra sample (a power of two)")
+    rd.add_argument("--sphere-light", default="exact",
+                    help="sphere lights: exact (the irradiance of the visible part of the sphere, each "
+                         "direction by its own cosine, the default) or paper (the centre's I cosθ/r² "
+                         "times the visible solid-angle fraction, paper §3.2)")
     rd.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     rd.add_argument("--height", type=int, default=None, help="image height (default: the scene's)")
     rd.add_argument("--tile", type=int, default=16, help="bt: level-0 tile side in pixels (a power of two; "
@@ -119,14 +123,15 @@ def _cmd_render(args) -> int:
         from . import raytracer
         settings = raytracer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
                                         threshold=args.threshold, light_samples=args.light_samples,
-                                        seed=args.seed, max_depth=args.max_depth).validate()
+                                        seed=args.seed, max_depth=args.max_depth,
+                                        sphere_light=args.sphere_light).validate()
         r = raytracer.render(s, settings, progress=not args.no_progress)
     else:
         from . import bt
         settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
                                  face_normals=not args.paper_planes, max_depth=args.max_depth,
                                  specular_beams=not args.no_specular_beams,
-                                 light_subdiv=args.light_subdiv,
+                                 light_subdiv=args.light_subdiv, sphere_light=args.sphere_light,
                                  texture_filter=args.texture_filter).validate()
         r = bt.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}

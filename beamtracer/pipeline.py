@@ -4,7 +4,7 @@ Both drivers (:mod:`.raytracer` and :mod:`.bt`) read top-down in the same
 stages, as Mitsuba's Python integrators do (``prepare``, trace, develop):
 
 1. :func:`validate_common`: the settings both share (grid, subdivision limit,
-   ray-tree depth), checked before anything is allocated;
+   ray-tree depth, sphere-light model), checked before anything is allocated;
 2. :func:`prepare`: the grid, the shading context and the camera frame
    (:class:`Prepared`), timed as the build phase;
 3. the driver's own sampling (rays, or beams and rays);
@@ -22,12 +22,13 @@ from . import grid as grid_mod
 from .camera import Frame
 from .errors import SettingsError
 from .scene import Scene
-from .shading import ShadingContext
+from .shading import ShadingContext, validate_sphere_light
 
 
 def validate_common(settings) -> None:
-    """The settings both renderers share: grid, subdivision limit, ray-tree depth."""
+    """The settings both renderers share: grid, subdivision limit, ray-tree depth, sphere-light model."""
     grid_mod.parse_resolution(settings.grid)
+    validate_sphere_light(settings.sphere_light)
     if settings.subdiv not in (1, 2, 4, 8, 16):
         raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {settings.subdiv}")
     if settings.max_depth is not None and settings.max_depth < 1:
@@ -48,7 +49,7 @@ def prepare(scene: Scene, settings, grid: grid_mod.Grid | None = None) -> Prepar
     """Build (or take) the grid, the shading context and the frame for ``settings``."""
     t0 = time.perf_counter()
     g = grid if grid is not None else grid_mod.build(scene, settings.grid)
-    ctx = ShadingContext.build(scene, g, settings.max_depth)
+    ctx = ShadingContext.build(scene, g, settings.max_depth, settings.sphere_light)
     frame = Frame.of(scene.camera)
     dr.sync_thread()
     return Prepared(g, ctx, frame, time.perf_counter() - t0)

@@ -12,7 +12,9 @@ differs:
   paper's Image 1 baseline, which misses small objects that fall between
   samples);
 - **sphere lights** by ``K×K`` stratified shadow rays per shading point
-  (``--light-samples K``; the stochastic ray tracing of Image 4).
+  (``--light-samples K``; the stochastic ray tracing of Image 4), each weighted
+  by its own cosine (``--sphere-light exact``) or counted in the visible
+  fraction (``paper``; DESIGN §2).
 
 Camera samples are generated and traced in chunks (8×8-pixel packets, the
 sub-pixel samples of a pixel together), so that 1024² at 8×8 fits in a few GB.
@@ -51,6 +53,7 @@ class RTSettings:
     seed: int = 0
     max_depth: int | None = None
     chunk_rays: int = 1 << 21
+    sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
 
     def validate(self) -> "RTSettings":
         validate_common(self)

@@ -1,8 +1,15 @@
 """The shading model that every renderer of the project implements (DESIGN §2).
 
 - Diffuse: ``albedo/π · Σ_lights E · V + ambient · albedo`` with ``E = I cosθ / r²``
-  toward the light's centre and ``V`` its visibility (0/1 for a point light,
-  the visible fraction for a sphere light).
+  toward the light's centre and ``V`` its visibility (0/1 for a point light).
+  A sphere light (radiance ``I / (π ρ²)``) has two models
+  (:data:`SPHERE_LIGHT_MODELS`): ``exact``, ``E`` the irradiance of the whole
+  sphere with the part below the horizon clipped
+  (:func:`cap_projected_solid_angle`) and ``V`` the visible share of that
+  irradiance (each direction weighted by its own cosine), so that ``E · V =
+  ∫ V L cos θ dω``; ``paper``, the centre's ``I cos θ / r²`` times the visible
+  solid-angle fraction (paper §3.2). Both are ``I cos θ / r²`` for a sphere
+  wholly visible and above the horizon.
 - Mirror: ``reflectance · L(reflected)``.
 - Dielectric: ``F · L(reflected) + (1 − F) · L(refracted)``, exact (unpolarised)
   Fresnel, total internal reflection, exterior index 1.
@@ -43,10 +50,67 @@ from . import trace
 from .common import INF, NONE, concat, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
+from .errors import SettingsError
 from .scene import Scene
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 KIND = {"diffuse": DIFFUSE, "mirror": MIRROR, "dielectric": DIELECTRIC}
+#: How a sphere light lights a diffuse point (DESIGN §2): ``exact``, ``∫ V L cos θ dω`` over
+#: the visible part of the sphere above the horizon (what the Mitsuba reference estimates);
+#: ``paper``, the centre's ``I cos θ / r²`` times the visible solid-angle fraction (paper §3.2).
+SPHERE_LIGHT_MODELS = ("exact", "paper")
+#: Points are kept outside a sphere light by at least this factor of its radius (``sin α < 1``).
+OUTSIDE = 1.0001
+
+
+def validate_sphere_light(model) -> str:
+    """``--sphere-light``: one of :data:`SPHERE_LIGHT_MODELS`."""
+    if model not in SPHERE_LIGHT_MODELS:
+        raise SettingsError(f"--sphere-light must be one of {', '.join(SPHERE_LIGHT_MODELS)}, got {model!r}")
+    return model
+
+
+def cap_projected_solid_angle(cos_t: Float, sin_a: Float) -> Float:
+    """``∫ max(0, cos θ) dω`` over a spherical cap of half-angle α whose axis makes angle ``θ`` with
+    the normal: the irradiance of a sphere of unit radiance seen under the cone α, the part
+    below the horizon clipped (DESIGN §2, ``exact``).
+
+    The projected solid angle of a set of directions is the area of its orthographic
+    projection onto the tangent plane (Nusselt's analogue). The cap's rim projects to an
+    ellipse of semi-axes ``sin α`` and ``sin α cos θ`` centred ``cos α sin θ`` from the
+    normal's foot; the horizon projects to the unit circle. Wholly above the horizon
+    (``cos θ ≥ sin α``) the area is the ellipse's, ``π sin²α cos θ``; wholly below
+    (``cos θ ≤ −sin α``) it is 0; between, it is an ellipse segment plus a segment of the
+    unit disk: with ``x = cot α`` and ``y = −x cot θ``,
+
+    ``(cos θ · acos y − x sin θ √(1 − y²)) sin²α + atan(sin θ √(1 − y²) / x)``
+
+    (J. Snyder, *Area light sources for real-time graphics*, Microsoft Research
+    MSR-TR-96-11, 1996; the sphere-light illuminance of S. Lagarde and C. de Rousiers,
+    *Moving Frostbite to physically based rendering*, SIGGRAPH 2014 course notes, has the
+    same form). It meets the other cases continuously (``y = −1``: ``π sin²α cos θ``;
+    ``y = 1``: 0); tested against numerical integration over the sphere.
+    """
+    sin2 = sin_a * sin_a
+    sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
+    x = dr.safe_sqrt(dr.rcp(sin2) - 1.0)
+    y = dr.clip(-x * cos_t / dr.maximum(sin_t, 1e-12), -1.0, 1.0)
+    s = sin_t * dr.safe_sqrt(1.0 - y * y)
+    part = dr.maximum((cos_t * dr.acos(y) - x * s) * sin2 + dr.atan2(s, x), 0.0)
+    return dr.select(cos_t >= sin_a, math.pi * sin2 * cos_t, dr.select(cos_t <= -sin_a, 0.0, part))
+
+
+def sphere_sin_alpha(light, r2: Float) -> Float:
+    """``sin α = ρ / r`` of the cone a sphere light subtends from distance² ``r2`` (kept below 1)."""
+    return dr.minimum(light.radius * dr.rsqrt(r2), 1.0 / OUTSIDE)
+
+
+def sphere_irradiance(light, cos_t: Float, r2: Float) -> Float:
+    """``E / I`` of an unoccluded sphere light (``exact``): ``cos θ / r²`` wholly above the horizon
+    (where the sphere lights as its centre would), else :func:`cap_projected_solid_angle` ``/ (π ρ²)``."""
+    sin_a = sphere_sin_alpha(light, r2)
+    clipped = cap_projected_solid_angle(cos_t, sin_a) * (1.0 / (math.pi * light.radius ** 2))
+    return dr.select(cos_t >= sin_a, cos_t / r2, clipped)
 
 
 def fresnel(cos_i: Float, eta: Float) -> tuple[Float, Float]:
@@ -127,9 +191,16 @@ class ShadingContext:
     camera: tuple = ()            # eye, right, up (world): the image plane of the camera rays
     seen: UInt32 = None           # per object: 1 once a camera sample's first hit is on it
     seen_blocker: UInt32 = None   # per object: 1 once it blocked a shadow ray of a sample
+    sphere_light: str = "exact"   # the model of sphere lights (SPHERE_LIGHT_MODELS)
+
+    @property
+    def exact(self) -> bool:
+        """Sphere lights by the ``exact`` model (DESIGN §2)."""
+        return self.sphere_light == "exact"
 
     @staticmethod
-    def build(scene: Scene, grid: Grid, max_depth: int | None = None) -> "ShadingContext":
+    def build(scene: Scene, grid: Grid, max_depth: int | None = None,
+              sphere_light: str = "exact") -> "ShadingContext":
         tex, tex_ids = texture_mod.build(scene)
         frames = []
         for o in scene.objects:
@@ -152,7 +223,8 @@ class ShadingContext:
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),
             tmin=1e-6 * size,
             camera=_camera_axes(scene),
-            seen=dr.zeros(UInt32, len(scene.objects)), seen_blocker=dr.zeros(UInt32, len(scene.objects)))
+            seen=dr.zeros(UInt32, len(scene.objects)), seen_blocker=dr.zeros(UInt32, len(scene.objects)),
+            sphere_light=validate_sphere_light(sphere_light))
         return ctx
 
     def mark_seen(self, obj: UInt32, blockers=()) -> None:
@@ -260,7 +332,14 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
 
     Sphere-light samples are uniform in solid angle over the cone the sphere
     subtends, one per stratum of a ``K×K`` grid over (cos θ, φ), jittered by a
-    hash of the sample index, light and seed (reproducible).
+    hash of the sample index, light and seed (reproducible). Under the
+    ``paper`` model each visible sample counts ``1/K²`` (the solid-angle
+    fraction); under ``exact`` each sample weighs its own ``L cos θ / pdf``
+    (none below the horizon, no ray traced there) and the visibility is the
+    visible samples' share of the weight: times the unoccluded irradiance
+    (:func:`sphere_irradiance`, by :func:`direct`) a ratio estimate of
+    ``∫ V L cos θ dω``, exact where all samples or none are visible, its bias
+    of the order of the cosine's relative variance over the stratified samples.
     """
     K = int(light_samples)
 
@@ -275,7 +354,7 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
             b = trace.occluded(ctx.grid, p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
             ctx.mark_seen(UInt32(NONE), [dr.select(active, b, NONE)])
             return dr.select(b == NONE, 1.0, 0.0)
-        return _sphere_visibility(ctx, k, p, obj, sample, active, K, seed)
+        return _sphere_visibility(ctx, k, p, n, obj, sample, active, K, seed)
 
     return visibility
 
@@ -284,15 +363,21 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
 SHADOW_BLOCK = 1 << 22
 
 
-def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sample: UInt32, active: Bool,
-                       K: int, seed: int) -> Float:
-    """Visible fraction of sphere light ``k`` by ``K×K`` stratified shadow rays per point.
+def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, nrm: Array3f, obj: UInt32, sample: UInt32,
+                       active: Bool, K: int, seed: int) -> Float:
+    """Visibility of sphere light ``k`` by ``K×K`` stratified shadow rays per point
+    (:func:`shadow_ray_visibility`; ``nrm``: the points' normals, read by the ``exact`` model).
 
     The points are expanded to ``K²`` lanes each (in blocks of at most
     :data:`SHADOW_BLOCK` lanes), traced at once and summed back.
     """
     light = ctx.lights[k]
     n = dr.width(p)
+    exact = ctx.exact
+    if exact:
+        nrm = dr.zeros(Array3f, n) + nrm
+        tot = dr.zeros(Float, n)                 # Σ cos⁺ over a point's samples, visible or not
+        dr.eval(nrm, tot)
     dr.eval(p, obj, sample, active)
     vis = dr.zeros(Float, n)
     per_block = max(1, SHADOW_BLOCK // (K * K))
@@ -321,10 +406,23 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sam
         dirn = w * cos_t + (fs * dr.cos(phi) + ft * dr.sin(phi)) * sin_t
         bq = dr.dot(dirn, to_c)                  # nearest intersection with the sphere
         t_s = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
+        if exact:
+            # ---- exact: each sample weighted by its own cosine; none traced below the horizon ----
+            cos_n = dr.dot(dr.gather(Array3f, nrm, point, act), dirn)
+            act &= cos_n > 0
+            blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
+            ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
+            dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, cos_n, 0.0), point, act)
+            dr.scatter_reduce(dr.ReduceOp.Add, tot, cos_n, point, act)
+            dr.eval(vis, tot)
+            continue
         blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
         ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
         dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), point, act)
         dr.eval(vis)
+    if exact:
+        # The visible share of Σ cos / pdf (the pdf is uniform: it cancels).
+        return dr.select(tot > 0, vis / tot, 0.0)
     return vis / (K * K)
 
 
@@ -349,13 +447,23 @@ def _hash01(sample: UInt32, k: int, j: UInt32, seed: int) -> Float:
 
 def direct(ctx: ShadingContext, p: Array3f, n: Array3f, obj: UInt32, albedo: Array3f, sample: UInt32,
            visibility: VisibilityFn, active: Bool) -> Array3f:
-    """Diffuse radiance ``albedo/π Σ E V + ambient · albedo`` at points ``p`` with outward normals ``n``."""
+    """Diffuse radiance ``albedo/π Σ E V + ambient · albedo`` at points ``p`` with outward normals ``n``.
+
+    A sphere light under the ``exact`` model: ``E`` the unoccluded irradiance,
+    horizon clipped (:func:`sphere_irradiance`), for every point that sees some
+    of the sphere above its horizon; ``V`` the visible share of it.
+    """
     E = Array3f(0.0)
     for k, light in enumerate(ctx.lights):
         c = Array3f(*light.position)
         to_c = c - p
         r2 = dr.squared_norm(to_c)
         cos_t = dr.dot(n, to_c) * dr.rsqrt(r2)
+        if light.type == "sphere" and ctx.exact:
+            front = active & (cos_t > -sphere_sin_alpha(light, r2))  # some of the sphere above the horizon
+            V = visibility(ctx, k, p, n, obj, sample, front)
+            E += dr.select(front, Array3f(*light.intensity) * (sphere_irradiance(light, cos_t, r2) * V), 0.0)
+            continue
         front = active & (cos_t > 0)  # back-facing: attached shadow, no shadow ray
         V = visibility(ctx, k, p, n, obj, sample, front)
         E += dr.select(front, Array3f(*light.intensity) * (cos_t / r2) * V, 0.0)

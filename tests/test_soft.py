@@ -202,7 +202,7 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
             inside = hull.contains(x, margin=-1e-4)    # the hull of ABCD and P′ (the slab walk's body), 0.1 mm slack
             for nrm, d in beam.sides:
                 inside &= x @ np.array(nrm).T[i] - np.array(d)[i] <= 1e-4
-            m, dP = beam["top"]
+            m, dP = beam.top
             inside &= x @ np.array(m).T[i] - np.array(dP)[i] <= 1e-4
             assert inside.all()
             checked += 1

@@ -349,16 +349,19 @@ class Developer:
         for k_s, k in enumerate(self.env.state_lights):
             vis[k] = dr.select(states[k_s] == LIT, 1.0, 0.0)
         if self.env.sphere_lights:
-            # Penumbra at the limit (UNKNOWN): the light fraction at the known hit point.
+            # Penumbra at the limit (UNKNOWN): the light fraction at the known hit point, where some
+            # of the sphere is above the horizon (paper model: its centre, DESIGN §2).
             known = act & (obj != NONE)
             n_k, d_k = plane_of(self.env.ctx.grid, obj, face, known)
             p = o + d * plane_t(n_k, d_k, o, d)
             for k_s, k in enumerate(self.env.state_lights):
-                if self.env.scene.lights[k].type == "sphere":
-                    unknown = known & (states[k_s] == UNKNOWN) & (dr.dot(n_k, Array3f(*self.env.scene.lights[k].position) - p) > 0)
+                light = self.env.scene.lights[k]
+                if light.type == "sphere":
+                    above = -light.radius if self.env.ctx.exact else 0.0
+                    unknown = known & (states[k_s] == UNKNOWN) & (dr.dot(n_k, Array3f(*light.position) - p) > above)
                     j = k_s - len(self.env.point_lights)
                     lists = None if rows is None else (self.lists[j], dr.zeros(UInt32, n) + rows[j])
-                    f = self.env.point_beams.fraction(self.env.scene.lights[k], p, obj, unknown, lists)
+                    f = self.env.point_beams.fraction(light, p, obj, unknown, lists, n=n_k)
                     vis[k] = dr.select(unknown, f, vis[k])
         L = radiance(self.env.ctx, rays, n, self.env.visibility, first_hit=(dr.select(act, obj, NONE), face),
                      first_visibility=vis, records=records, split_texture=records is not None)
@@ -385,7 +388,7 @@ class Developer:
                 rw = rw if sel is None else dr.gather(UInt32, rw, sel)
                 light, table = self.env.scene.lights[k], self.lists[j]
                 out[k] = lambda ctx, k_, p, nrm, obj, sample, act_, light=light, table=table, rw=rw: \
-                    self.env.point_beams.fraction(light, p, obj, act_, (table, rw))
+                    self.env.point_beams.fraction(light, p, obj, act_, (table, rw), n=nrm)
             return out
         if dr.width(act) > 1:
             sel = dr.compress(act)

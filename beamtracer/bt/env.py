@@ -62,7 +62,8 @@ class BeamEnv:
             if sphere_lights else beam_grid
         point_beams = fraction.PointBeams(beam_grid, settings.light_subdiv, eps, settings.face_normals,
                                           float(ctx.tmin), ray_grid=ctx.grid, walk_grid=walk_grid,
-                                          candidates=settings.soft_candidates)
+                                          candidates=settings.soft_candidates,
+                                          exact=settings.sphere_light == "exact")
         # Fully traced samples: one shadow ray per point light, the light fraction of
         # the recursive split of P′ per sphere light (§3.3).
         visibility = fraction.fraction_visibility(point_beams, shadow_ray_visibility(1, settings.seed))

@@ -72,78 +72,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import drjit as dr
-import numpy as np
 
 from .. import beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
 from ..common import NONE, n_true
-from ..shading import orthonormal_frame
+from ..shading import OUTSIDE, cap_projected_solid_angle, orthonormal_frame
+from .cells import SIN_MAX, WEIGHT_ROWS, cell_moments, cell_weights, cosine_weight, horizon, weight  # noqa: F401
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
 from .softbeam import M, CandidateLists, light_constants, one_blocker
 
-#: Rows of the cell-weight table, uniform in ``sin α`` over [0, SIN_MAX].
-WEIGHT_ROWS = 129
-SIN_MAX = 0.995
 #: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
 MAX_LEAF_SIDE = 64
-
-
-# ------------------------------------------------------------ cell weights
-@lru_cache(maxsize=8)
-def cell_weights(K: int, fine: int = 0) -> list[np.ndarray]:
-    """Solid-angle weights of the cells of ``P′`` split into ``2^ℓ × 2^ℓ``, for every level ℓ ≤ log2 K.
-
-    ``P′`` is the square ``[−1, 1]²`` in units of the radius ``R`` of the circle
-    the cone of half-angle α cuts from ``P``; a point ``(a, b)`` of ``P`` is the
-    direction at angle ``atan(tan α · |(a, b)|)`` from the axis, and the solid
-    angle per unit area of ``P`` is ``∝ (1 + tan²α |(a, b)|²)^(−3/2)``. Each
-    weight is that density integrated over the cell ∩ the circle (midpoint rule
-    on a ``fine × fine`` grid, 16 points per finest cell a side by default),
-    normalised to sum 1.
-
-    Returns:
-        Per level ℓ, an array ``(WEIGHT_ROWS, 4^ℓ)`` float32; row ``i`` is for
-        ``sin α = i / (WEIGHT_ROWS − 1) · SIN_MAX``; cell ``(i, j)`` (column ``i``
-        along the frame's first axis) at index ``i + 2^ℓ j``.
-    """
-    L = int(round(math.log2(K)))
-    fine = fine or max(16 * K, 256)
-    q = (np.arange(fine) + 0.5) / fine * 2.0 - 1.0
-    a, b = np.meshgrid(q, q, indexing="xy")       # a along columns (first axis), b along rows
-    r2 = (a * a + b * b).ravel()
-    inside = r2 <= 1.0
-    s = np.linspace(0.0, SIN_MAX, WEIGHT_ROWS)
-    tan2 = (s / np.sqrt(1.0 - s * s)) ** 2
-    # Finest cells: index of each fine point.
-    f = fine // K
-    ci = (np.arange(fine) // f)
-    cell = (ci[None, :] + K * ci[:, None]).ravel()
-    finest = np.zeros((WEIGHT_ROWS, K * K))
-    for row, t2 in enumerate(tan2):
-        dens = np.where(inside, (1.0 + t2 * r2) ** -1.5, 0.0)
-        finest[row] = np.bincount(cell, dens, K * K)
-    finest /= finest.sum(axis=1, keepdims=True)
-    out = []
-    grid = finest.reshape(WEIGHT_ROWS, K, K)      # [row, j, i]
-    for lvl in range(L + 1):
-        m = 2 ** lvl
-        g = grid.reshape(WEIGHT_ROWS, m, K // m, m, K // m).sum(axis=(2, 4))
-        out.append(g.reshape(WEIGHT_ROWS, m * m).astype(np.float32))
-    return out
-
-
-def _weight(table: Float, cells: int, sin_a: Float, cell: UInt32, active: Bool) -> Float:
-    """Cell weight at ``sin α``, linear between table rows."""
-    x = dr.clip(sin_a, 0.0, SIN_MAX) * ((WEIGHT_ROWS - 1) / SIN_MAX)
-    i0 = UInt32(dr.minimum(dr.floor(x), WEIGHT_ROWS - 2))
-    f = x - Float(i0)
-    w0 = dr.gather(Float, table, i0 * cells + cell, active)
-    w1 = dr.gather(Float, table, (i0 + 1) * cells + cell, active)
-    return dr.fma(f, w1 - w0, w0)
+#: Most leaf rays a side of a leaf cell: ``J² ≤ 32``, a bit per ray in one ``UInt32``.
+MAX_LEAF_RAYS = 5
+#: Default ``J`` of each model. ``exact``: 5 (on `pillars` floor points in penumbra at ``K = 8``,
+#: against 25 600 stratified samples, the largest gap in the irradiance was 0.0063 of the
+#: unoccluded one, 0.0092 with 4); ``paper``: 4, as before the exact model (its images unchanged).
+LEAF_RAYS_EXACT, LEAF_RAYS_PAPER = 5, 4
 
 
 # ------------------------------------------------------ the point's beam
@@ -161,12 +109,13 @@ class LightCone:
     tan_a: Float        # its tangent
     c: Array3f          # The sphere's centre, per point
     rho: Float          # Its radius, per point
+    n_l: Array3f        # The receiver's normal in the frame (u, s, t) (exact model; else unused)
 
     def gather(self, idx: UInt32) -> "LightCone":
         """The cones of points ``idx``."""
         return LightCone(*(dr.gather(type(v), v, idx) for v in (self.p, self.receiver, self.u, self.s, self.t,
                                                                  self.dist, self.sin_a, self.tan_a, self.c,
-                                                                 self.rho)))
+                                                                 self.rho, self.n_l)))
 
 
 @dataclass
@@ -191,12 +140,18 @@ class PointBeams:
         leaf_rays: ``J``: a cell still ambiguous at ``K×K`` is decided by
             ``J×J`` rays through the centres of its sub-cells, each weighted by
             its own solid angle (``J`` is lowered so that ``K J ≤``
-            :data:`MAX_LEAF_SIDE`).
+            :data:`MAX_LEAF_SIDE`); default :data:`LEAF_RAYS_EXACT` or
+            :data:`LEAF_RAYS_PAPER`.
+        exact: the ``exact`` model (DESIGN §2): each lit cell (each leaf ray)
+            weighted by its cosine moment (:func:`.cells.cell_moments`) for the
+            receiver's normal, cells that cross its horizon split like ambiguous
+            ones, and the sum returned as the visible share of the unoccluded,
+            horizon-clipped irradiance; else the solid-angle fraction.
     """
 
     def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
-                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4,
-                 edge_planes: bool = False, walk_grid=None):
+                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int | None = None,
+                 edge_planes: bool = False, walk_grid=None, exact: bool = False):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
         self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
@@ -208,16 +163,23 @@ class PointBeams:
         self.walk_grid = grid if walk_grid is None else walk_grid   # the whole-light pyramids' candidate walks
         self.levels = int(round(math.log2(self.K)))
         self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
-        self.J = max(1, min(int(leaf_rays), 4, MAX_LEAF_SIDE // self.K))   # J² ≤ 16: a bit per ray
+        leaf_rays = (LEAF_RAYS_EXACT if exact else LEAF_RAYS_PAPER) if leaf_rays is None else leaf_rays
+        self.J = max(1, min(int(leaf_rays), MAX_LEAF_RAYS, MAX_LEAF_SIDE // self.K))   # a bit per ray
         KJ = self.K * self.J
         self.leaf_table = Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
+        self.exact = bool(exact)
+        if self.exact:
+            self.moments = [Float(t.ravel()) for t in cell_moments(self.K)]
+            self.leaf_moments = Float(cell_moments(KJ, max(8 * KJ, 256))[-1].ravel())
         self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0, "leaf_cells": 0,
                       "candidate_cells": 0, "points_region_list": 0, "points_own_list": 0, "points_grid": 0,
                       "point_walks": 0}
 
-    def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
-        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none)."""
-        return point_fraction(self, light, p, obj, active, lists)
+    def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None,
+                 n: Array3f | None = None) -> Float:
+        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none); ``n``: the
+        receivers' normals (the exact model's cosines)."""
+        return point_fraction(self, light, p, obj, active, lists, n)
 
 
 def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
@@ -274,14 +236,18 @@ def _cell_vs_candidates(grid, sil, beam, segments, square, slots: UInt32, base: 
         j += 1
     return dark, blocked
 
-def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
-    """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded).
+def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None,
+                   nrm: Array3f | None = None) -> Float:
+    """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded);
+    with ``pb.exact``, the visible share of the irradiance of the points of normals ``nrm``.
 
     The recursive four-way split of ``P′`` (Fig. 12), one wavefront per level,
     against each point's candidate blockers where it has at most :data:`M`
     (``lists``: rows of :class:`CandidateLists`, else collected here), through
     the grid otherwise; see the module docstring.
     """
+    if pb.exact and nrm is None:
+        raise ValueError("point_fraction: the exact model needs the receivers' normals")
     n = dr.width(p)
     out = dr.zeros(Float, n)
     act = Bool(active) | Bool(False)
@@ -296,7 +262,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     P0 = dr.gather(Array3f, p, sel)
     O0 = dr.gather(UInt32, dr.zeros(UInt32, n) + obj, sel)
     to_c = c - P0
-    dist = dr.maximum(dr.norm(to_c), rho * 1.0001)
+    dist = dr.maximum(dr.norm(to_c), rho * OUTSIDE)
     u = to_c / dist
     sin_a = rho / dist
     tan_a = sin_a / dr.safe_sqrt(1.0 - sin_a * sin_a)
@@ -306,8 +272,12 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     # The sphere per point too (gathered with the rest).
     C = dr.zeros(Array3f, m) + c
     R = dr.zeros(Float, m) + rho
-    dr.eval(C, R)
-    geo = LightCone(P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R)
+    n_l = dr.zeros(Array3f, m)
+    if pb.exact:
+        N0 = dr.gather(Array3f, dr.zeros(Array3f, n) + nrm, sel)
+        n_l = Array3f(dr.dot(N0, u), dr.dot(N0, s_ax), dr.dot(N0, t_ax))
+    dr.eval(C, R, n_l)
+    geo = LightCone(P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R, n_l)
     if pb.candidates:
         slots, count = _point_candidates(pb, geo, sel, lists)
         has = count != NONE
@@ -317,6 +287,10 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     else:
         pb.stats["points_grid"] += m
         _split(pb, geo, frac, dr.arange(UInt32, m), None)
+    if pb.exact:
+        # Σ n_l · m̂ of the lit cells is ∫_lit cos dω / (π sin²α): over the whole sphere's share.
+        full = cap_projected_solid_angle(n_l.x, sin_a)
+        frac = dr.select(full > 0, frac * (math.pi * sin_a * sin_a) / full, 0.0)
     dr.scatter(out, frac, sel)
     return out
 
@@ -411,6 +385,11 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
                 blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
                                                       test)
                 pb.stats["cell_beams"] += n_true(test)
+        if pb.exact:
+            # ---- exact: the cell's cosine moment; below the horizon no light, across it split ----
+            w, above, below = _cosine(pb, geo, pb.moments[lvl], smp, ci, cj, side)
+            test &= ~below
+            blocked |= ~above
         lit = test & ~blocked
         dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
         split = test & blocked
@@ -459,7 +438,10 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     fj = dr.gather(UInt32, cj, r) * J + sub // J
     g = geo.gather(smp_r)
     pp = g.p
-    w = _weight(pb.leaf_table, fs * fs, g.sin_a, fi + fs * fj, Bool(True))
+    w = weight(pb.leaf_table, fs * fs, g.sin_a, fi + fs * fj, Bool(True))
+    if pb.exact:   # each ray by its sub-cell's cosine moment (none below the horizon)
+        w = dr.select(w > 0, dr.maximum(cosine_weight(pb.leaf_moments, fs * fs, g.sin_a, fi + fs * fj, g.n_l,
+                                                      Bool(True)), 0.0), 0.0)
     far = g.dist + g.rho
     a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
     b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
@@ -484,7 +466,11 @@ def _leaf_cells(pb: PointBeams, geo: LightCone, cand: Candidates, smp, ci, cj, f
     for qj in range(J):
         for qi in range(J):
             q = qi + J * qj
-            w = _weight(table, fs * fs, sa, (fi0 + qi) + fs * (fj0 + qj), Bool(True))
+            cell = (fi0 + qi) + fs * (fj0 + qj)
+            w = weight(table, fs * fs, sa, cell, Bool(True))
+            if pb.exact:   # each ray by its sub-cell's cosine moment (none below the horizon)
+                w = dr.select(w > 0, dr.maximum(cosine_weight(pb.leaf_moments, fs * fs, sa, cell, g.n_l,
+                                                              Bool(True)), 0.0), 0.0)
             lit += dr.select((bits & (1 << q)) == 0, w, 0.0)
     return lit
 
@@ -545,7 +531,7 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
     corners on ``Q``) and the cap plane's offset."""
     g = geo.gather(smp)
     pp, ob, uu, ss, tt, dd, ta, rho = g.p, g.receiver, g.u, g.s, g.t, g.dist, g.tan_a, g.rho
-    w = _weight(table, side * side, g.sin_a, ci + side * cj, Bool(True))
+    w = weight(table, side * side, g.sin_a, ci + side * cj, Bool(True))
     a0 = Float(ci) * (2.0 / side) - 1.0
     b0 = Float(cj) * (2.0 / side) - 1.0
     a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
@@ -556,6 +542,16 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
         return pp + uu * far + (ss * a + tt * b) * R_P
     corners = [on_P(a0, b0), on_P(a1, b0), on_P(a1, b1), on_P(a0, b1)]
     return w, pp, ob, uu, corners, (dd - rho) / far, dr.dot(uu, pp) + far
+
+
+def _cosine(pb: PointBeams, geo: LightCone, moments: Float, smp, ci, cj, side: int):
+    """Cells ``(ci, cj)`` of ``side × side`` for points ``smp``, exact model: ``(n_l · m̂, above,
+    below)`` (:func:`.cells.cosine_weight`, :func:`.cells.horizon`)."""
+    g = geo.gather(smp)
+    a0 = Float(ci) * (2.0 / side) - 1.0
+    b0 = Float(cj) * (2.0 / side) - 1.0
+    above, below = horizon(g.n_l, g.tan_a, (a0, a0 + 2.0 / side, b0, b0 + 2.0 / side))
+    return cosine_weight(moments, side * side, g.sin_a, ci + side * cj, g.n_l, Bool(True)), above, below
 
 
 def _level_cells(pb: PointBeams, geo: LightCone, cand: Candidates, table, smp, ci, cj, side: int):
@@ -588,6 +584,6 @@ def fraction_visibility(pb: PointBeams, base):
         light = ctx.lights[k]
         if light.type != "sphere":
             return base(ctx, k, p, n, obj, sample, active)
-        return pb.fraction(light, p, obj, active)
+        return pb.fraction(light, p, obj, active, n=n)
 
     return visibility

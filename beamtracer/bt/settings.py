@@ -45,6 +45,7 @@ class BTSettings:
     texture_filter: str = "pixel"  # uniform pixels: texture over the pixel's ABCD ("pixel") or the corner mean
     seed: int = 0
     max_depth: int | None = None
+    sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
 
     def validate(self) -> "BTSettings":
         validate_common(self)
