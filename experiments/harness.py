@@ -681,6 +681,21 @@ def psnr_sentence(rows: list[dict], a: str, b: str) -> str:
             f"({how}), mean ΔE00 {ra['ciede2000']:.3f} against {rb['ciede2000']:.3f}.")
 
 
+def model_sentence(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
+    """"Under the paper's model of sphere lights … <a>: … dB (exact model: … dB)": per
+    ``(exact label, paper label)`` pair, the PSNR of both against the ground truth, and whether the
+    exact model is better (the ground truth estimates the exact irradiance, DESIGN §2)."""
+    parts, better = [], []
+    for exact, paper in pairs:
+        re_, rp = row(rows, exact), row(rows, paper)
+        parts.append(f"{exact}: {rp['psnr']:.2f} dB (exact model: {re_['psnr']:.2f} dB)")
+        better.append(verdict(re_["psnr"], rp["psnr"], lower_is_better=False, noise=0.005))
+    how = ("the exact model is better in every pair" if all(b == "better" for b in better) else
+           "the exact model is not better in every pair (" + ", ".join(better) + ")")
+    return (f"Under the paper's model of sphere lights (the centre's I cos θ / r² times the visible solid-angle "
+            f"fraction, paper §3.2) the PSNR against the ground truth is: " + "; ".join(parts) + f": {how}.")
+
+
 def below_paper_size(settings: dict) -> str:
     """The caveat of an image of the paper's scenes rendered below its 1024²."""
     if settings["width"] >= 1024:

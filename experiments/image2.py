@@ -7,8 +7,11 @@ under one sphere light: a mirror, a glass block, small objects) by bt at most
 sphere light for a region's diffuse face, and for each diffuse node of the ray
 tree of a mirror or glass region; a penumbra is subdivided to the pixel and
 resolved by the light fraction at its samples, §3) and, for its cost, rt 8×8
-(one jittered shadow sample per sample), each against the Mitsuba ground
-truth. Crops around the glass and the mirror.
+(one jittered shadow sample per sample), each under the exact model of
+sphere lights (the irradiance of the visible part of the sphere, what the
+ground truth estimates; DESIGN §2) and under the paper's (the centre's
+``I cos θ / r²`` times the visible solid-angle fraction, §3.2), each against
+the Mitsuba ground truth. Crops around the glass and the mirror.
 Writes ``results/image2/`` (CSV, JSON, PNGs, ``image2_panel.png``, ``meta.json``).
 """
 
@@ -25,8 +28,11 @@ CLAIM = ("effects produced by the beam tracer, refraction \"as precise as the ra
 SCENE = "room_soft"
 #: Row labels: the specs are built from them and the report's paragraph reads them.
 BT_8X8, RT_8X8 = "bt 8x8", "rt 8x8"
-SPECS = [harness.spec(BT_8X8, "bt", grid=70, subdiv=8, light_subdiv=8),
-         harness.spec(RT_8X8, "rt", grid=70, subdiv=8)]
+BT_8X8_PAPER, RT_8X8_PAPER = "bt 8x8, paper model", "rt 8x8, paper model"
+SPECS = [harness.spec(BT_8X8, "bt", grid=70, subdiv=8, light_subdiv=8, sphere_light="exact"),
+         harness.spec(RT_8X8, "rt", grid=70, subdiv=8, sphere_light="exact"),
+         harness.spec(BT_8X8_PAPER, "bt", grid=70, subdiv=8, light_subdiv=8, sphere_light="paper"),
+         harness.spec(RT_8X8_PAPER, "rt", grid=70, subdiv=8, sphere_light="paper")]
 
 
 def _specular(scene) -> list[int]:
@@ -47,10 +53,12 @@ def paragraph(rows: list[dict], s: dict) -> str:
     """The beam tracer's error and cost beside the ray tracer's at 8×8."""
     bt8, rt8 = harness.row(rows, BT_8X8), harness.row(rows, RT_8X8)
     return harness.sentences(
-        f"The beam tracer renders reflection, refraction and the soft shadow at "
+        f"Under the exact irradiance of sphere lights (DESIGN §2) the beam tracer renders reflection, "
+        f"refraction and the soft shadow at "
         f"{bt8['psnr']:.2f} dB PSNR against the ground truth (rt 8×8: {rt8['psnr']:.2f} dB) in "
         f"{bt8['render_s']:.2f} s (rt 8×8: {rt8['render_s']:.2f} s, bt/rt "
         f"{bt8['render_s'] / rt8['render_s']:.2f}).",
+        harness.model_sentence(rows, [(BT_8X8, BT_8X8_PAPER), (RT_8X8, RT_8X8_PAPER)]),
         harness.below_paper_size(s["settings"]))
 
 

@@ -85,6 +85,8 @@ def _cli(*args):
     (["--width", "-4"], "--width"),
     (["--method", "zz"], "--method"),
     (["--light-samples", "0"], "--light-samples"),
+    (["--sphere-light", "centre"], "--sphere-light"),
+    (["--method", "bt", "--sphere-light", "Exact"], "--sphere-light"),
 ])
 def test_bad_render_settings(args, match, tmp_path, scenes_dir):
     out = tmp_path / "o.exr"
@@ -101,9 +103,36 @@ def test_render_cli_writes_exr_png_json(tmp_path, scenes_dir):
     assert r.returncode == 0, r.stderr
     stats = json.loads(out.with_suffix(".json").read_text())
     assert stats["settings"]["subdiv"] == 2 and stats["rays"]["camera"] == 64 * 64 * 4
+    assert stats["settings"]["sphere_light"] == "exact"
     assert stats["build_s"] > 0 and stats["render_s"] > 0 and "drjit" in stats["provenance"]["versions"]
     from beamtracer.film import read_exr
     rgb, layers = read_exr(out)
     assert rgb.shape == (64, 64, 3) and "object" in layers and np.all(np.isfinite(rgb))
     assert out.with_suffix(".png").stat().st_size > 0
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_exact_light_samples_estimate_the_visible_irradiance(load_scene):
+    """`pillars` floor points in penumbra: the ray tracer's K×K light samples, each weighted by its
+    cosine (exact model), against 25 600 cosine-weighted samples (``test_soft._mc_irradiance``):
+    unbiased to 0.002 of the unoccluded irradiance over the points, and closer at K = 16 than at 4."""
+    from beamtracer.backend import Bool, UInt32
+    from test_soft import _f3, _floor_points, _mc_irradiance
+    s = load_scene("pillars")
+    g = grid_mod.build(s, 40)
+    ctx = ShadingContext.build(s, g)
+    p, obj = _floor_points(s)
+    nrm = np.tile([0.0, 1.0, 0.0], (len(p), 1))
+    mc = _mc_irradiance(g, p, nrm, obj, s.lights[0], ctx.tmin)
+    pen = (mc > 0.02) & (mc < 0.98)
+    assert pen.sum() > 100
+    err = {}
+    for K in (4, 16):
+        vis = shadow_ray_visibility(K, seed=3)
+        v = np.array(vis(ctx, 0, _f3(p), _f3(nrm), UInt32(obj), dr.arange(UInt32, len(p)),
+                         dr.full(Bool, True, len(p))))
+        err[K] = v - mc
+        print(f"K={K}: mean gap {err[K][pen].mean():+.5f}, mean |gap| {np.abs(err[K][pen]).mean():.5f}, "
+              f"largest {np.abs(err[K][pen]).max():.4f}")
+    assert abs(err[16][pen].mean()) < 0.002 and np.abs(err[16][pen]).mean() < np.abs(err[4][pen]).mean()
+    assert np.abs(err[16][pen]).max() < 0.05

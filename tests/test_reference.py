@@ -123,6 +123,63 @@ def test_ground_truth_matches_stock_direct(name, load_scene):
     assert abs((ours.image - ref).mean()) < 3 * math.sqrt((se ** 2).sum()) / se.size
 
 
+def _stock_direct_passes(scene, passes, spp, seed=1000):
+    """Mitsuba's stock ``direct`` integrator (one emitter sample, no BSDF sample) with
+    ``hide_emitters``, in independent passes: mean and standard error. Each light sphere
+    gets a black BSDF, so that a camera ray that meets it returns 0, the background of
+    :func:`_no_ambient` that our model's invisible light shows there."""
+    from reference import export
+    mi = export.mitsuba()
+    d = export.to_mitsuba_dict(scene, spp=spp, sampler="independent",
+                               integrator={"type": "direct", "emitter_samples": 1, "bsdf_samples": 0,
+                                           "hide_emitters": True})
+    for k, light in enumerate(scene.lights):
+        if light.type == "sphere":
+            d[f"light_{k:02d}"]["bsdf"] = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}}
+    ms = mi.load_dict(d)
+    imgs = np.stack([np.array(mi.render(ms, seed=seed + p, spp=spp), dtype=np.float64) for p in range(passes)])
+    return imgs.mean(0), imgs.std(0, ddof=1) / math.sqrt(passes)
+
+
+def _boxes_under_a_sphere(scene):
+    """`tiny_boxes` with its first point light made a sphere light of radius 0.8 (the second
+    kept): the sphere crosses the horizon of the boxes' side faces."""
+    first, second = scene.lights
+    return dataclasses.replace(scene, lights=(scene_mod.Light("sphere", first.position, first.intensity, radius=0.8),
+                                              second))
+
+
+@pytest.mark.parametrize("name", ["pillars", "tiny_boxes"])
+def test_ground_truth_matches_stock_direct_under_sphere_lights(name, load_scene):
+    """The ground truth under sphere lights (``pillars``: one large light; ``tiny_boxes``: a
+    sphere light and a point light) equals Mitsuba's stock ``direct`` integrator on the
+    ``area`` emitter of a ``sphere`` (ambient 0): the same per-pixel z-test (Šidák-corrected
+    significance 0.01, 99.75 % of the pixel channels accepted), and the mean difference
+    within three of its standard errors. The ground truth is then independent of the
+    project's own shading code (DESIGN §7)."""
+    from scipy.special import erfc
+    s = load_scene(name)
+    s = _no_ambient(_boxes_under_a_sphere(s) if name == "tiny_boxes" else s).with_resolution(32, 32)
+    assert any(light.type == "sphere" for light in s.lights)
+    passes, pass_spp = 64, 4
+    ours = _reference(s, "ground-truth", spp=passes * pass_spp, pass_spp=pass_spp)
+    ref, ref_se = _stock_direct_passes(s, passes, pass_spp)
+    se = np.sqrt(ours.se.astype(np.float64) ** 2 + ref_se ** 2)
+    exact = se == 0                       # constant pixels (background, umbra): must agree exactly
+    np.testing.assert_allclose(ours.image[exact], ref[exact], atol=1e-6)
+    z = np.abs(ours.image - ref)[~exact] / se[~exact]
+    p = erfc(z / math.sqrt(2))
+    alpha = 1 - (1 - 0.01) ** (1 / (32 * 32))
+    accepted = (p > alpha).mean()
+    bias = float((ours.image - ref).mean())
+    bias_se = math.sqrt((se ** 2).sum()) / se.size
+    print(f"{name}: {accepted:.4%} of {z.size} pixel channels accepted, mean difference {bias:.3e} "
+          f"(standard error {bias_se:.3e}, image mean {ref.mean():.3e})")
+    assert (~exact).mean() > 0.5          # most pixels are lit: the test is not vacuous
+    assert accepted >= 0.9975, accepted
+    assert abs(bias) < 3 * bias_se
+
+
 # --------------------------------------------------------- specular branches
 def _box(lo, hi):
     return {"vertices": [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])],

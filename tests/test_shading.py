@@ -205,3 +205,73 @@ def test_pixel_texture_is_the_box_filter_over_the_pixel():
     iso = np.array(ctx.texture(obj, fc, mat, Array3f(*(Float(p[:, k]) for k in range(3))), area * cos, cos,
                                Bool(True))).T
     assert np.abs(iso - want).mean() > 5 * err.mean()
+
+
+# --------------------------------------------------------- sphere lights (exact)
+def _cap_quadrature(cos_t: float, sin_a: float, n: int = 500) -> float:
+    """``∫ max(0, cos) dω`` over the cap by a midpoint rule in (cos of the angle to the axis, φ), float64."""
+    cos_a = math.sqrt(1 - sin_a ** 2)
+    c = cos_a + (np.arange(n) + 0.5) / n * (1 - cos_a)
+    phi = (np.arange(2 * n) + 0.5) / (2 * n) * 2 * math.pi
+    C, P = np.meshgrid(c, phi, indexing="ij")
+    S = np.sqrt(1 - C * C)
+    sin_t = math.sqrt(1 - cos_t ** 2)
+    # Axis at angle θ from the normal z, in the x–z plane; the direction's z component:
+    z = C * cos_t + S * np.cos(P) * sin_t
+    return float(np.maximum(z, 0).sum() * (1 - cos_a) / n * 2 * math.pi / (2 * n))
+
+
+@pytest.mark.parametrize("sin_a", [0.05, 0.3, 0.6, 0.9])
+def test_sphere_irradiance_closed_form_matches_integration(sin_a):
+    """The horizon-clipped irradiance of a sphere (:func:`cap_projected_solid_angle`) against a
+    quadrature over the cap it subtends, from wholly above through crossing to wholly below the
+    horizon, to 1e-4 of the unclipped ``π sin²α``; and ``E / I`` is ``cos θ / r²`` above the horizon."""
+    from beamtracer.backend import Float
+    from beamtracer.shading import cap_projected_solid_angle, sphere_irradiance
+    cos_t = np.concatenate([np.linspace(-1, 1, 41), [sin_a, -sin_a, 0.0, 0.5 * sin_a, -0.5 * sin_a]])
+    got = np.array(cap_projected_solid_angle(Float(cos_t.astype(np.float32)), Float(np.float32(sin_a))))
+    want = np.array([_cap_quadrature(c, sin_a) for c in cos_t])
+    crossing = np.abs(cos_t) < 0.99 * sin_a
+    assert crossing.sum() >= 4 and (want[crossing] > 0).all()
+    np.testing.assert_allclose(got, want, atol=1e-4 * math.pi * sin_a ** 2, rtol=0)
+    # E/I of a light of radius ρ at distance r: the point light's where the sphere is wholly above.
+    light = Light("sphere", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), radius=1.0)
+    r2 = Float(np.float32(1 / sin_a ** 2))
+    g = np.array(sphere_irradiance(light, Float(cos_t.astype(np.float32)), r2))
+    above = cos_t >= sin_a
+    np.testing.assert_allclose(g[above], cos_t[above] * sin_a ** 2, rtol=1e-5)
+    np.testing.assert_allclose(g, want / math.pi, atol=1e-4 * sin_a ** 2, rtol=0)
+
+
+def test_sphere_light_across_the_horizon_is_clipped_in_closed_form():
+    """A wall's face whose plane cuts a sphere light above the wall (no blocker): under the exact
+    model the ray tracer gives ``albedo/π · I/(πρ²) · cap_projected_solid_angle`` at every pixel
+    (its K×K samples' visible share is 1), the beam tracer (cells across the horizon split, the leaf
+    rays clipped) the same to 0.3 %; the paper model's centre ``I cos θ / r²`` is far off there."""
+    from beamtracer import bt
+    from beamtracer.backend import Float
+    from beamtracer.shading import cap_projected_solid_angle
+    wall = Material("wall", "diffuse", albedo=(0.5, 0.5, 0.5))
+    light = Light("sphere", (0.3, 2.0, 0.0), (math.pi, math.pi, math.pi), radius=0.8)
+    cam = Camera((4.0, 0.5, 0.0), (0.0, 0.5, 0.0), (0.0, 1.0, 0.0), 12.0, 24, 24)
+    s = _scene([(ph.box([-1, 0, -1], [0, 1, 1]), wall)], [light], cam)
+    fr = Frame.of(cam)
+    j, i = np.mgrid[0:24, 0:24]
+    o, d = fr.rays_np(i.ravel() + 0.5, j.ravel() + 0.5)
+    t = -o[:, 0] / d[:, 0]
+    p = o + d * t[:, None]
+    on = (np.abs(p[:, 1] - 0.5) < 0.5) & (np.abs(p[:, 2]) < 1)
+    assert on.all()
+    to_c = np.asarray(light.position) - p
+    r = np.linalg.norm(to_c, axis=1)
+    cos_t, sin_a = to_c[:, 0] / r, light.radius / r
+    assert (np.abs(cos_t) < sin_a).all()                         # the sphere crosses every point's horizon
+    psa = np.array(cap_projected_solid_angle(Float(cos_t.astype(np.float32)), Float(sin_a.astype(np.float32))))
+    expected = 0.5 / math.pi * psa / light.radius ** 2             # albedo/π · I/(πρ²) · psa, I = π
+    rt = raytracer.render(s, raytracer.RTSettings(grid=4, light_samples=4), progress=False).image[..., 0].ravel()
+    np.testing.assert_allclose(rt, expected, rtol=1e-4)
+    b = bt.render(s, bt.BTSettings(grid=4, subdiv=2, tile=8), progress=False).image[..., 0].ravel()
+    np.testing.assert_allclose(b, expected, rtol=3e-3)
+    paper = raytracer.render(s, raytracer.RTSettings(grid=4, light_samples=4, sphere_light="paper"),
+                             progress=False).image[..., 0].ravel()
+    assert np.abs(paper / expected - 1).max() > 0.2

@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -132,7 +133,12 @@ SETTINGS = bt.BTSettings(grid=12, subdiv=2, tile=8, chunk=24, classify_limit=Tru
                          record_regions=True, light_subdiv=2)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+#: Scenes of the property test below (``BEAMTRACER_PROPERTY_EXAMPLES``, default 200).
+PROPERTY_EXAMPLES = int(os.environ.get("BEAMTRACER_PROPERTY_EXAMPLES", "200"))
+
+
+@settings(max_examples=PROPERTY_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=True)
 @given(seed=st.integers(0, 2 ** 31 - 1))
 def test_uniform_regions_under_a_sphere_light_are_uniform(seed):
     """For every region called uniform, 16×16 traced points hit its object and face, and agree on
@@ -291,7 +297,7 @@ def _floor_points(s, n=400, seed=1):
 def test_light_fraction_matches_monte_carlo(load_scene):
     """On the `pillars` floor: the fraction of the recursive split of P′ (solid-angle weights; the
     leaf cells by 4×4 rays) against 4096 stratified samples uniform in the cone's solid angle, at
-    points in penumbra: within 0.02 from the default --light-subdiv 8 on (issue 6)."""
+    points in penumbra: within 0.02 from the default --light-subdiv 8 on."""
     s = load_scene("pillars")
     g = grid_mod.build(s, 40)
     p, obj = _floor_points(s)
@@ -308,10 +314,101 @@ def test_light_fraction_matches_monte_carlo(load_scene):
               f"over {pen.sum()} penumbra points; {pb.stats}")
         assert pb.stats["points_own_list"] == len(p)      # every point on the candidate path
     assert gaps[8] <= 0.02 and gaps[16] <= 0.02 and gaps[32] <= 0.02
-    # One centre ray per leaf cell (the estimator before issue 6) misses at 8: the bound has teeth.
+    # One centre ray per leaf cell (the estimator before the leaf rays) misses at 8: the bound has teeth.
     pb1 = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, leaf_rays=1)
     f1 = np.array(pb1.fraction(s.lights[0], _f3(p), UInt32(obj), True))
     assert np.abs(f1 - mc)[pen].max() > 0.02
+
+
+def _mc_irradiance(g, p, nrm, obj, light, tmin, M=160, seed=9):
+    """The visible share of the irradiance, ``∫ V cos θ dω`` over its unoccluded, horizon-clipped value
+    (:func:`.shading.cap_projected_solid_angle`), by ``M×M`` jittered stratified samples uniform in
+    the cone's solid angle, each weighted by its cosine (none below the horizon)."""
+    from beamtracer.shading import cap_projected_solid_angle
+    n = len(p)
+    lane = dr.arange(UInt32, n * M * M)
+    pt = lane // (M * M)
+    stt = lane % (M * M)
+    pp, nn = dr.gather(Array3f, _f3(p), pt), dr.gather(Array3f, _f3(nrm), pt)
+    c = Array3f(*light.position)
+    to_c = c - pp
+    dist = dr.norm(to_c)
+    w = to_c / dist
+    cos_max = dr.safe_sqrt(1 - (light.radius / dist) ** 2)
+    fs, ft = orthonormal_frame(w)
+    rnd = np.random.default_rng(seed)
+    u1 = (Float(stt // M) + Float(rnd.random(n * M * M).astype(np.float32))) / M
+    u2 = (Float(stt % M) + Float(rnd.random(n * M * M).astype(np.float32))) / M
+    ct = 1 - u1 * (1 - cos_max)
+    sn = dr.safe_sqrt(1 - ct * ct)
+    d = w * ct + (fs * dr.cos(2 * math.pi * u2) + ft * dr.sin(2 * math.pi * u2)) * sn
+    bq = dr.dot(d, to_c)
+    ts = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
+    cos_n = dr.dot(nn, d)
+    up = cos_n > 0
+    blk = occluded(g, pp, d, ts, tmin=tmin, exclude=dr.gather(UInt32, UInt32(obj.astype(np.uint32)), pt), active=up)
+    E = dr.zeros(Float, n)
+    dr.scatter_reduce(dr.ReduceOp.Add, E, dr.select(blk == NONE, cos_n, 0.0), pt, up)
+    to_c = np.asarray(light.position) - p
+    r = np.linalg.norm(to_c, axis=1)
+    sin_a = light.radius / r
+    omega = 2 * math.pi * (1 - np.sqrt(1 - sin_a ** 2))
+    full = np.array(cap_projected_solid_angle(Float(((to_c * nrm).sum(1) / r).astype(np.float32)),
+                                              Float(sin_a.astype(np.float32))))
+    return np.array(E) / (M * M) * omega / full
+
+
+def _face_points(s, faces, per_face=60, seed=3):
+    """Random points on faces ``(object, face)`` of ``s``, their outward normals and objects."""
+    rng = np.random.default_rng(seed)
+    P, N, O = [], [], []
+    for i, f in faces:
+        poly = s.objects[i].polyhedron
+        V = np.asarray(poly.vertices)[list(poly.faces[f])]
+        P.append(rng.dirichlet(np.ones(len(V)), per_face) @ V)
+        N.append(np.tile(poly.planes[f, :3], (per_face, 1)))
+        O.append(np.full(per_face, i))
+    return np.concatenate(P), np.concatenate(N), np.concatenate(O).astype(np.uint32)
+
+
+#: Faces of `pillars` whose plane cuts the light sphere (the sphere crosses their horizon).
+HORIZON_FACES = ((1, 2), (2, 6), (3, 1), (4, 1), (4, 5), (5, 5), (6, 8), (7, 4), (2, 2), (6, 4))
+
+
+def test_exact_irradiance_matches_monte_carlo(load_scene):
+    """The exact model (DESIGN §2): the cosine-weighted split of P′ (cell moments, cells across the
+    horizon split, leaf rays by their own cosines) against 25 600 cosine-weighted stratified samples,
+    as a share of the unoccluded irradiance. On `pillars` floor points in penumbra the largest gap is
+    at most 1 % from the default --light-subdiv 8 on; on pillar faces whose horizon cuts the sphere,
+    0.5 %. The paper model (the centre's cosine times the solid-angle fraction) is 2 % off at the same
+    points, and 2×2 leaf rays are 3 % off: the bound has teeth."""
+    s = load_scene("pillars")
+    light = s.lights[0]
+    g = grid_mod.build(s, 40)
+    tmin = 1e-6 * 16
+    p, obj = _floor_points(s)
+    nrm = np.tile([0.0, 1.0, 0.0], (len(p), 1))
+    mc = _mc_irradiance(g, p, nrm, obj, light, tmin)
+    pen = (mc > 0.02) & (mc < 0.98)
+    assert pen.sum() > 100
+    hp, hn, ho = _face_points(s, HORIZON_FACES)
+    h = (hn * (np.asarray(light.position) - hp)).sum(1)
+    assert (np.abs(h) < light.radius).all()
+    hp = hp + hn * 1e-6
+    mc_h = _mc_irradiance(g, hp, hn, ho, light, tmin)
+    gaps = {}
+    for K in (8, 16, 32):
+        pb = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin, exact=True)
+        f = np.array(pb.fraction(light, _f3(p), UInt32(obj), True, nrm=_f3(nrm)))
+        f_h = np.array(pb.fraction(light, _f3(hp), UInt32(ho), True, nrm=_f3(hn)))
+        gaps[K] = float(np.abs(f - mc)[pen].max()), float(np.abs(f_h - mc_h).max())
+        print(f"light_subdiv {K} (J = {pb.J}): largest gap {gaps[K][0]:.4f} (mean {np.abs(f - mc)[pen].mean():.5f}) "
+              f"over {pen.sum()} floor points in penumbra, {gaps[K][1]:.4f} over {len(hp)} horizon points")
+    assert all(a <= 0.01 and b <= 0.005 for a, b in gaps.values()), gaps
+    paper = np.array(fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin).fraction(light, _f3(p), UInt32(obj), True))
+    assert np.abs(paper - mc)[pen].max() > 0.015
+    coarse = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, exact=True, leaf_rays=2)
+    assert np.abs(np.array(coarse.fraction(light, _f3(p), UInt32(obj), True, nrm=_f3(nrm))) - mc)[pen].max() > 0.01
 
 
 def test_candidate_path_matches_grid_path(load_scene):
@@ -346,6 +443,25 @@ def test_candidate_path_matches_grid_path(load_scene):
         f = np.array(pb.fraction(light, _f3(p), UInt32(obj), True, (lists, dr.arange(UInt32, n))))
         assert pb.stats["points_region_list"] == n and pb.stats["point_walks"] == 0
         assert (np.abs(f - fc8).max() <= 1e-3) == ok, np.abs(f - fc8).max()
+
+
+def test_exact_candidate_path_matches_grid_path(load_scene):
+    """Under the exact model too, the fraction against candidate blockers equals the grid-walk
+    path's to 1e-3, on `pillars` floor points and on pillar faces whose horizon cuts the sphere."""
+    s = load_scene("pillars")
+    g = grid_mod.build(s, 40)
+    tmin = 1e-6 * 16
+    p, obj = _floor_points(s, seed=2)
+    hp, hn, ho = _face_points(s, HORIZON_FACES, per_face=20)
+    p = np.concatenate([p, hp + hn * 1e-6])
+    nrm = np.concatenate([np.tile([0.0, 1.0, 0.0], (len(obj), 1)), hn])
+    obj = np.concatenate([obj, ho])
+    f = {}
+    for cand in (True, False):
+        pb = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, candidates=cand, exact=True)
+        f[cand] = np.array(pb.fraction(s.lights[0], _f3(p), UInt32(obj), True, nrm=_f3(nrm)))
+    assert ((f[False] > 0.01) & (f[False] < 0.99)).sum() > 100
+    np.testing.assert_allclose(f[True], f[False], atol=1e-3, rtol=0)
 
 
 def test_render_with_candidates_matches_grid_walks(load_scene):

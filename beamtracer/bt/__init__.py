@@ -6,8 +6,8 @@ levels), :mod:`.lattice` (corner records), :mod:`.classify` (vision and
 point-shadow beams, the class of each region; :mod:`.regions` names the
 classes and the data between phases), :mod:`.shadows` (point lights),
 :mod:`.raytree` and :mod:`.reflection` (the ray trees of mirrors and glass),
-:mod:`.softbeam` (a region's soft-shadow beam, §3.2), :mod:`.fraction` and
-:mod:`.silhouettes` (the received light fraction at a point, §3.3),
+:mod:`.softbeam` (a region's soft-shadow beam, §3.2), :mod:`.fraction`,
+:mod:`.cells` and :mod:`.silhouettes` (the received light fraction at a point, §3.3),
 :mod:`.develop` (the pixels of classified regions).
 """
 

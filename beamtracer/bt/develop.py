@@ -361,7 +361,7 @@ class Developer:
                     unknown = known & (states[k_s] == UNKNOWN) & (dr.dot(n_k, Array3f(*light.position) - p) > above)
                     j = k_s - len(self.env.point_lights)
                     lists = None if rows is None else (self.lists[j], dr.zeros(UInt32, n) + rows[j])
-                    f = self.env.point_beams.fraction(light, p, obj, unknown, lists, n=n_k)
+                    f = self.env.point_beams.fraction(light, p, obj, unknown, lists, nrm=n_k)
                     vis[k] = dr.select(unknown, f, vis[k])
         L = radiance(self.env.ctx, rays, n, self.env.visibility, first_hit=(dr.select(act, obj, NONE), face),
                      first_visibility=vis, records=records, split_texture=records is not None)
@@ -388,7 +388,7 @@ class Developer:
                 rw = rw if sel is None else dr.gather(UInt32, rw, sel)
                 light, table = self.env.scene.lights[k], self.lists[j]
                 out[k] = lambda ctx, k_, p, nrm, obj, sample, act_, light=light, table=table, rw=rw: \
-                    self.env.point_beams.fraction(light, p, obj, act_, (table, rw), n=nrm)
+                    self.env.point_beams.fraction(light, p, obj, act_, (table, rw), nrm=nrm)
             return out
         if dr.width(act) > 1:
             sel = dr.compress(act)

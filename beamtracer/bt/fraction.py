@@ -2,7 +2,8 @@
 
 One Dr.Jit wavefront per split level (Python loops over levels, never over
 samples or cells). The region's soft-shadow beam (§3.2) is in :mod:`.softbeam`,
-the silhouettes of candidates on ``P′`` in :mod:`.silhouettes`.
+the silhouettes of candidates on ``P′`` in :mod:`.silhouettes`, the cells'
+weights and moments in :mod:`.cells`.
 
 **Received light fraction at a point** (§3.3, Figs. 12–13;
 :func:`point_fraction`), for the samples that stay in penumbra at the
@@ -63,9 +64,19 @@ The paper splits the region's base together with ``P′`` (Fig. 12). Here a
 penumbra sample's base is the sample point itself (a pixel corner at
 ``--subdiv 1``, a sub-pixel centre otherwise), so the sub-beams are pyramids and
 only ``P′`` is split; the base is covered by the image subdivision
-(``--subdiv``). Within a cell the light is shaded as a point light at the
-sphere's centre, the shading model's convention (``E = I cos θ / r²`` times the
-visible fraction, DESIGN §2).
+(``--subdiv``). Under the ``paper`` model the light within a cell is shaded as
+a point light at the sphere's centre (``E = I cos θ / r²`` times the visible
+fraction, DESIGN §2).
+
+*The exact model* (DESIGN §2, §5.6; ``PointBeams(exact=True)``): the same
+split, each lit cell weighted by its share of the projected solid angle,
+``n_l · m̂`` of its cosine moment (:func:`.cells.cell_moments`, exact for a
+cell above the receiver's horizon); a cell wholly below the horizon is
+dropped, one across it split like an ambiguous cell down to the leaf rays,
+each ray weighted by its sub-cell's moment clamped at zero. The sum, times
+``π sin²α`` over the unoccluded horizon-clipped irradiance
+(:func:`.shading.cap_projected_solid_angle`), is the visible share of the
+irradiance that :func:`.shading.direct` multiplies back.
 """
 
 from __future__ import annotations
@@ -176,10 +187,10 @@ class PointBeams:
                       "point_walks": 0}
 
     def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None,
-                 n: Array3f | None = None) -> Float:
-        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none); ``n``: the
+                 nrm: Array3f | None = None) -> Float:
+        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none); ``nrm``: the
         receivers' normals (the exact model's cosines)."""
-        return point_fraction(self, light, p, obj, active, lists, n)
+        return point_fraction(self, light, p, obj, active, lists, nrm)
 
 
 def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
@@ -584,6 +595,6 @@ def fraction_visibility(pb: PointBeams, base):
         light = ctx.lights[k]
         if light.type != "sphere":
             return base(ctx, k, p, n, obj, sample, active)
-        return pb.fraction(light, p, obj, active, n=n)
+        return pb.fraction(light, p, obj, active, nrm=n)
 
     return visibility
