@@ -339,7 +339,8 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
     visible samples' share of the weight: times the unoccluded irradiance
     (:func:`sphere_irradiance`, by :func:`direct`) a ratio estimate of
     ``∫ V L cos θ dω``, exact where all samples or none are visible, its bias
-    of the order of the cosine's relative variance over the stratified samples.
+    of the order of the cosine's relative variance over the stratified samples
+    (at ``K = 1``: the visible solid-angle share of the exact irradiance; DESIGN §6).
     """
     K = int(light_samples)
 

@@ -59,6 +59,9 @@ def paragraph(rows: list[dict], s: dict) -> str:
         f"{bt8['render_s']:.2f} s (rt 8×8: {rt8['render_s']:.2f} s, bt/rt "
         f"{bt8['render_s'] / rt8['render_s']:.2f}).",
         harness.model_sentence(rows, [(BT_8X8, BT_8X8_PAPER), (RT_8X8, RT_8X8_PAPER)]),
+        ("rt 8×8 takes one light sample per camera sample, whose exact-model estimate weights a penumbra "
+         "by solid angle as the paper's model does (DESIGN §6)."
+         if (rt8.get("settings") or {}).get("light_samples", 1) == 1 else ""),
         harness.below_paper_size(s["settings"]))
 
 
