@@ -7,8 +7,10 @@ property tests share.
   §2.1.1), :func:`voxel_lists` (the grid's lists, DESIGN §4), :func:`overlap` (two polyhedra by
   sampling), :func:`polyhedron` (a polyhedron validated face by face), :func:`box_pairs`
   (overlapping boxes, pair by pair), :func:`face_planes`, :func:`corner_mean` (the paper's
-  colour rule, §2.2.1, by the ray tracer) and :func:`light_fraction` (the received fraction of a
-  sphere light, §3.3, by Monte Carlo).
+  colour rule, §2.2.1, by the ray tracer), :func:`light_fraction` (the received fraction of a
+  sphere light, §3.3, by Monte Carlo) and :func:`irradiance_share` (the visible share of its
+  irradiance, the exact model of DESIGN §2, by cosine-weighted Monte Carlo), at
+  :func:`floor_points`.
 - The property tests' scenes: :func:`random_scene` (diffuse boxes; or mirrors and glass; under
   point lights, a sphere light, or both).
 - Their check: :func:`check_regions`, 16×16 rays traced inside every region the beam tracer called
@@ -35,7 +37,7 @@ from beamtracer.bt import raytree
 from beamtracer.camera import Frame, generate_rays
 from beamtracer.common import NONE, Render
 from beamtracer.scene import Camera, Light, Material, Object, Scene
-from beamtracer.shading import ShadingContext, orthonormal_frame, shadow_ray_visibility
+from beamtracer.shading import ShadingContext, cap_projected_solid_angle, orthonormal_frame, shadow_ray_visibility
 from beamtracer.trace import hit, plane_of
 from beamtracer.trace import occluded as grid_occluded
 
@@ -385,9 +387,16 @@ def _segments_free(g, p, obj, light, tmin, M, rim):
     return free.all(1), (~free).all(1)
 
 
-def light_fraction(g, p, obj, light, tmin, M=64, seed=5):
-    """Visible solid-angle fraction of a sphere light at points ``p`` by ``M×M`` jittered
-    stratified samples uniform in the cone (paper §3.3; the grid's ``occluded``)."""
+def floor_points(n=400, seed=1):
+    """``n`` random points of the `pillars` floor (object 0, its top face y = 0): receivers of the
+    sphere light's fraction and irradiance tests."""
+    rng = np.random.default_rng(seed)
+    return np.stack([rng.uniform(-6, 6, n), np.zeros(n), rng.uniform(-1, 8, n)], 1), np.zeros(n, np.uint32)
+
+
+def _cone_samples(p, light, M, seed):
+    """Per point of ``p``, ``M×M`` jittered stratified directions uniform in the solid angle of the
+    sphere light's cone: ``(point index, point, direction, distance to the sphere)`` per lane."""
     n = len(p)
     lane = dr.arange(UInt32, n * M * M)
     pt = lane // (M * M)
@@ -407,10 +416,40 @@ def light_fraction(g, p, obj, light, tmin, M=64, seed=5):
     d = w * ct + (fs * dr.cos(2 * math.pi * u2) + ft * dr.sin(2 * math.pi * u2)) * sn
     bq = dr.dot(d, to_c)
     ts = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
+    return pt, pp, d, ts
+
+
+def light_fraction(g, p, obj, light, tmin, M=64, seed=5):
+    """Visible solid-angle fraction of a sphere light at points ``p`` by ``M×M`` jittered
+    stratified samples uniform in the cone (paper §3.3; the grid's ``occluded``)."""
+    n = len(p)
+    pt, pp, d, ts = _cone_samples(p, light, M, seed)
     blk = grid_occluded(g, pp, d, ts, tmin=tmin, exclude=dr.gather(UInt32, UInt32(obj.astype(np.uint32)), pt))
     vis = dr.zeros(Float, n)
     dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), pt)
     return np.array(vis) / (M * M)
+
+
+def irradiance_share(g, p, nrm, obj, light, tmin, M=160, seed=9):
+    """The visible share of a sphere light's irradiance at points ``p`` of normals ``nrm`` (DESIGN §2,
+    the exact model): ``∫ V cos θ dω`` over its unoccluded, horizon-clipped value
+    (:func:`beamtracer.shading.cap_projected_solid_angle`), by ``M×M`` jittered stratified samples
+    uniform in the cone's solid angle, each weighted by its cosine (none below the horizon)."""
+    n = len(p)
+    pt, pp, d, ts = _cone_samples(p, light, M, seed)
+    cos_n = dr.dot(dr.gather(Array3f, f3(nrm), pt), d)
+    up = cos_n > 0
+    blk = grid_occluded(g, pp, d, ts, tmin=tmin, exclude=dr.gather(UInt32, UInt32(obj.astype(np.uint32)), pt),
+                        active=up)
+    E = dr.zeros(Float, n)
+    dr.scatter_reduce(dr.ReduceOp.Add, E, dr.select(blk == NONE, cos_n, 0.0), pt, up)
+    to_c = np.asarray(light.position) - p
+    r = np.linalg.norm(to_c, axis=1)
+    sin_a = light.radius / r
+    omega = 2 * math.pi * (1 - np.sqrt(1 - sin_a ** 2))
+    full = np.array(cap_projected_solid_angle(Float(((to_c * nrm).sum(1) / r).astype(np.float32)),
+                                              Float(sin_a.astype(np.float32))))
+    return np.array(E) / (M * M) * omega / full
 
 
 # ============================================================ random scenes
