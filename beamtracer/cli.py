@@ -5,7 +5,7 @@ Subcommands::
     beamtracer scenes generate [NAME ...] [--dir scenes] [--count N] [--seed S]
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
-    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
+    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] [--sphere-light exact|paper] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force] [--scheduler tcp://HOST:PORT | --workers N]
     beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
                      [--scheduler tcp://HOST:PORT | --workers N]
@@ -69,6 +69,11 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--method", default="rt", help="rt (ray tracing) or bt (beam tracing)")
     rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70)")
     rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per pixel: 1, 2, 4, 8")
+    # Both methods read --sphere-light (its value is checked with the settings both share).
+    rd.add_argument("--sphere-light", default="exact",
+                    help="sphere lights: exact (the irradiance of the visible part of the sphere, each "
+                         "direction by its own cosine, the default) or paper (the centre's I cosθ/r² "
+                         "times the visible solid-angle fraction, paper §3.2)")
     # The options of one method default to None: given explicitly to the other
     # method with a value other than their default, they are refused (METHOD_OPTIONS).
     rd.add_argument("--adaptive", action="store_true", default=None, help="rt: adaptive over-sampling up to N×N")
@@ -106,7 +111,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: ``render`` options that only one method reads, with their defaults: given to
-#: the other method with another value, they are refused rather than ignored.
+#: the other method with another value, they are refused rather than ignored
+#: (``--sphere-light`` is read by both, never refused).
 METHOD_OPTIONS: dict[str, dict[str, tuple[str, object]]] = {
     "rt": {"adaptive": ("--adaptive", False), "threshold": ("--threshold", 0.05),
            "light_samples": ("--light-samples", 1)},
@@ -179,13 +185,14 @@ def _cmd_render(args) -> int:
         from . import raytracer as renderer
         settings = renderer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
                                        threshold=args.threshold, light_samples=args.light_samples,
-                                       seed=args.seed, max_depth=args.max_depth).validate()
+                                       seed=args.seed, max_depth=args.max_depth,
+                                       sphere_light=args.sphere_light).validate()
     else:
         from . import bt as renderer
         settings = renderer.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
                                        face_normals=not args.paper_planes, max_depth=args.max_depth,
                                        specular_beams=not args.no_specular_beams,
-                                       light_subdiv=args.light_subdiv,
+                                       light_subdiv=args.light_subdiv, sphere_light=args.sphere_light,
                                        texture_filter=args.texture_filter).validate()
     s = scene_mod.load(args.scene)
     s = s.with_resolution(*_resolution(s, args.width, args.height, args.subdiv))

@@ -132,11 +132,13 @@ def test_absurd_or_foreign_render_settings_are_one_line(scenes_dir, tmp_path, ar
 
 
 def test_other_methods_defaults_given_explicitly_are_accepted(scenes_dir, tmp_path):
+    """The other method's options given at their defaults are accepted; ``--sphere-light``, read by both
+    methods, is never refused."""
     r = run("render", str(scenes_dir / "tiny_plane.json"), "--method", "rt", "--tile", "16", "--light-subdiv", "8",
-            "--texture-filter", "pixel", "--width", "8", "--no-progress", "-o", str(tmp_path / "a.exr"))
+            "--texture-filter", "pixel", "--sphere-light", "paper", "--width", "8", "--no-progress", "-o", str(tmp_path / "a.exr"))
     assert r.returncode == 0, r.stderr
     r = run("render", str(scenes_dir / "tiny_plane.json"), "--method", "bt", "--light-samples", "1",
-            "--threshold", "0.05", "--width", "8", "--no-progress", "-o", str(tmp_path / "b.exr"))
+            "--threshold", "0.05", "--sphere-light", "paper", "--width", "8", "--no-progress", "-o", str(tmp_path / "b.exr"))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "a.exr").exists() and (tmp_path / "b.exr").exists()
 

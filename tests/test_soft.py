@@ -19,7 +19,7 @@ from beamtracer.backend import Array3f, UInt32
 from beamtracer.errors import SettingsError
 from beamtracer.scene import Light
 from beamtracer.common import NONE
-from oracle import check_regions, f3, light_fraction, random_scene, sphere_points
+from oracle import check_regions, f3, floor_points, irradiance_share, light_fraction, random_scene, sphere_points
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -154,19 +154,13 @@ def test_lit_regions_shade_as_a_point_light_at_the_centre(load_scene):
     assert b.stats["soft"]["sample_points"] == 0 and b.stats["beams"]["soft_shadow"] > 0
 
 
-def _floor_points(s, n=400, seed=1):
-    """``n`` random points of the `pillars` floor (object 0, its top face y = 0)."""
-    rng = np.random.default_rng(seed)
-    return np.stack([rng.uniform(-6, 6, n), np.zeros(n), rng.uniform(-1, 8, n)], 1), np.zeros(n, np.uint32)
-
-
 def test_light_fraction_matches_monte_carlo(load_scene):
     """On the `pillars` floor: the fraction of the recursive split of P′ (solid-angle weights; the
     leaf cells by 4×4 rays) against 4096 stratified samples uniform in the cone's solid angle, at
     points in penumbra: within 0.02 from the default --light-subdiv 8 on (DESIGN §5.6)."""
     s = load_scene("pillars")
     g = grid_mod.build(s, 40)
-    p, obj = _floor_points(s)
+    p, obj = floor_points()
     tmin = 1e-6 * 16
     mc = light_fraction(g, p, obj, s.lights[0], tmin)
     pen = (mc > 0.02) & (mc < 0.98)
@@ -186,6 +180,59 @@ def test_light_fraction_matches_monte_carlo(load_scene):
     assert np.abs(f1 - mc)[pen].max() > 0.02
 
 
+def _face_points(s, faces, per_face=60, seed=3):
+    """Random points on faces ``(object, face)`` of ``s``, their outward normals and objects."""
+    rng = np.random.default_rng(seed)
+    P, N, O = [], [], []
+    for i, f in faces:
+        poly = s.objects[i].polyhedron
+        V = np.asarray(poly.vertices)[list(poly.faces[f])]
+        P.append(rng.dirichlet(np.ones(len(V)), per_face) @ V)
+        N.append(np.tile(poly.planes[f, :3], (per_face, 1)))
+        O.append(np.full(per_face, i))
+    return np.concatenate(P), np.concatenate(N), np.concatenate(O).astype(np.uint32)
+
+
+#: Faces of `pillars` whose plane cuts the light sphere (the sphere crosses their horizon).
+HORIZON_FACES = ((1, 2), (2, 6), (3, 1), (4, 1), (4, 5), (5, 5), (6, 8), (7, 4), (2, 2), (6, 4))
+
+
+def test_exact_irradiance_matches_monte_carlo(load_scene):
+    """The exact model (DESIGN §2): the cosine-weighted split of P′ (cell moments, cells across the
+    horizon split, leaf rays by their own cosines) against 25 600 cosine-weighted stratified samples,
+    as a share of the unoccluded irradiance. On `pillars` floor points in penumbra the largest gap is
+    at most 1 % from the default --light-subdiv 8 on; on pillar faces whose horizon cuts the sphere,
+    0.5 %. The paper model (the centre's cosine times the solid-angle fraction) is 2 % off at the same
+    points, and 2×2 leaf rays are 3 % off: the bound has teeth."""
+    s = load_scene("pillars")
+    light = s.lights[0]
+    g = grid_mod.build(s, 40)
+    tmin = 1e-6 * 16
+    p, obj = floor_points()
+    nrm = np.tile([0.0, 1.0, 0.0], (len(p), 1))
+    mc = irradiance_share(g, p, nrm, obj, light, tmin)
+    pen = (mc > 0.02) & (mc < 0.98)
+    assert pen.sum() > 100
+    hp, hn, ho = _face_points(s, HORIZON_FACES)
+    h = (hn * (np.asarray(light.position) - hp)).sum(1)
+    assert (np.abs(h) < light.radius).all()
+    hp = hp + hn * 1e-6
+    mc_h = irradiance_share(g, hp, hn, ho, light, tmin)
+    gaps = {}
+    for K in (8, 16, 32):
+        pb = fraction.PointBeams(g, K, 2e-6 * 16, True, tmin, exact=True)
+        f = np.array(pb.fraction(light, f3(p), UInt32(obj), True, nrm=f3(nrm)))
+        f_h = np.array(pb.fraction(light, f3(hp), UInt32(ho), True, nrm=f3(hn)))
+        gaps[K] = float(np.abs(f - mc)[pen].max()), float(np.abs(f_h - mc_h).max())
+        print(f"light_subdiv {K} (J = {pb.J}): largest gap {gaps[K][0]:.4f} (mean {np.abs(f - mc)[pen].mean():.5f}) "
+              f"over {pen.sum()} floor points in penumbra, {gaps[K][1]:.4f} over {len(hp)} horizon points")
+    assert all(a <= 0.01 and b <= 0.005 for a, b in gaps.values()), gaps
+    paper = np.array(fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin).fraction(light, f3(p), UInt32(obj), True))
+    assert np.abs(paper - mc)[pen].max() > 0.015
+    coarse = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, exact=True, leaf_rays=2)
+    assert np.abs(np.array(coarse.fraction(light, f3(p), UInt32(obj), True, nrm=f3(nrm))) - mc)[pen].max() > 0.01
+
+
 def test_candidate_path_matches_grid_path(load_scene):
     """The fraction against candidate blockers (silhouettes on P′, 3D tests, J×J leaf rays) equals
     the grid-walk path's (a beam walk per cell, traced segments and rays) on `pillars` floor points,
@@ -193,7 +240,7 @@ def test_candidate_path_matches_grid_path(load_scene):
     one decided by rays the sum of its sub-cells'); and a wrong list of candidates is caught."""
     s = load_scene("pillars")
     g = grid_mod.build(s, 40)
-    p, obj = _floor_points(s, seed=2)
+    p, obj = floor_points(seed=2)
     tmin = 1e-6 * 16
     light = s.lights[0]
     for K in (8, 16):
@@ -218,6 +265,25 @@ def test_candidate_path_matches_grid_path(load_scene):
         f = np.array(pb.fraction(light, f3(p), UInt32(obj), True, (lists, dr.arange(UInt32, n))))
         assert pb.stats["points_region_list"] == n and pb.stats["point_walks"] == 0
         assert (np.abs(f - fc8).max() <= 1e-3) == ok, np.abs(f - fc8).max()
+
+
+def test_exact_candidate_path_matches_grid_path(load_scene):
+    """Under the exact model too, the fraction against candidate blockers equals the grid-walk
+    path's to 1e-3, on `pillars` floor points and on pillar faces whose horizon cuts the sphere."""
+    s = load_scene("pillars")
+    g = grid_mod.build(s, 40)
+    tmin = 1e-6 * 16
+    p, obj = floor_points(seed=2)
+    hp, hn, ho = _face_points(s, HORIZON_FACES, per_face=20)
+    p = np.concatenate([p, hp + hn * 1e-6])
+    nrm = np.concatenate([np.tile([0.0, 1.0, 0.0], (len(obj), 1)), hn])
+    obj = np.concatenate([obj, ho])
+    f = {}
+    for cand in (True, False):
+        pb = fraction.PointBeams(g, 8, 2e-6 * 16, True, tmin, candidates=cand, exact=True)
+        f[cand] = np.array(pb.fraction(s.lights[0], f3(p), UInt32(obj), True, nrm=f3(nrm)))
+    assert ((f[False] > 0.01) & (f[False] < 0.99)).sum() > 100
+    np.testing.assert_allclose(f[True], f[False], atol=1e-3, rtol=0)
 
 
 def test_render_with_candidates_matches_grid_walks(load_scene):

@@ -2,7 +2,8 @@
 
 One Dr.Jit wavefront per split level (Python loops over levels, never over
 samples or cells). The region's soft-shadow beam (§3.2) is in :mod:`.softbeam`,
-the silhouettes of candidates on ``P′`` in :mod:`.silhouettes`.
+the silhouettes of candidates on ``P′`` in :mod:`.silhouettes`, the cells'
+weights and moments in :mod:`.weights`.
 
 **Received light fraction at a point** (§3.3, Figs. 12–13;
 :func:`point_fraction`), for the samples that stay in penumbra at the
@@ -63,9 +64,19 @@ The paper splits the region's base together with ``P′`` (Fig. 12). Here a
 penumbra sample's base is the sample point itself (a pixel corner at
 ``--subdiv 1``, a sub-pixel centre otherwise), so the sub-beams are pyramids and
 only ``P′`` is split; the base is covered by the image subdivision
-(``--subdiv``). Within a cell the light is shaded as a point light at the
-sphere's centre, the shading model's convention (``E = I cos θ / r²`` times the
-visible fraction, DESIGN §2).
+(``--subdiv``). Under the ``paper`` model the light within a cell is shaded as
+a point light at the sphere's centre (``E = I cos θ / r²`` times the visible
+fraction, DESIGN §2).
+
+*The exact model* (DESIGN §2, §5.6; ``PointBeams(exact=True)``): the same
+split, each lit cell weighted by its share of the projected solid angle,
+``n_l · m̂`` of its cosine moment (:func:`.weights.cell_moments`, exact for a
+cell above the receiver's horizon); a cell wholly below the horizon is
+dropped, one across it split like an ambiguous cell down to the leaf rays,
+each ray weighted by its sub-cell's moment clamped at zero. The sum, times
+``π sin²α`` over the unoccluded horizon-clipped irradiance
+(:func:`.shading.cap_projected_solid_angle`), is the visible share of the
+irradiance that :func:`.shading.direct` multiplies back.
 """
 
 from __future__ import annotations
@@ -78,14 +89,21 @@ import drjit as dr
 from .. import beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
 from ..common import NONE, expand, n_true
-from ..shading import orthonormal_frame
+from ..shading import OUTSIDE, orthonormal_frame
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
 from .softbeam import M, CandidateLists, light_constants, one_blocker
-from .weights import SIN_MAX, WEIGHT_ROWS, cell_weights, weight  # noqa: F401 - the tables of the split
+from .weights import (SIN_MAX, WEIGHT_ROWS, cell_cosine, cell_moments, cell_weights,  # noqa: F401 - the tables
+                      irradiance_share, leaf_cosine, weight)
 
 #: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
 MAX_LEAF_SIDE = 64
+#: Most leaf rays a side of a leaf cell: ``J² ≤ 32``, a bit per ray in one ``UInt32``.
+MAX_LEAF_RAYS = 5
+#: Default ``J`` of each model. ``exact``: 5 (on `pillars` floor points in penumbra at ``K = 8``,
+#: against 25 600 stratified samples, the largest gap in the irradiance was 0.0063 of the
+#: unoccluded one, 0.0092 with 4); ``paper``: 4, as before the exact model (its images unchanged).
+LEAF_RAYS_EXACT, LEAF_RAYS_PAPER = 5, 4
 
 
 # ------------------------------------------------------ the point's beam
@@ -103,12 +121,13 @@ class LightCone:
     tan_a: Float        # its tangent
     c: Array3f          # The sphere's centre, per point
     rho: Float          # Its radius, per point
+    n_l: Array3f        # The receiver's normal in the frame (u, s, t) (exact model; else unused)
 
     def gather(self, idx: UInt32) -> "LightCone":
         """The cones of points ``idx``."""
         return LightCone(*(dr.gather(type(v), v, idx) for v in (self.p, self.receiver, self.u, self.s, self.t,
                                                                  self.dist, self.sin_a, self.tan_a, self.c,
-                                                                 self.rho)))
+                                                                 self.rho, self.n_l)))
 
 
 @dataclass
@@ -133,12 +152,18 @@ class PointBeams:
         leaf_rays: ``J``: a cell still ambiguous at ``K×K`` is decided by
             ``J×J`` rays through the centres of its sub-cells, each weighted by
             its own solid angle (``J`` is lowered so that ``K J ≤``
-            :data:`MAX_LEAF_SIDE`).
+            :data:`MAX_LEAF_SIDE`); default :data:`LEAF_RAYS_EXACT` or
+            :data:`LEAF_RAYS_PAPER`.
+        exact: the ``exact`` model (DESIGN §2): each lit cell (each leaf ray)
+            weighted by its cosine moment (:func:`.weights.cell_moments`) for the
+            receiver's normal, cells that cross its horizon split like ambiguous
+            ones, and the sum returned as the visible share of the unoccluded,
+            horizon-clipped irradiance; else the solid-angle fraction.
     """
 
     def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
-                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4,
-                 edge_planes: bool = False, walk_grid=None):
+                 test_whole_light: bool = True, candidates: bool = True, leaf_rays: int | None = None,
+                 edge_planes: bool = False, walk_grid=None, exact: bool = False):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
         self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
@@ -150,16 +175,23 @@ class PointBeams:
         self.walk_grid = grid if walk_grid is None else walk_grid   # the whole-light pyramids' candidate walks
         self.levels = int(round(math.log2(self.K)))
         self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
-        self.J = max(1, min(int(leaf_rays), 4, MAX_LEAF_SIDE // self.K))   # J² ≤ 16: a bit per ray
+        leaf_rays = (LEAF_RAYS_EXACT if exact else LEAF_RAYS_PAPER) if leaf_rays is None else leaf_rays
+        self.J = max(1, min(int(leaf_rays), MAX_LEAF_RAYS, MAX_LEAF_SIDE // self.K))   # a bit per ray
         KJ = self.K * self.J
         self.leaf_table = Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
+        self.exact = bool(exact)
+        if self.exact:
+            self.moments = [Float(t.ravel()) for t in cell_moments(self.K)]
+            self.leaf_moments = Float(cell_moments(KJ, max(8 * KJ, 256))[-1].ravel())
         self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0, "leaf_cells": 0,
                       "candidate_cells": 0, "points_region_list": 0, "points_own_list": 0, "points_grid": 0,
                       "point_walks": 0}
 
-    def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
-        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none)."""
-        return point_fraction(self, light, p, obj, active, lists)
+    def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None,
+                 nrm: Array3f | None = None) -> Float:
+        """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none); ``nrm``: the
+        receivers' normals (the exact model's cosines)."""
+        return point_fraction(self, light, p, obj, active, lists, nrm)
 
 
 def _sphere_length(p: Array3f, d: Array3f, c: Array3f, rho: float) -> Float:
@@ -231,14 +263,18 @@ def _cell_vs_candidates(pb: "PointBeams", sil, beam, segments, square, view: Slo
         j += 1
     return dark, blocked
 
-def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
-    """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded).
+def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None,
+                   nrm: Array3f | None = None) -> Float:
+    """Visible solid-angle fraction of sphere ``light`` from points ``p`` (receiver ``obj`` excluded);
+    with ``pb.exact``, the visible share of the irradiance of the points of normals ``nrm``.
 
     The recursive four-way split of ``P′`` (Fig. 12), one wavefront per level,
     against each point's candidate blockers where it has at most :data:`M`
     (``lists``: rows of :class:`CandidateLists`, else collected here), through
     the grid otherwise; see the module docstring.
     """
+    if pb.exact and nrm is None:
+        raise ValueError("point_fraction: the exact model needs the receivers' normals")
     n = dr.width(p)
     out = dr.zeros(Float, n)
     act = Bool(active) | Bool(False)
@@ -253,7 +289,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     P0 = dr.gather(Array3f, p, sel)
     O0 = dr.gather(UInt32, dr.zeros(UInt32, n) + obj, sel)
     to_c = c - P0
-    dist = dr.maximum(dr.norm(to_c), rho * 1.0001)
+    dist = dr.maximum(dr.norm(to_c), rho * OUTSIDE)
     u = to_c / dist
     sin_a = rho / dist
     tan_a = sin_a / dr.safe_sqrt(1.0 - sin_a * sin_a)
@@ -263,8 +299,12 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     # The sphere per point too (gathered with the rest).
     C = dr.zeros(Array3f, m) + c
     R = dr.zeros(Float, m) + rho
-    dr.eval(C, R)
-    geo = LightCone(P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R)
+    n_l = dr.zeros(Array3f, m)
+    if pb.exact:
+        N0 = dr.gather(Array3f, dr.zeros(Array3f, n) + nrm, sel)
+        n_l = Array3f(dr.dot(N0, u), dr.dot(N0, s_ax), dr.dot(N0, t_ax))
+    dr.eval(C, R, n_l)
+    geo = LightCone(P0, O0, u, s_ax, t_ax, dist, sin_a, tan_a, C, R, n_l)
     if pb.candidates:
         slots, count = _point_candidates(pb, geo, sel, lists)
         has = count != NONE
@@ -274,6 +314,8 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     else:
         pb.stats["points_grid"] += m
         _split(pb, geo, frac, dr.arange(UInt32, m), None)
+    if pb.exact:
+        frac = irradiance_share(frac, n_l.x, sin_a)
     dr.scatter(out, frac, sel)
     return out
 
@@ -367,6 +409,12 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
                 blocked, _tests, _blk = beams.blocked(pb.grid, pp, corners, uu, cap_d, ob, pb.eps, pb.face_normals,
                                                       test)
                 pb.stats["cell_beams"] += n_true(test)
+        if pb.exact:
+            # ---- exact: the cell's cosine moment; below the horizon no light, across it split ----
+            g = geo.gather(smp)
+            w, above, below = cell_cosine(pb.moments[lvl], side, g.sin_a, g.tan_a, g.n_l, ci, cj)
+            test &= ~below
+            blocked |= ~above
         lit = test & ~blocked
         dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
         split = test & blocked
@@ -415,6 +463,8 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     g = geo.gather(smp_r)
     pp = g.p
     w = weight(pb.leaf_table, fs * fs, g.sin_a, fi + fs * fj, Bool(True))
+    if pb.exact:   # each ray by its sub-cell's cosine moment (none below the horizon)
+        w = leaf_cosine(pb.leaf_moments, fs * fs, g.sin_a, fi + fs * fj, g.n_l, w)
     far = g.dist + g.rho
     a = (Float(fi) + 0.5) * (2.0 / fs) - 1.0
     b = (Float(fj) + 0.5) * (2.0 / fs) - 1.0
@@ -438,7 +488,10 @@ def _leaf_cells(pb: PointBeams, geo: LightCone, cand: Candidates, smp, ci, cj, f
     for qj in range(J):
         for qi in range(J):
             q = qi + J * qj
-            w = weight(table, fs * fs, sa, (fi0 + qi) + fs * (fj0 + qj), Bool(True))
+            cell = (fi0 + qi) + fs * (fj0 + qj)
+            w = weight(table, fs * fs, sa, cell, Bool(True))
+            if pb.exact:   # each ray by its sub-cell's cosine moment (none below the horizon)
+                w = leaf_cosine(pb.leaf_moments, fs * fs, sa, cell, g.n_l, w)
             lit += dr.select((bits & (1 << q)) == 0, w, 0.0)
     return lit
 
@@ -542,6 +595,6 @@ def fraction_visibility(pb: PointBeams, base):
         light = ctx.lights[k]
         if light.type != "sphere":
             return base(ctx, k, p, n, obj, sample, active)
-        return pb.fraction(light, p, obj, active)
+        return pb.fraction(light, p, obj, active, nrm=n)
 
     return visibility
