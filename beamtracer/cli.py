@@ -5,7 +5,7 @@ Subcommands::
     beamtracer scenes generate [NAME ...] [--dir scenes]
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
-    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] ... -o OUT.exr
+    beamtracer render SCENE --method rt|bt [--accel embree|grid] [--grid N] [--subdiv N] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force]
     beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
 
@@ -60,7 +60,11 @@ def _parser() -> argparse.ArgumentParser:
     rd = sub.add_parser("render", help="render a scene with the ray tracer (rt) or the beam tracer (bt)")
     rd.add_argument("scene")
     rd.add_argument("--method", default="rt", help="rt (ray tracing) or bt (beam tracing)")
-    rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70)")
+    rd.add_argument("--accel", default="embree",
+                    help="what rays are traced through: embree (Mitsuba's Embree, the default) or grid "
+                         "(the paper's regular grid, 3D-DDA)")
+    rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70; "
+                    "the beams always walk it)")
     rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per pixel: 1, 2, 4, 8")
     rd.add_argument("--adaptive", action="store_true", help="rt: adaptive over-sampling up to N×N")
     rd.add_argument("--threshold", type=float, default=0.05, help="rt --adaptive: corner colour difference that splits")
@@ -117,13 +121,13 @@ def _cmd_render(args) -> int:
     s = s.with_resolution(*_resolution(s, args.width, args.height))
     if args.method == "rt":
         from . import raytracer
-        settings = raytracer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
+        settings = raytracer.RTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, adaptive=args.adaptive,
                                         threshold=args.threshold, light_samples=args.light_samples,
                                         seed=args.seed, max_depth=args.max_depth).validate()
         r = raytracer.render(s, settings, progress=not args.no_progress)
     else:
         from . import bt
-        settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
+        settings = bt.BTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, tile=args.tile, seed=args.seed,
                                  face_normals=not args.paper_planes, max_depth=args.max_depth,
                                  specular_beams=not args.no_specular_beams,
                                  light_subdiv=args.light_subdiv,

@@ -3,10 +3,10 @@
 Both drivers (:mod:`.raytracer` and :mod:`.bt`) read top-down in the same
 stages, as Mitsuba's Python integrators do (``prepare``, trace, develop):
 
-1. :func:`validate_common`: the settings both share (grid, subdivision limit,
-   ray-tree depth), checked before anything is allocated;
-2. :func:`prepare`: the grid, the shading context and the camera frame
-   (:class:`Prepared`), timed as the build phase;
+1. :func:`validate_common`: the settings both share (grid, accelerator,
+   subdivision limit, ray-tree depth), checked before anything is allocated;
+2. :func:`prepare`: the grid, the ray accelerator (:mod:`.accel`), the shading
+   context and the camera frame (:class:`Prepared`), timed as the build phase;
 3. the driver's own sampling (rays, or beams and rays);
 4. develop: :func:`.common.image_to_numpy`, :func:`.common.ids_to_numpy`.
 """
@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 
+from . import accel as accel_mod
 from . import grid as grid_mod
 from .camera import Frame
 from .errors import SettingsError
@@ -26,8 +27,9 @@ from .shading import ShadingContext
 
 
 def validate_common(settings) -> None:
-    """The settings both renderers share: grid, subdivision limit, ray-tree depth."""
+    """The settings both renderers share: grid, accelerator, subdivision limit, ray-tree depth."""
     grid_mod.parse_resolution(settings.grid)
+    accel_mod.validate(settings.accel)
     if settings.subdiv not in (1, 2, 4, 8, 16):
         raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {settings.subdiv}")
     if settings.max_depth is not None and settings.max_depth < 1:
@@ -39,16 +41,18 @@ class Prepared:
     """The device-side set-up of a render (the build phase)."""
 
     grid: grid_mod.Grid      # The ray grid (and the polyhedra's planes)
+    accel: accel_mod.Accel   # What rays are traced through: the grid itself, or Embree (settings.accel)
     ctx: ShadingContext      # Materials, lights, textures on the device
     frame: Frame             # The camera
     build_s: float           # Seconds to build all of it (synchronised)
 
 
 def prepare(scene: Scene, settings, grid: grid_mod.Grid | None = None) -> Prepared:
-    """Build (or take) the grid, the shading context and the frame for ``settings``."""
+    """Build (or take) the grid, the accelerator, the shading context and the frame for ``settings``."""
     t0 = time.perf_counter()
     g = grid if grid is not None else grid_mod.build(scene, settings.grid)
-    ctx = ShadingContext.build(scene, g, settings.max_depth)
+    acc = accel_mod.build(scene, g, settings.accel)
+    ctx = ShadingContext.build(scene, g, settings.max_depth, acc)
     frame = Frame.of(scene.camera)
     dr.sync_thread()
-    return Prepared(g, ctx, frame, time.perf_counter() - t0)
+    return Prepared(g, acc, ctx, frame, time.perf_counter() - t0)

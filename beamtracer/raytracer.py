@@ -44,6 +44,7 @@ class RTSettings:
 
     grid: int | tuple = 70
     subdiv: int = 1
+    accel: str = "embree"          # rays traced through Embree ("embree") or the grid ("grid", the paper's; DESIGN §4)
     adaptive: bool = False
     threshold: float = 0.05
     light_samples: int = 1
@@ -106,7 +107,7 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
         "seen": {"objects": len(seen), "blockers": len(seen_blk)},
         "method": "rt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
         "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s,
-        "grid": prep.grid.stats, "rays": counts,
+        "grid": prep.grid.stats, "accel": prep.accel.stats(), "rays": counts,
         "rays_per_pixel": counts["camera"] / (W * H),
     }
     return Render(image, {"object": obj_aov}, stats, seen={"objects": seen, "blockers": seen_blk})

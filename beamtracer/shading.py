@@ -38,6 +38,7 @@ from typing import Callable
 import drjit as dr
 import numpy as np
 
+from . import accel as accel_mod
 from . import texture as texture_mod
 from . import trace
 from .common import INF, NONE, concat, expand, plane_t
@@ -107,10 +108,11 @@ def refracted(d: Array3f, itf: Interface) -> Array3f:
 
 @dataclass(eq=False)
 class ShadingContext:
-    """Everything shading needs, on the device: grid, materials, lights, textures."""
+    """Everything shading needs, on the device: grid, ray accelerator, materials, lights, textures."""
 
     scene: Scene
     grid: Grid
+    accel: accel_mod.Accel   # What rays are traced through (DESIGN §4): the grid, or Embree
     obj_material: UInt32
     mat_kind: UInt32
     mat_albedo: Float        # flat RGB
@@ -129,7 +131,9 @@ class ShadingContext:
     seen_blocker: UInt32 = None   # per object: 1 once it blocked a shadow ray of a sample
 
     @staticmethod
-    def build(scene: Scene, grid: Grid, max_depth: int | None = None) -> "ShadingContext":
+    def build(scene: Scene, grid: Grid, max_depth: int | None = None,
+              accel: accel_mod.Accel | None = None) -> "ShadingContext":
+        """The context of ``scene``; rays are traced through ``accel`` (default: the grid itself)."""
         tex, tex_ids = texture_mod.build(scene)
         frames = []
         for o in scene.objects:
@@ -139,7 +143,7 @@ class ShadingContext:
                 frames.append(np.zeros((len(o.polyhedron.faces), 9)))
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         ctx = ShadingContext(
-            scene=scene, grid=grid,
+            scene=scene, grid=grid, accel=accel if accel is not None else accel_mod.GridAccel(grid),
             obj_material=UInt32(np.array([o.material for o in scene.objects], np.uint32)),
             mat_kind=UInt32(np.array([KIND[m.type] for m in scene.materials], np.uint32)),
             mat_albedo=Float(np.array([m.albedo for m in scene.materials], np.float32).ravel()),
@@ -272,7 +276,7 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
         dist = dr.norm(to_c)
         w = to_c / dist
         if light.type == "point" or K == 0:
-            b = trace.occluded(ctx.grid, p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
+            b = ctx.accel.occluded(p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
             ctx.mark_seen(UInt32(NONE), [dr.select(active, b, NONE)])
             return dr.select(b == NONE, 1.0, 0.0)
         return _sphere_visibility(ctx, k, p, obj, sample, active, K, seed)
@@ -321,7 +325,7 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, obj: UInt32, sam
         dirn = w * cos_t + (fs * dr.cos(phi) + ft * dr.sin(phi)) * sin_t
         bq = dr.dot(dirn, to_c)                  # nearest intersection with the sphere
         t_s = bq - dr.safe_sqrt(bq * bq - (dist * dist - light.radius ** 2))
-        blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
+        blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
         ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
         dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), point, act)
         dr.eval(vis)
@@ -419,7 +423,7 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             tracer can filter them over the pixel too.
 
         stats: if given, ray counts are added to it: ``traced`` (rays that
-            walked the grid), ``known`` (known-object camera rays).
+            were traced through the accelerator), ``known`` (known-object camera rays).
 
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
@@ -441,8 +445,8 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             t = dr.select(known, plane_t(n_k, d_k, rays.o, rays.d), INF)
             stats["known"] = stats.get("known", 0) + n
         else:
-            t_air, obj_air, face_air = trace.hit(ctx.grid, rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
-                                                 active=~in_glass)
+            t_air, obj_air, face_air = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
+                                                     active=~in_glass)
             t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
             t = dr.select(in_glass, t_glass, t_air)
             obj = dr.select(in_glass, rays.inside, obj_air)

@@ -204,23 +204,6 @@ def occluded(grid: Grid, o: Array3f, d: Array3f, tmax, tmin=0.0, exclude=None, a
     return blocker
 
 
-def light_blockers(grid: Grid, p: Array3f, n: Array3f, obj: UInt32, lights, tmin, active) -> list:
-    """Per point light (a position), the first blocker of the segment from each hit ``p`` to it.
-
-    Hits whose face (normal ``n``) turns away from a light get no shadow ray
-    and report :data:`NONE`: attached shadow is decided from the face plane,
-    not from a blocker. The receiver ``obj`` is excluded (a convex object
-    cannot shadow its own front face).
-    """
-    out = []
-    for pos in lights:
-        to_l = Array3f(*pos) - p
-        dist = dr.norm(to_l)
-        front = active & (dr.dot(n, to_l) > 0)
-        out.append(occluded(grid, p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
-    return out
-
-
 @dr.syntax
 def brute_force_hit(grid: Grid, o: Array3f, d: Array3f, tmin=0.0, exclude=None, active=True):
     """Nearest hit by a loop over every object (no grid): the reference for tests."""

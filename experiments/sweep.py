@@ -86,7 +86,7 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
                 t0 = time.perf_counter()
                 g = grid_mod.build(scene, N)
                 build_s = time.perf_counter() - t0
-            specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
+            specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n, accel="grid") for m in methods}
             if mi:
                 specs["mitsuba"] = harness.spec(f"mitsuba {n}x{n}", "mitsuba", mode="ss8x8", spp=n * n)
             fns = {m: (lambda sp=sp: harness.render(scene, sp, grid=g)) for m, sp in specs.items()}

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from beamtracer import accel
 from beamtracer import bt
 from beamtracer import catalog
 from beamtracer import grid as grid_mod
@@ -20,11 +21,11 @@ from beamtracer.common import NONE
 from beamtracer.trace import hit, occluded, plane_of
 
 
-def _corner_mean(scene, grid_res):
-    """The ray tracer's four pixel-corner rays per pixel, averaged."""
+def _corner_mean(scene, grid_res, accel_kind="grid"):
+    """The ray tracer's four pixel-corner rays per pixel, averaged (rays through ``accel_kind``)."""
     W, H = scene.camera.width, scene.camera.height
     g = grid_mod.build(scene, grid_res)
-    ctx = ShadingContext.build(scene, g)
+    ctx = ShadingContext.build(scene, g, accel=accel.build(scene, g, accel_kind))
     fr = Frame.of(scene.camera)
     j, i = np.mgrid[0:H + 1, 0:W + 1]
     L = raytracer.trace_points(ctx, fr, Array2f(Float(i.ravel().astype(float)), Float(j.ravel().astype(float))),
@@ -33,15 +34,18 @@ def _corner_mean(scene, grid_res):
     return 0.25 * (c[:-1, :-1] + c[1:, :-1] + c[:-1, 1:] + c[1:, 1:])
 
 
+@pytest.mark.parametrize("accel_kind", accel.ACCELS)
 @pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), ("room", 96, 16), ("cubes", 96, 32)])
-def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_scene):
-    """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays. With the pixel
-    texture filter (the default) this still holds for every pixel but the uniform ones on textured
-    faces or on mirrors and glass (whose trees may see a texture)."""
+def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, accel_kind, load_scene):
+    """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays (both traced
+    through the same accelerator). With the pixel texture filter (the default) this still holds
+    for every pixel but the uniform ones on textured faces or on mirrors and glass (whose trees may
+    see a texture)."""
     s = load_scene(name).with_resolution(res, res)
-    settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners")
+    settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners",
+                             accel=accel_kind)
     r = bt.render(s, settings, progress=False)
-    want = _corner_mean(s, 16)
+    want = _corner_mean(s, 16, accel_kind)
     np.testing.assert_allclose(r.image, want, atol=1e-6, rtol=0)
     p = bt.render(s, dataclasses.replace(settings, texture_filter="pixel"), progress=False)
     textured = np.array([s.materials[o.material].texture is not None or s.materials[o.material].type != "diffuse"

@@ -95,6 +95,7 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
     stats = {
         "method": "bt", "settings": asdict(s), "width": W, "height": H, "scene": scene.name,
         "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s, "grid": prep.grid.stats,
+        "accel": prep.accel.stats(),
         "regions_per_level": st.levels,
         "beams": st.beams, "object_tests": st.object_tests,
         "separating_planes": {**st.fp, "rate": st.fp["false_positives"] / max(st.fp["checked"], 1),

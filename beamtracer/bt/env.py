@@ -61,7 +61,7 @@ class BeamEnv:
         walk_grid = grid_mod.build(scene, tuple(max(2, r // 4) for r in beam_grid.res)) \
             if sphere_lights else beam_grid
         point_beams = fraction.PointBeams(beam_grid, settings.light_subdiv, eps, settings.face_normals,
-                                          float(ctx.tmin), ray_grid=ctx.grid, walk_grid=walk_grid,
+                                          float(ctx.tmin), rays=ctx.accel, walk_grid=walk_grid,
                                           candidates=settings.soft_candidates)
         # Fully traced samples: one shadow ray per point light, the light fraction of
         # the recursive split of P′ per sphere light (§3.3).

@@ -75,7 +75,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 
-from .. import beams, trace
+from .. import accel, beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
 from ..common import NONE, expand, n_true
 from ..shading import orthonormal_frame
@@ -136,12 +136,13 @@ class PointBeams:
             :data:`MAX_LEAF_SIDE`).
     """
 
-    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
+    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, rays=None,
                  test_whole_light: bool = True, candidates: bool = True, leaf_rays: int = 4,
                  edge_planes: bool = False, walk_grid=None):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
-        self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
+        # The accelerator of the segments and rays (the beams walk ``grid``): default, the grid itself.
+        self.rays = accel.GridAccel(grid) if rays is None else rays
         self.test_whole_light = test_whole_light
         self.candidates = candidates
         self.edge_planes = edge_planes
@@ -358,7 +359,7 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
             live = w > 0
             # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
             # cell's corners on Q, all blocked by one object ----
-            dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
+            dark = one_blocker(pb.rays, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
             pb.stats["umbra_segments"] += 4 * n_true(live)
             test = live & ~dark
             if skip:   # split the whole light without testing it: a penumbra sample's is always blocked
@@ -421,7 +422,7 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     target = pp + g.u * far + (g.s * a + g.t * b) * (far * g.tan_a)
     d = dr.normalize(target - pp)
     tmax = _sphere_length(pp, d, g.c, g.rho)
-    blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=g.receiver, active=w > 0) != NONE
+    blk = pb.rays.blocked(pp, d, tmax, tmin=pb.tmin, exclude=g.receiver, active=w > 0)
     dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
     dr.eval(frac)
 

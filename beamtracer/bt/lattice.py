@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
+from .. import accel as accel_mod
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
 from ..common import NONE, expand
-from ..grid import Grid
-from ..trace import hit, light_blockers, plane_of
+from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
 from .regions import Stats
@@ -58,19 +58,19 @@ class Lattice:
         return X + self.side * Y
 
 
-@dr.freeze
-def _corner_records(grid: Grid, o: Array3f, d: Array3f, lights: tuple, tmin: float):
+@accel_mod.frozen
+def _corner_records(acc: accel_mod.Accel, o: Array3f, d: Array3f, lights: tuple, tmin: float):
     """Corner records of rays: nearest hit, and per point light the first blocker.
 
     Faces turned away from a light get no shadow ray (``NONE``: attached shadow
-    is decided from the face plane, not from the blocker). Frozen: recorded
-    once, replayed for every level and chunk.
+    is decided from the face plane, not from the blocker). Frozen on the grid:
+    recorded once, replayed for every level and chunk.
     """
-    t, obj, face = hit(grid, o, d, tmin=tmin)
+    t, obj, face = acc.hit(o, d, tmin=tmin)
     found = obj != NONE
     p = o + d * t
-    n_f, _ = plane_of(grid, obj, face, found)
-    return obj, face, light_blockers(grid, p, n_f, obj, lights, tmin, found)
+    n_f, _ = plane_of(acc.grid, obj, face, found)
+    return obj, face, accel_mod.light_blockers(acc, p, n_f, obj, lights, tmin, found)
 
 
 def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, stats: Stats) -> None:
@@ -95,7 +95,7 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
         Yt = todo // lat.side
         Xt = todo - Yt * lat.side
         o, d = generate_rays(env.frame, lat.raster(env.N, Xt, Yt))
-        obj, face, blockers = _corner_records(env.ctx.grid, o, d, env.point_positions, float(env.ctx.tmin))
+        obj, face, blockers = _corner_records(env.ctx.accel, o, d, env.point_positions, float(env.ctx.tmin))
         dr.scatter(lat.obj, obj, todo)
         dr.scatter(lat.face, face, todo)
         for k_l, b in enumerate(blockers):

@@ -20,10 +20,11 @@ from dataclasses import dataclass
 
 import drjit as dr
 
+from .. import accel as accel_mod
 from ..backend import Array3f, Bool, Float, UInt32
 from ..common import NONE, concat, plane_t
 from ..shading import DIELECTRIC, DIFFUSE, interface, reflect, refracted
-from ..trace import exit_point, hit, light_blockers, plane_of
+from ..trace import exit_point, plane_of
 
 #: Deepest ray-tree level recorded (31 nodes); deeper trees make a region ambiguous.
 MAX_TREE_DEPTH = 5
@@ -105,7 +106,7 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
         if depth > 1:
             obj, face = UInt32(NONE), UInt32(NONE)
         dr.make_opaque(o, d, obj, face, inside, exclude)   # the same recording at every depth
-        st = _tree_step(ctx.grid, Materials(ctx.obj_material, ctx.mat_kind, ctx.mat_ior),
+        st = _tree_step(ctx.accel, Materials(ctx.obj_material, ctx.mat_kind, ctx.mat_ior),
                         TreeRays(o, d, obj, face, inside, exclude), lights, float(ctx.tmin), depth == 1)
         obj, face, p, blk, spec, refl_d, refr_d, refr_ok = \
             st.obj, st.face, st.p, st.blockers, st.specular, st.reflected, st.refracted, st.refracts
@@ -175,9 +176,10 @@ class TreeStep:
     refracts: Bool          # A refracted ray exists (glass, no total internal reflection)
 
 
-@dr.freeze
-def _tree_step(grid, mats: Materials, rays: TreeRays, lights, tmin, first) -> TreeStep:
-    """One depth of :func:`trace_tree` (frozen: recorded once, replayed for every depth and level)."""
+@accel_mod.frozen
+def _tree_step(acc: accel_mod.Accel, mats: Materials, rays: TreeRays, lights, tmin, first) -> TreeStep:
+    """One depth of :func:`trace_tree` (frozen on the grid: recorded once, replayed for every depth and level)."""
+    grid = acc.grid
     obj_material, mat_kind, mat_ior = mats.obj_material, mats.mat_kind, mats.mat_ior
     o, d, obj, face, inside, exclude = rays.o, rays.d, rays.obj, rays.face, rays.inside, rays.exclude
     in_glass = inside != NONE
@@ -186,7 +188,7 @@ def _tree_step(grid, mats: Materials, rays: TreeRays, lights, tmin, first) -> Tr
         n_k, d_k = plane_of(grid, obj, face, known)
         t = dr.select(known, plane_t(n_k, d_k, o, d), dr.inf)
     else:
-        t_air, obj_air, face_air = hit(grid, o, d, tmin=tmin, exclude=exclude, active=~in_glass)
+        t_air, obj_air, face_air = acc.hit(o, d, tmin=tmin, exclude=exclude, active=~in_glass)
         t_glass, face_glass = exit_point(grid, inside, o, d, active=in_glass)
         t = dr.select(in_glass, t_glass, t_air)
         obj = dr.select(in_glass, inside, obj_air)
@@ -197,7 +199,7 @@ def _tree_step(grid, mats: Materials, rays: TreeRays, lights, tmin, first) -> Tr
     mat = dr.gather(UInt32, obj_material, obj, found)
     kind = dr.gather(UInt32, mat_kind, mat, found)
     diffuse = found & (kind == DIFFUSE)
-    blk = light_blockers(grid, p, n_out, obj, lights, tmin, diffuse)
+    blk = accel_mod.light_blockers(acc, p, n_out, obj, lights, tmin, diffuse)
     spec = found & (kind != DIFFUSE)
     glass = found & (kind == DIELECTRIC)
     ior = dr.gather(Float, mat_ior, mat, glass)

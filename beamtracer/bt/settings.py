@@ -30,6 +30,7 @@ class BTSettings:
 
     grid: int | tuple = 70
     subdiv: int = 1
+    accel: str = "embree"         # rays traced through Embree ("embree") or the grid ("grid", the paper's; DESIGN §4)
     tile: int = 16
     face_normals: bool = True     # add the polyhedra's face planes to the paper's separating planes
     beam_grid: int | tuple | None = None  # grid the beams walk (default: the ray grid)

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
-from .. import beams, trace
+from .. import accel, beams
 from ..backend import Array3f, Bool, Float, UInt32
 from ..common import NONE, expand, n_true, total
 from .regions import LIT, SHADOW, UNKNOWN
@@ -120,8 +120,10 @@ class CandidateTable:
         return [CandidateLists.concat(parts) for parts in self.parts]
 
 
-def one_blocker(grid, segments, exclude: UInt32, active: Bool, tmin: float) -> Bool:
+def one_blocker(rays, segments, exclude: UInt32, active: Bool, tmin: float) -> Bool:
     """Whether every segment ``(a, b)`` of a lane is blocked, all by the same object (not ``exclude``).
+
+    ``rays``: the accelerator (:mod:`..accel`) the segments are traced through.
 
     All segments of all lanes are traced in one wavefront (lane × segment) and
     reduced per lane by the smallest and largest blocker id (:data:`NONE` is the
@@ -151,7 +153,7 @@ def one_blocker(grid, segments, exclude: UInt32, active: Bool, tmin: float) -> B
     v = b - a
     L = dr.norm(v)
     ex = dr.gather(UInt32, dr.zeros(UInt32, n) + exclude, src)
-    blk = trace.occluded(grid, a, v / L, L, tmin=tmin, exclude=ex)
+    blk = rays.occluded(a, v / L, L, tmin=tmin, exclude=ex)
     lo = dr.full(UInt32, NONE, m)
     hi = dr.zeros(UInt32, m)
     dr.scatter_reduce(dr.ReduceOp.Min, lo, blk, r)
@@ -274,7 +276,7 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
     # ---- umbra: 32 segments from ABCD to the corners of P′ and Q′, one blocker ----
     cand = need & blocked
     ends = [(a, q) for a in corners for q in (*beam.far, *beam.near_section)]
-    umbra = one_blocker(grid, ends, obj, cand, tmin)
+    umbra = one_blocker(accel.GridAccel(grid), ends, obj, cand, tmin)   # part of the beam test: on its grid
     dark = behind | umbra
     state = dr.select(lit, UInt32(LIT), dr.select(dark, UInt32(SHADOW), UInt32(UNKNOWN)))
     return SoftShadowClass(state, lit | dark, lists, n_beams, n_tests, 32 * n_true(cand))

@@ -1,0 +1,293 @@
+"""The ray-casting accelerator both renderers trace their rays through (DESIGN §4).
+
+One interface, two implementations, chosen in one place (:func:`build`, from
+the ``accel`` setting):
+
+- :class:`GridAccel` (``"grid"``): the regular grid of :mod:`.grid`, walked by
+  3D-DDA (:func:`.trace.hit`, :func:`.trace.occluded`): the paper's structure
+  (paper §2), which Fig. 13 and Fig. 14 measure.
+- :class:`EmbreeAccel` (``"embree"``): the scene's polyhedra as one triangle
+  mesh in a Mitsuba 3 scene (Embree on the LLVM variants, OptiX on CUDA),
+  queried by ``ray_intersect_preliminary``. Each triangle carries its
+  polyhedron and face (the per-triangle ids of the Mitsuba export, DESIGN
+  §3), gathered by the hit's ``prim_index``.
+
+Both answer the same questions with the same semantics (``Intersect`` and
+``IntersectP``): :meth:`Accel.hit` the nearest hit ``(t, object, face)`` with
+``t ∈ (tmin, tmax)``, :meth:`Accel.occluded` the first blocker of a segment
+(its object), :meth:`Accel.blocked` only whether there is one. ``face`` is
+the polyhedron's face (plane) index, and ``t`` of a hit is always the
+ray–plane distance to that face (:func:`.common.plane_t`), so a known-object
+ray lands bit-identically where either accelerator's traced ray lands.
+
+.. note::
+   ``exclude`` is the object a ray leaves. A convex polyhedron cannot be met
+   again by a ray leaving it, except at ``t ≈ 0`` by round-off (or, for a ray
+   leaving into it, once more where it exits). The grid skips the object in its
+   candidate loop; Embree has no per-ray exclusion, so :class:`EmbreeAccel`
+   re-traces from just past an excluded hit, at most :data:`MAX_SKIPS` times,
+   in a short symbolic loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import drjit as dr
+import numpy as np
+
+from . import trace
+from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
+from .common import INF, NONE, plane_t
+from .errors import SettingsError
+from .grid import Grid
+from .scene import Scene
+
+#: The accelerators, by setting name (``--accel``).
+ACCELS = ("embree", "grid")
+#: Most excluded hits an Embree ray steps past (round-off re-hits of the object it leaves).
+MAX_SKIPS = 6
+
+
+def validate(name) -> str:
+    """``--accel``: one of :data:`ACCELS`."""
+    if name not in ACCELS:
+        raise SettingsError(f"--accel must be one of {', '.join(ACCELS)}, got {name!r}")
+    return name
+
+
+class Accel:
+    """Nearest hits and first blockers of rays (the interface; see the module's docstring).
+
+    Attributes:
+        grid: the scene's polyhedra (their planes give every hit's ``t``; the beam tests walk it).
+        freezable: whether the accelerator may be an argument of a ``dr.freeze`` function.
+    """
+
+    kind: ClassVar[str]
+    freezable: ClassVar[bool]
+    grid: Grid
+
+    def hit(self, o: Array3f, d: Array3f, tmin=0.0, tmax=INF, exclude=None, active=True):
+        """Nearest hit of rays ``o + t d``, ``t ∈ (tmin, tmax)``: ``(t, obj, face)``, ``(inf, NONE, NONE)``
+        on a miss; ``exclude``: the object each ray leaves (never hit), or ``None``."""
+        raise NotImplementedError
+
+    def occluded(self, o: Array3f, d: Array3f, tmax, tmin=0.0, exclude=None, active=True) -> UInt32:
+        """A blocker of the segments ``o + t d``, ``t ∈ (tmin, tmax)``: its object, :data:`NONE` if free."""
+        raise NotImplementedError
+
+    def blocked(self, o: Array3f, d: Array3f, tmax, tmin=0.0, exclude=None, active=True) -> Bool:
+        """Whether the segments ``o + t d``, ``t ∈ (tmin, tmax)`` are blocked."""
+        return self.occluded(o, d, tmax, tmin=tmin, exclude=exclude, active=active) != NONE
+
+    def stats(self) -> dict:
+        """What the render's statistics record of the accelerator."""
+        return {"kind": self.kind}
+
+
+@dataclass(eq=False)
+class GridAccel(Accel):
+    """The regular grid, walked by 3D-DDA (DESIGN §4; :mod:`.trace`)."""
+
+    kind: ClassVar[str] = "grid"
+    freezable: ClassVar[bool] = True
+    grid: Grid
+
+    def hit(self, o, d, tmin=0.0, tmax=INF, exclude=None, active=True):
+        return trace.hit(self.grid, o, d, tmin=tmin, tmax=tmax, exclude=exclude, active=active)
+
+    def occluded(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> UInt32:
+        return trace.occluded(self.grid, o, d, tmax, tmin=tmin, exclude=exclude, active=active)
+
+
+@dataclass(eq=False)
+class EmbreeAccel(Accel):
+    """The polyhedra as one triangle mesh in a Mitsuba scene (Embree or OptiX).
+
+    Attributes:
+        scene: the ``mi.Scene``.
+        tri_obj, tri_face: per triangle, its polyhedron and that polyhedron's face.
+        skip: the least step past an excluded hit (an opaque ``1e-6`` of the scene's size).
+        coherent: queries flagged coherent. The project's ray wavefronts are: camera rays in
+            packets of neighbouring pixels, shadow rays from them to one light, a sample's
+            light rays in one cone, reflections of neighbouring rays. Measured (cubes and town,
+            1024², one query of every pixel): 2.6-3.6× faster on camera rays and 1.8× on
+            shadow rays than incoherent queries; 2.2× slower on random directions.
+        build_s: seconds to triangulate and build.
+    """
+
+    kind: ClassVar[str] = "embree"
+    freezable: ClassVar[bool] = False   # drjit 1.5 records a new kernel per mi.Scene it is given
+    grid: Grid
+    scene: object
+    tri_obj: UInt32
+    tri_face: UInt32
+    skip: Float
+    triangles: int = 0
+    build_s: float = 0.0
+    coherent: bool = True   # Embree's coherent ray queries (measured 2-3x faster on camera and shadow rays)
+
+    def hit(self, o, d, tmin=0.0, tmax=INF, exclude=None, active=True):
+        obj, face = _embree_first(self, o, d, Float(tmin), Float(tmax), _exclude(exclude), Bool(active))
+        found = obj != NONE
+        n, dist = trace.plane_of(self.grid, obj, face, found)
+        return dr.select(found, plane_t(n, dist, o, d), INF), obj, face
+
+    def occluded(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> UInt32:
+        return _embree_first(self, o, d, Float(tmin), Float(tmax), _exclude(exclude), Bool(active))[0]
+
+    def blocked(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> Bool:
+        """``ray_test``; where it finds a hit and the ray leaves an object, the nearest-hit loop
+        decides (the hit may be the object left, at ``t ≈ 0``)."""
+        import mitsuba as mi
+        tmin, tmax, active = Float(tmin), Float(tmax), Bool(active)
+        ray = mi.Ray3f(mi.Point3f(o + d * tmin), mi.Vector3f(d))
+        ray.maxt = mi.Float(tmax - tmin)
+        any_hit = Bool(self.scene.ray_test(ray, mi.Bool(self.coherent), mi.Bool(active)))
+        if exclude is None:
+            return any_hit
+        ex = _exclude(exclude)
+        check = any_hit & (ex != NONE)
+        first = _embree_first(self, o, d, tmin, tmax, ex, check)[0]
+        return dr.select(check, first != NONE, any_hit)
+
+    def stats(self) -> dict:
+        return {"kind": self.kind, "triangles": self.triangles, "build_s": self.build_s,
+                "variant": MITSUBA_VARIANT}
+
+
+def _exclude(exclude) -> UInt32:
+    return UInt32(NONE) if exclude is None else UInt32(exclude)
+
+
+@dr.syntax
+def _embree_first(acc: EmbreeAccel, o: Array3f, d: Array3f, tmin: Float, tmax: Float, exclude: UInt32,
+                  active: Bool):
+    """The nearest triangle hit in ``(tmin, tmax)`` that is not on ``exclude``: ``(obj, face)``.
+
+    The query starts where the ray leaves the excluded polyhedron (its clip
+    interval's end, :func:`.trace.clip`: after it the ray is outside for good,
+    the polyhedron being convex); a hit still on it (round-off at ``t ≈ 0``, or
+    along a face the ray grazes) is stepped past, the ray re-traced from just
+    beyond it, at most :data:`MAX_SKIPS` times; a ray still on it after that
+    reports no hit. Measured on ``cubes`` at 1024², shadow rays from every camera
+    hit to the light (back faces included, so that some graze and some pass
+    through their receiver): the same blocked/free verdict as the grid on every
+    ray.
+    """
+    import mitsuba as mi
+    has_ex = active & (exclude != NONE)
+    t_in, t_out, _ = trace.clip(acc.grid, exclude, o, d, has_ex)
+    t0 = dr.select(has_ex & (t_in <= t_out), dr.maximum(tmin, t_out), tmin)  # Where the query starts
+    obj = UInt32(NONE)              # The hit's polyhedron
+    face = UInt32(NONE)             # Its face
+    skips = UInt32(0)               # Excluded hits stepped past
+    searching = Bool(active)        # Lanes still looking
+    while searching:
+        ray = mi.Ray3f(mi.Point3f(o + d * t0), mi.Vector3f(d))
+        ray.maxt = mi.Float(tmax - t0)
+        pi = acc.scene.ray_intersect_preliminary(ray, mi.Bool(acc.coherent), mi.Bool(searching))
+        valid = Bool(pi.is_valid()) & searching
+        prim = UInt32(pi.prim_index)
+        ob = dr.gather(UInt32, acc.tri_obj, prim, valid)
+        if valid & (ob == exclude) & (skips < MAX_SKIPS):
+            # Past the hit by a step growing 4× a time: a ray grazing a face of the object it
+            # leaves meets its triangles again and again while within round-off of the plane.
+            t0 = t0 + Float(pi.t) + acc.skip * Float(UInt32(1) << (2 * skips))
+            skips += 1
+        else:
+            if valid & (ob != exclude):
+                obj = ob
+                face = dr.gather(UInt32, acc.tri_face, prim)
+            searching = Bool(False)
+    return obj, face
+
+
+def mitsuba():
+    """Mitsuba, with the variant of the chosen Dr.Jit backend (:mod:`.backend`)."""
+    import mitsuba as mi
+    if mi.variant() != MITSUBA_VARIANT:
+        mi.set_variant(MITSUBA_VARIANT)
+    return mi
+
+
+def triangles(scene: Scene) -> dict[str, np.ndarray]:
+    """Every polyhedron's faces as a fan of triangles: ``positions`` (V, 3), ``faces`` (T, 3), and per
+    triangle its ``object`` and ``face`` (as the Mitsuba export's per-triangle ids, DESIGN §3)."""
+    polys = [o.polyhedron for o in scene.objects]
+    n_vert = np.array([len(p.vertices) for p in polys])
+    first = np.concatenate([[0], np.cumsum(n_vert)[:-1]])
+    pos = np.vstack([p.vertices for p in polys])
+    tris, objs, faces = [], [], []
+    for oi, p in enumerate(polys):
+        for fi, f in enumerate(p.faces):
+            f = np.asarray(f) + first[oi]
+            k = len(f) - 2                  # a fan: faces are convex
+            tris.append(np.stack([np.full(k, f[0]), f[1:-1], f[2:]], axis=1))
+            objs.append(np.full(k, oi))
+            faces.append(np.full(k, fi))
+    return {"positions": pos, "faces": np.vstack(tris).astype(np.uint32),
+            "object": np.concatenate(objs).astype(np.uint32), "face": np.concatenate(faces).astype(np.uint32)}
+
+
+def build_embree(scene: Scene, grid: Grid) -> EmbreeAccel:
+    """The Mitsuba scene of the polyhedra (one mesh; its vertices shared within a polyhedron)."""
+    import time
+    t0 = time.perf_counter()
+    mi = mitsuba()
+    soup = triangles(scene)
+    mesh = mi.Mesh("polyhedra", len(soup["positions"]), len(soup["faces"]), props=mi.Properties(),
+                   has_vertex_normals=False, has_vertex_texcoords=False)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(soup["positions"].astype(np.float32).ravel())
+    params["faces"] = mi.UInt32(soup["faces"].ravel())
+    params.update()
+    ms = mi.load_dict({"type": "scene", "polyhedra": mesh})
+    size = float(np.max(scene.bounds[1] - scene.bounds[0]))
+    acc = EmbreeAccel(grid, ms, UInt32(soup["object"]), UInt32(soup["face"]),
+                      dr.opaque(Float, 1e-6 * max(size, 1e-6)), len(soup["faces"]))
+    dr.eval(acc.tri_obj, acc.tri_face)
+    acc.build_s = time.perf_counter() - t0
+    return acc
+
+
+def build(scene: Scene, grid: Grid, kind: str = "grid") -> Accel:
+    """The accelerator ``kind`` (:data:`ACCELS`) for a scene whose polyhedra ``grid`` holds."""
+    validate(kind)
+    return GridAccel(grid) if kind == "grid" else build_embree(scene, grid)
+
+
+def light_blockers(acc: Accel, p: Array3f, n: Array3f, obj: UInt32, lights, tmin, active) -> list:
+    """Per point light (a position), the first blocker of the segment from each hit ``p`` to it.
+
+    Hits whose face (normal ``n``) turns away from a light get no shadow ray
+    and report :data:`NONE`: attached shadow is decided from the face plane,
+    not from a blocker. The receiver ``obj`` is excluded (a convex object
+    cannot shadow its own front face).
+    """
+    out = []
+    for pos in lights:
+        to_l = Array3f(*pos) - p
+        dist = dr.norm(to_l)
+        front = active & (dr.dot(n, to_l) > 0)
+        out.append(acc.occluded(p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
+    return out
+
+
+def frozen(fn):
+    """``fn(acc, ...)`` frozen (``dr.freeze``) when ``acc`` may be frozen, else called as it is.
+
+    Tracing the grid's nested loops in Python costs more than running them, so
+    their functions are recorded once and replayed (DESIGN §9); a Mitsuba scene
+    cannot be replayed across scenes, and tracing one Embree call is cheap.
+    """
+    rec = dr.freeze(fn)
+
+    def call(acc: Accel, *args, **kwargs):
+        return (rec if acc.freezable else fn)(acc, *args, **kwargs)
+    call.__doc__ = fn.__doc__
+    call.__name__ = fn.__name__
+    call.recording = rec
+    return call

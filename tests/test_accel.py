@@ -1,0 +1,121 @@
+"""The ray accelerators (DESIGN §4): Embree answers what the grid answers, but at exact ties."""
+
+import numpy as np
+import pytest
+
+from beamtracer import accel
+from beamtracer import grid as grid_mod
+from beamtracer.backend import Array3f, Float, UInt32
+from beamtracer.bt import BTSettings
+from beamtracer.camera import Frame, generate_rays, raster_grid
+from beamtracer.common import NONE
+from beamtracer.errors import SettingsError
+from beamtracer.raytracer import RTSettings
+
+
+def _np3(v) -> np.ndarray:
+    return np.stack([np.array(v[k]) for k in range(3)], axis=1).astype(np.float64)
+
+
+def _chord(scene, obj: int, o: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """Float64 entry ``t`` of the ray into polyhedron ``obj`` and the length of its chord (< 0: a miss)."""
+    planes = scene.objects[obj].polyhedron.planes
+    den = planes[:, :3] @ d
+    t = (planes[:, 3] - planes[:, :3] @ o) / np.where(den == 0, np.nan, den)
+    t_in = np.nanmax(np.where(den < 0, t, -np.inf))
+    t_out = np.nanmin(np.where(den > 0, t, np.inf))
+    return t_in, (t_out - t_in) * np.linalg.norm(d)
+
+
+def _is_tie(scene, o, d, a: tuple, b: tuple, tol: float) -> bool:
+    """Whether two answers ``(t, obj)`` to one ray differ only at a tie: both hits at one point (an
+    edge between two faces or objects), or the nearer one (or the only one) grazing its object."""
+    (ta, oa), (tb, ob) = a, b
+    if oa != NONE and ob != NONE and abs(ta - tb) <= tol * max(1.0, abs(ta)):
+        return True
+    near = min((x for x in (a, b) if x[1] != NONE), key=lambda x: x[0])
+    return _chord(scene, int(near[1]), o, d)[1] <= tol
+
+
+def _accels(scene, res=16):
+    g = grid_mod.build(scene, res)
+    return accel.build(scene, g, "grid"), accel.build(scene, g, "embree")
+
+
+def _tol(scene) -> float:
+    return 1e-5 * float(np.max(scene.bounds[1] - scene.bounds[0]))
+
+
+@pytest.mark.parametrize("name", ["room", "cubes", "town"])
+def test_embree_hits_what_the_grid_hits(name, load_scene):
+    """Camera rays: the same object and face but at ties, and then the same ``t``, bit for bit."""
+    s = load_scene(name).with_resolution(160, 160)
+    grid, emb = _accels(s)
+    o, d = generate_rays(Frame.of(s.camera), raster_grid(160, 160))
+    tg, og, fg = (np.array(x) for x in grid.hit(o, d, tmin=1e-6))
+    te, oe, fe = (np.array(x) for x in emb.hit(o, d, tmin=1e-6))
+    same = (og == oe) & (fg == fe)
+    np.testing.assert_array_equal(tg[same], te[same])
+    assert (og != NONE).mean() > 0.3
+    on, dn = _np3(o), _np3(d)
+    bad = [k for k in np.flatnonzero(~same)
+           if not _is_tie(s, on[k], dn[k], (tg[k], og[k]), (te[k], oe[k]), _tol(s))]
+    assert not bad, f"{len(bad)} of {(~same).sum()} differences are no ties, e.g. ray {bad[0]}"
+    assert same.mean() > 0.999
+
+
+def _leaving_rays(scene, n_dirs: int, seed: int = 0):
+    """Rays from camera hits on faces, in random directions (some into the object they leave, which
+    they then cross), and in directions lying in the face's plane (grazing)."""
+    grid, emb = _accels(scene)
+    W = 48
+    o, d = generate_rays(Frame.of(scene.camera), raster_grid(W, W))
+    t, obj, face = (np.array(x) for x in grid.hit(o, d, tmin=1e-6))
+    hit = np.flatnonzero(obj != NONE)
+    p = _np3(o)[hit] + _np3(d)[hit] * t[hit, None].astype(np.float64)
+    planes = np.vstack([scene.objects[k].polyhedron.planes[f] for k, f in zip(obj[hit], face[hit])])
+    rng = np.random.default_rng(seed)
+    w = rng.normal(size=(len(hit), n_dirs, 3))
+    w[:, 0] = np.cross(planes[:, :3], rng.normal(size=(len(hit), 3)))   # in the face plane
+    w /= np.linalg.norm(w, axis=2, keepdims=True)
+    P = np.repeat(p, n_dirs, axis=0)
+    Wd = w.reshape(-1, 3)
+    ex = np.repeat(obj[hit], n_dirs)
+    return grid, emb, P, Wd, ex
+
+
+def test_rays_leaving_an_object_pass_it_and_agree_with_the_grid(load_scene):
+    s = load_scene("cubes").with_resolution(48, 48)
+    grid, emb, P, Wd, ex = _leaving_rays(s, 4)
+    args = (Array3f(*P.astype(np.float32).T), Array3f(*Wd.astype(np.float32).T))
+    tg, og, _ = (np.array(x) for x in grid.hit(*args, tmin=1e-6, exclude=UInt32(ex)))
+    te, oe, _ = (np.array(x) for x in emb.hit(*args, tmin=1e-6, exclude=UInt32(ex)))
+    assert not np.any(oe == ex), "Embree hit the object the ray leaves"
+    assert np.any(Wd @ np.array([0.0, 1.0, 0.0]) < 0) and np.mean(oe != NONE) > 0.1
+    diff = np.flatnonzero(og != oe)
+    bad = [k for k in diff if not _is_tie(s, P[k], Wd[k], (tg[k], og[k]), (te[k], oe[k]), _tol(s))]
+    assert not bad, f"{len(bad)} of {len(diff)} differences are no ties, e.g. ray {bad[0]}"
+    assert len(diff) <= 1e-3 * len(og)
+
+
+def test_blocked_and_occluded_agree(load_scene):
+    """Segments from surfaces: ``blocked`` (Embree's ray_test, checked by the nearest-hit loop where a
+    ray leaves an object) says what ``occluded`` says; both say what the grid says, but at ties."""
+    s = load_scene("cubes").with_resolution(48, 48)
+    grid, emb, P, Wd, ex = _leaving_rays(s, 3, seed=1)
+    L = np.random.default_rng(2).uniform(0.5, 8.0, len(P))
+    args = (Array3f(*P.astype(np.float32).T), Array3f(*Wd.astype(np.float32).T), Float(L.astype(np.float32)))
+    kw = dict(tmin=1e-6, exclude=UInt32(ex))
+    be = np.array(emb.occluded(*args, **kw)) != NONE
+    assert np.array_equal(np.array(emb.blocked(*args, **kw)), be)
+    bg = np.array(grid.occluded(*args, **kw)) != NONE
+    assert np.array_equal(np.array(grid.blocked(*args, **kw)), bg)
+    assert 0.05 < be.mean() < 0.95
+    assert np.mean(be != bg) <= 1e-3
+
+
+def test_accel_setting_is_validated():
+    for cls in (BTSettings, RTSettings):
+        with pytest.raises(SettingsError, match="--accel must be one of embree, grid"):
+            cls(accel="kdtree").validate()
+        assert cls().accel == "embree"
