@@ -283,7 +283,7 @@ def frozen(fn):
     their functions are recorded once and replayed (DESIGN §9); a Mitsuba scene
     cannot be replayed across scenes, and tracing one Embree call is cheap.
     """
-    rec = dr.freeze(fn)
+    rec = dr.freeze(fn, auto_opaque=False)
 
     def call(acc: Accel, *args, **kwargs):
         return (rec if acc.freezable else fn)(acc, *args, **kwargs)

@@ -421,7 +421,7 @@ def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     return count, (lo4, hi4), tests
 
 
-@dr.freeze
+@dr.freeze(auto_opaque=False)
 def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                     cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                     active: Bool):
@@ -429,7 +429,7 @@ def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3
     return beam_blocked(grid, beam, exclude, eps, face_normals, active)
 
 
-@dr.freeze
+@dr.freeze(auto_opaque=False)
 def _frustum_blocked_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
                             far_d: Float, exclude: UInt32, exclude2: UInt32, eps: float, face_normals: bool,
                             active: Bool):
@@ -476,7 +476,7 @@ def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt3
                                    full(exclude2, UInt32), float(eps), bool(face_normals), full(active, Bool))
 
 
-@dr.freeze
+@dr.freeze(auto_opaque=False)
 def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
                        far_d: Float, exclude: UInt32, eps: float, face_normals: bool, active: Bool):
     beam = Beam.frustum(near, far, (near_n, near_d), (far_n, far_d))
@@ -484,7 +484,7 @@ def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, nea
     return count, lo4, hi4, tests
 
 
-@dr.freeze
+@dr.freeze(auto_opaque=False)
 def _pyramid_candidates_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                                cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                                active: Bool):
@@ -527,14 +527,34 @@ def hull_intersects(points, poly) -> bool:
     """Exact test (numpy, float64): does the convex hull of ``points`` (a beam's vertices) intersect ``poly``?
 
     The separating-axis theorem with every candidate axis of two convex
-    polyhedra (both sets of face normals and all edge-pair cross products):
-    the reference the separating-plane test is measured against.
+    polyhedra: the reference the separating-plane test is measured against.
+    The hull is not built: every face of it holds a triangle of the points and
+    every edge is a pair of them, so the normals of all triangles and the
+    cross products of all point pairs with the polyhedron's edge directions
+    (with its face normals) hold every axis the theorem needs; extra axes only
+    add tests that two convex bodies which intersect always pass. A flat point
+    set (no volume) counts as intersecting, the conservative side. (Building
+    the hull with qhull cost 6 ms a test and a 1.7 s import of scipy in a
+    fresh process.)
     """
-    import numpy as np
+    import itertools
 
-    from .polyhedra import PolyhedronError, convex_hull, penetration
-    try:
-        beam = convex_hull(np.asarray(points, np.float64))
-    except PolyhedronError:
-        return True  # degenerate (flat) beam: count as intersecting, the conservative side
-    return penetration(beam, poly) > 0
+    import numpy as np
+    p = np.asarray(points, np.float64)
+    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    if sv[-1] <= 1e-9 * max(float(sv[0]), 1e-300):
+        return True
+    i, j, k = np.array(list(itertools.combinations(range(len(p)), 3))).T
+    a, b = np.array(list(itertools.combinations(range(len(p)), 2))).T
+    edges = p[b] - p[a]
+    cands = [np.cross(p[j] - p[i], p[k] - p[i]),
+             np.cross(edges[:, None, :], poly.edge_directions[None, :, :]).reshape(-1, 3)]
+    axes = [poly.planes[:, :3]]
+    for c in cands:
+        ln = np.linalg.norm(c, axis=1)
+        keep = ln > 1e-12 * max(float(ln.max()), 1e-300)
+        axes.append(c[keep] / ln[keep, None])
+    axes = np.vstack(axes)
+    pa, pb = p @ axes.T, poly.vertices @ axes.T
+    overlap = np.minimum(pa.max(0), pb.max(0)) - np.maximum(pa.min(0), pb.min(0))
+    return float(overlap.min()) > 0

@@ -6,6 +6,7 @@ both renderers can use it. What the two *drivers* share above the substrate
 (settings validation, ``prepare``) is in :mod:`.pipeline`.
 
 - Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`.
+- Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
   :func:`plane_t` (the ray–plane distance, the one expression every
@@ -46,6 +47,22 @@ def expand(n: int, m: int) -> Lanes:
     k = dr.arange(UInt32, n * m)
     r = k // m
     return Lanes(r, k - r * m)
+
+
+def device(t, a):
+    """The numpy array ``a`` as a Dr.Jit array of type ``t``, copied into Dr.Jit's own memory.
+
+    ``t(a)`` alone maps numpy's buffer, whose alignment varies from one
+    allocation to the next, and ``dr.freeze`` keys a recording on that
+    alignment (DESIGN §9): a grid built again for the same scene re-recorded
+    every frozen beam test (measured). A scatter copies it into Dr.Jit's own,
+    aligned memory (a gather by ``arange`` would be elided as an identity).
+    """
+    x = t(a)
+    y = dr.empty(t, dr.width(x))
+    dr.scatter(y, x, dr.arange(UInt32, dr.width(x)))
+    dr.eval(y)
+    return y
 
 
 def n_true(mask) -> int:

@@ -20,12 +20,14 @@ and the beam tests read one object.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
 
 import drjit as dr
 import numpy as np
 
 from .backend import Float, UInt32
+from .common import device
 from .errors import SettingsError
 from .scene import Scene
 
@@ -69,8 +71,11 @@ class Grid:
     first_edge_dir: UInt32
     spheres: Float
     n_objects: int
-    build_s: float = field(default=0.0, compare=False)
-    stats: dict = field(default_factory=dict, compare=False)
+    # Set per grid by build(). Class variables, not fields: dr.freeze keys a recording on every
+    # field of a PyTree, and a build time that differs from grid to grid re-recorded every frozen
+    # beam test once per render (measured: cubes 256², three renders, three recordings).
+    build_s: ClassVar[float] = 0.0
+    stats: ClassVar[dict] = {}
 
     @property
     def nbytes(self) -> int:
@@ -205,13 +210,13 @@ def build(scene: Scene, resolution=70) -> Grid:
     first_dir = np.zeros(len(scene.objects) + 1, dtype=np.uint32)
     np.cumsum([len(o.polyhedron.edge_directions) for o in scene.objects], out=first_dir[1:])
     g = Grid(lo=tuple(map(float, lo)), hi=tuple(map(float, hi)), res=res, cell=tuple(map(float, cell)),
-             offsets=UInt32(offsets), indices=UInt32(obj.astype(np.uint32)),
-             ranges=UInt32(np.stack([offsets[:-1], offsets[1:]], axis=1).ravel()),
-             planes=Float(planes.astype(np.float32).ravel()),
-             first_plane=UInt32(first_plane),
-             vertices=Float(verts.astype(np.float32).ravel()), first_vertex=UInt32(first_vertex),
-             edge_dirs=Float(dirs.astype(np.float32).ravel()), first_edge_dir=UInt32(first_dir),
-             spheres=Float(_bounding_spheres(scene).astype(np.float32).ravel()),
+             offsets=device(UInt32, offsets), indices=device(UInt32, obj.astype(np.uint32)),
+             ranges=device(UInt32, np.stack([offsets[:-1], offsets[1:]], axis=1).ravel()),
+             planes=device(Float, planes.astype(np.float32).ravel()),
+             first_plane=device(UInt32, first_plane),
+             vertices=device(Float, verts.astype(np.float32).ravel()), first_vertex=device(UInt32, first_vertex),
+             edge_dirs=device(Float, dirs.astype(np.float32).ravel()), first_edge_dir=device(UInt32, first_dir),
+             spheres=device(Float, _bounding_spheres(scene).astype(np.float32).ravel()),
              n_objects=len(scene.objects))
     dr.eval(g.offsets, g.ranges, g.indices, g.planes, g.first_plane, g.vertices, g.first_vertex,
             g.edge_dirs, g.first_edge_dir, g.spheres)

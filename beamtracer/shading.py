@@ -41,7 +41,7 @@ import numpy as np
 from . import accel as accel_mod
 from . import texture as texture_mod
 from . import trace
-from .common import INF, NONE, concat, expand, plane_t
+from .common import INF, NONE, concat, device, expand, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .scene import Scene
@@ -144,13 +144,13 @@ class ShadingContext:
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         ctx = ShadingContext(
             scene=scene, grid=grid, accel=accel if accel is not None else accel_mod.GridAccel(grid),
-            obj_material=UInt32(np.array([o.material for o in scene.objects], np.uint32)),
-            mat_kind=UInt32(np.array([KIND[m.type] for m in scene.materials], np.uint32)),
-            mat_albedo=Float(np.array([m.albedo for m in scene.materials], np.float32).ravel()),
-            mat_reflectance=Float(np.array([m.reflectance for m in scene.materials], np.float32).ravel()),
-            mat_ior=Float(np.array([m.ior for m in scene.materials], np.float32)),
-            mat_texture=UInt32(np.array([NONE if t < 0 else t for t in tex_ids], np.uint32)),
-            face_uv=Float(np.vstack(frames).astype(np.float32).ravel()),
+            obj_material=device(UInt32, np.array([o.material for o in scene.objects], np.uint32)),
+            mat_kind=device(UInt32, np.array([KIND[m.type] for m in scene.materials], np.uint32)),
+            mat_albedo=device(Float, np.array([m.albedo for m in scene.materials], np.float32).ravel()),
+            mat_reflectance=device(Float, np.array([m.reflectance for m in scene.materials], np.float32).ravel()),
+            mat_ior=device(Float, np.array([m.ior for m in scene.materials], np.float32)),
+            mat_texture=device(UInt32, np.array([NONE if t < 0 else t for t in tex_ids], np.uint32)),
+            face_uv=device(Float, np.vstack(frames).astype(np.float32).ravel()),
             textures=tex, lights=list(scene.lights), ambient=tuple(scene.ambient),
             background=tuple(scene.background),
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),

@@ -16,6 +16,7 @@ import numpy as np
 from .. import grid as grid_mod
 from ..backend import Bool
 from ..camera import Frame
+from ..common import device
 from ..pipeline import Prepared
 from ..scene import Scene
 from ..shading import DIFFUSE, KIND, ShadingContext, shadow_ray_visibility
@@ -80,6 +81,6 @@ class BeamEnv:
             point_lights=point_lights, sphere_lights=sphere_lights, state_lights=point_lights + sphere_lights,
             point_positions=tuple(tuple(float(x) for x in scene.lights[li].position) for li in point_lights),
             eps=eps, size=size, beam_grid=beam_grid, walk_grid=walk_grid, point_beams=point_beams,
-            visibility=visibility, bg_d=bg_d, obj_diffuse=Bool(np.array([k == DIFFUSE for k in kinds])),
+            visibility=visibility, bg_d=bg_d, obj_diffuse=device(Bool, np.array([k == DIFFUSE for k in kinds])),
             specular_beams=specular_beams, pixel_angle=2.0 * frame.tan_half / frame.height,
             split_texture=settings.texture_filter == "pixel" and ctx.textures is not None)

@@ -70,6 +70,7 @@ visible fraction, DESIGN §2).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -150,13 +151,23 @@ class PointBeams:
         self.eps_o, self.tmin_o = dr.opaque(Float, float(eps)), dr.opaque(Float, float(tmin))
         self.walk_grid = grid if walk_grid is None else walk_grid   # the whole-light pyramids' candidate walks
         self.levels = int(round(math.log2(self.K)))
-        self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
         self.J = max(1, min(int(leaf_rays), 4, MAX_LEAF_SIDE // self.K))   # J² ≤ 16: a bit per ray
-        KJ = self.K * self.J
-        self.leaf_table = Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
         self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0, "leaf_cells": 0,
                       "candidate_cells": 0, "points_region_list": 0, "points_own_list": 0, "points_grid": 0,
                       "point_walks": 0}
+
+    # The weight tables, built on first use: a scene without sphere lights never needs them (their
+    # numpy integration cost 0.4 s in a fresh process, measured on cubes).
+    @functools.cached_property
+    def tables(self) -> list:
+        """Per split level, the cells' solid-angle weights (:func:`.weights.cell_weights`)."""
+        return [Float(t.ravel()) for t in cell_weights(self.K)]
+
+    @functools.cached_property
+    def leaf_table(self) -> Float:
+        """The weights of the ``K J × K J`` sub-cells of the leaf rays."""
+        KJ = self.K * self.J
+        return Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
 
     def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None) -> Float:
         """``lists``: ``(CandidateLists, row)`` with a row per point (:data:`NONE`: none)."""

@@ -152,7 +152,7 @@ class NodeBeam:
     in_glass: Bool      # The rays travel inside a glass block
 
 
-@dr.freeze
+@dr.freeze(auto_opaque=False)
 def _node_beam(grid, beam_grid, nb: NodeBeam, c: BeamTolerances):
     """The beam of one ray-tree node per lane, and whether it is uniform (frozen).
 
