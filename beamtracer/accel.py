@@ -31,6 +31,7 @@ ray lands bit-identically where either accelerator's traced ray lands.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -39,7 +40,7 @@ import numpy as np
 
 from . import trace
 from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
-from .common import INF, NONE, plane_t
+from .common import FREEZE, INF, NONE, device, plane_t
 from .errors import SettingsError
 from .grid import Grid
 from .scene import Scene
@@ -106,6 +107,11 @@ class GridAccel(Accel):
 class EmbreeAccel(Accel):
     """The polyhedra as one triangle mesh in a Mitsuba scene (Embree or OptiX).
 
+    A frozen function may take it: drjit 1.5 records anew for every ``mi.Scene``
+    it is given (even one of the same geometry), so :func:`build_embree` keeps
+    the Mitsuba scene of the last scene built and hands it out again, and a
+    second render of a scene replays the first one's recordings.
+
     Attributes:
         scene: the ``mi.Scene``.
         tri_obj, tri_face: per triangle, its polyhedron and that polyhedron's face.
@@ -119,15 +125,16 @@ class EmbreeAccel(Accel):
     """
 
     kind: ClassVar[str] = "embree"
-    freezable: ClassVar[bool] = False   # drjit 1.5 records a new kernel per mi.Scene it is given
+    freezable: ClassVar[bool] = True
     grid: Grid
     scene: object
     tri_obj: UInt32
     tri_face: UInt32
     skip: Float
-    triangles: int = 0
-    build_s: float = 0.0
     coherent: bool = True   # Embree's coherent ray queries (measured 2-3x faster on camera and shadow rays)
+    # Set per accelerator by build_embree(); not fields, which dr.freeze would key on.
+    triangles: ClassVar[int] = 0
+    build_s: ClassVar[float] = 0.0
 
     def hit(self, o, d, tmin=0.0, tmax=INF, exclude=None, active=True):
         obj, face = _embree_first(self, o, d, Float(tmin), Float(tmax), _exclude(exclude), Bool(active))
@@ -218,24 +225,38 @@ def triangles(scene: Scene) -> dict[str, np.ndarray]:
     triangle its ``object`` and ``face`` (as the Mitsuba export's per-triangle ids, DESIGN §3)."""
     polys = [o.polyhedron for o in scene.objects]
     n_vert = np.array([len(p.vertices) for p in polys])
-    first = np.concatenate([[0], np.cumsum(n_vert)[:-1]])
-    pos = np.vstack([p.vertices for p in polys])
-    tris, objs, faces = [], [], []
-    for oi, p in enumerate(polys):
-        for fi, f in enumerate(p.faces):
-            f = np.asarray(f) + first[oi]
-            k = len(f) - 2                  # a fan: faces are convex
-            tris.append(np.stack([np.full(k, f[0]), f[1:-1], f[2:]], axis=1))
-            objs.append(np.full(k, oi))
-            faces.append(np.full(k, fi))
-    return {"positions": pos, "faces": np.vstack(tris).astype(np.uint32),
-            "object": np.concatenate(objs).astype(np.uint32), "face": np.concatenate(faces).astype(np.uint32)}
+    first_vert = np.concatenate([[0], np.cumsum(n_vert)[:-1]])
+    faces = [f for p in polys for f in p.faces]
+    obj = np.repeat(np.arange(len(polys)), [len(p.faces) for p in polys])      # per face
+    local = np.concatenate([np.arange(len(p.faces)) for p in polys])           # per face
+    size = np.array([len(f) for f in faces])
+    flat = np.fromiter((i for f in faces for i in f), np.int64, int(size.sum())) + np.repeat(first_vert[obj], size)
+    start = np.concatenate([[0], np.cumsum(size)[:-1]])
+    tri_face = np.repeat(np.arange(len(faces)), size - 2)                         # a fan: faces are convex
+    k = np.arange(len(tri_face)) - np.repeat(np.cumsum(size - 2) - (size - 2), size - 2) + 1
+    s0 = start[tri_face]
+    tris = np.stack([flat[s0], flat[s0 + k], flat[s0 + k + 1]], axis=1)
+    return {"positions": np.vstack([p.vertices for p in polys]), "faces": tris.astype(np.uint32),
+            "object": obj[tri_face].astype(np.uint32), "face": local[tri_face].astype(np.uint32)}
+
+
+#: The last scene's accelerator: ``(scene, EmbreeAccel)``; see :class:`EmbreeAccel`.
+_last_embree: list = []
 
 
 def build_embree(scene: Scene, grid: Grid) -> EmbreeAccel:
-    """The Mitsuba scene of the polyhedra (one mesh; its vertices shared within a polyhedron)."""
+    """The Mitsuba scene of the polyhedra (one mesh; its vertices shared within a polyhedron).
+
+    The same ``scene`` object as the last call's gets the same Mitsuba scene
+    (with ``grid``); its ``build_s`` is then the time of this look-up.
+    """
     import time
     t0 = time.perf_counter()
+    if _last_embree and _last_embree[0][0] is scene:
+        acc = dataclasses.replace(_last_embree[0][1], grid=grid)
+        acc.triangles = _last_embree[0][1].triangles
+        acc.build_s = time.perf_counter() - t0
+        return acc
     mi = mitsuba()
     soup = triangles(scene)
     mesh = mi.Mesh("polyhedra", len(soup["positions"]), len(soup["faces"]), props=mi.Properties(),
@@ -246,10 +267,12 @@ def build_embree(scene: Scene, grid: Grid) -> EmbreeAccel:
     params.update()
     ms = mi.load_dict({"type": "scene", "polyhedra": mesh})
     size = float(np.max(scene.bounds[1] - scene.bounds[0]))
-    acc = EmbreeAccel(grid, ms, UInt32(soup["object"]), UInt32(soup["face"]),
-                      dr.opaque(Float, 1e-6 * max(size, 1e-6)), len(soup["faces"]))
+    acc = EmbreeAccel(grid, ms, device(UInt32, soup["object"]), device(UInt32, soup["face"]),
+                      dr.opaque(Float, 1e-6 * max(size, 1e-6)))
     dr.eval(acc.tri_obj, acc.tri_face)
+    acc.triangles = len(soup["faces"])
     acc.build_s = time.perf_counter() - t0
+    _last_embree[:] = [(scene, acc)]
     return acc
 
 
@@ -280,10 +303,11 @@ def frozen(fn):
     """``fn(acc, ...)`` frozen (``dr.freeze``) when ``acc`` may be frozen, else called as it is.
 
     Tracing the grid's nested loops in Python costs more than running them, so
-    their functions are recorded once and replayed (DESIGN §9); a Mitsuba scene
-    cannot be replayed across scenes, and tracing one Embree call is cheap.
+    their functions are recorded once and replayed (DESIGN §9); so did tracing
+    the Embree calls of the corner records (cubes 1024², bt 1×1: 0.8 s against
+    0.4 s for the grid's frozen ones). Options: :data:`.common.FREEZE`.
     """
-    rec = dr.freeze(fn, auto_opaque=False)
+    rec = dr.freeze(fn, **FREEZE)
 
     def call(acc: Accel, *args, **kwargs):
         return (rec if acc.freezable else fn)(acc, *args, **kwargs)

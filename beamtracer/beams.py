@@ -34,7 +34,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .backend import Array2u, Array3f, Array3i, Array4f, Array4u, Bool, Float, Int32, UInt32
-from .common import NONE
+from .common import FREEZE, NONE
 from .grid import Grid
 
 INF = float("inf")
@@ -421,7 +421,7 @@ def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     return count, (lo4, hi4), tests
 
 
-@dr.freeze(auto_opaque=False)
+@dr.freeze(**FREEZE)
 def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                     cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                     active: Bool):
@@ -429,7 +429,7 @@ def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3
     return beam_blocked(grid, beam, exclude, eps, face_normals, active)
 
 
-@dr.freeze(auto_opaque=False)
+@dr.freeze(**FREEZE)
 def _frustum_blocked_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
                             far_d: Float, exclude: UInt32, exclude2: UInt32, eps: float, face_normals: bool,
                             active: Bool):
@@ -476,7 +476,7 @@ def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt3
                                    full(exclude2, UInt32), float(eps), bool(face_normals), full(active, Bool))
 
 
-@dr.freeze(auto_opaque=False)
+@dr.freeze(**FREEZE)
 def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
                        far_d: Float, exclude: UInt32, eps: float, face_normals: bool, active: Bool):
     beam = Beam.frustum(near, far, (near_n, near_d), (far_n, far_d))
@@ -484,7 +484,7 @@ def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, nea
     return count, lo4, hi4, tests
 
 
-@dr.freeze(auto_opaque=False)
+@dr.freeze(**FREEZE)
 def _pyramid_candidates_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                                cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                                active: Bool):

@@ -5,7 +5,8 @@ backend, so the substrate (``scene``, ``grid``, ``trace``, ``shading``, …) and
 both renderers can use it. What the two *drivers* share above the substrate
 (settings validation, ``prepare``) is in :mod:`.pipeline`.
 
-- Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`.
+- Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`; the options of
+  ``dr.freeze`` (:data:`FREEZE`).
 - Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
@@ -31,6 +32,15 @@ from .backend import Array3f, UInt32
 #: "No object" / "no face" / "no row".
 NONE = 0xFFFFFFFF
 INF = float("inf")
+
+#: The options of every ``dr.freeze`` of the project (DESIGN §9). Inputs are always opaque: a
+#: literal that later arrives as an array recorded anew (the eye of the first vision beam of every
+#: render). A frozen function records once per scene (the grid's bounds, the lights and the Mitsuba
+#: scene are part of its key) and per input layout, so a process that renders many scenes (the test
+#: suite, ``beamtracer reproduce``) records many times by design: Dr.Jit's warning after 10 would
+#: fire there without a fault. What matters, that a second render of a scene records nothing, is
+#: tested (tests/test_accel.py).
+FREEZE = {"auto_opaque": False, "warn_after": 10_000}
 
 
 # ---------------------------------------------------------------- lanes

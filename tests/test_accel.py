@@ -119,3 +119,42 @@ def test_accel_setting_is_validated():
         with pytest.raises(SettingsError, match="--accel must be one of embree, grid"):
             cls(accel="kdtree").validate()
         assert cls().accel == "embree"
+
+
+def _recordings() -> dict:
+    """How many times each frozen function of the project has recorded."""
+    from beamtracer import beams
+    from beamtracer.bt import lattice, raytree, reflection
+    return {"blocked": beams._blocked_frozen.n_recordings,
+            "frustum_blocked": beams._frustum_blocked_frozen.n_recordings,
+            "candidates": beams._candidates_frozen.n_recordings,
+            "pyramid_candidates": beams._pyramid_candidates_frozen.n_recordings,
+            "corner_records": lattice._corner_records.recording.n_recordings,
+            "tree_step": raytree._tree_step.recording.n_recordings,
+            "node_beam": reflection._node_beam.n_recordings}
+
+
+@pytest.mark.parametrize("kind", accel.ACCELS)
+def test_a_second_render_replays_every_frozen_function(kind, load_scene):
+    """DESIGN §9: a render of a scene already rendered in the process records nothing anew (its grid
+    and accelerator are built again), so only the first render pays for tracing the kernels."""
+    from beamtracer import bt
+    s = load_scene("room").with_resolution(48, 48)
+    st = BTSettings(grid=12, subdiv=2, tile=8, accel=kind)
+    first = bt.render(s, st, progress=False)
+    before = _recordings()
+    second = bt.render(s, st, progress=False)
+    assert _recordings() == before
+    assert before["corner_records"] > 0 and before["tree_step"] > 0 and before["blocked"] > 0
+    np.testing.assert_array_equal(first.image, second.image)
+
+
+@pytest.mark.parametrize("name", ["room", "town"])
+def test_triangles_are_the_exports(name, load_scene):
+    """The accelerator's mesh is the Mitsuba export's (DESIGN §3): the same triangles, ids and order."""
+    from reference import export
+    s = load_scene(name)
+    a, e = accel.triangles(s), export.triangulate(s)
+    np.testing.assert_array_equal(a["positions"][a["faces"]], e["positions"][e["faces"]])
+    np.testing.assert_array_equal(a["object"], e["object"].astype(np.uint32))
+    np.testing.assert_array_equal(a["face"], e["face"].astype(np.uint32))
