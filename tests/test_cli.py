@@ -99,3 +99,26 @@ def test_bad_texture_filter_is_one_line(scenes_dir, tmp_path):
     line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), "--method", "bt",
                                "--texture-filter", "box", "-o", str(out)))
     assert "--texture-filter must be one of pixel, corners" in line and not out.exists()
+
+
+@pytest.mark.parametrize("method", ["rt", "bt"])
+def test_bad_accel_is_one_line(method, scenes_dir, tmp_path):
+    out = tmp_path / "never.exr"
+    line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), "--method", method,
+                               "--accel", "kdtree", "-o", str(out)))
+    assert "--accel must be one of embree, grid, got 'kdtree'" in line and not out.exists()
+
+
+def test_render_records_its_accelerator(scenes_dir, tmp_path):
+    """``--accel`` reaches the renderer: the JSON names it, and both accelerators render the scene alike."""
+    images = {}
+    for kind in ("embree", "grid"):
+        out = tmp_path / f"{kind}.exr"
+        r = run("render", str(scenes_dir / "tiny_boxes.json"), "--method", "bt", "--accel", kind,
+                "--width", "32", "--height", "32", "--no-progress", "-o", str(out))
+        assert r.returncode == 0, r.stderr
+        stats = json.loads(out.with_suffix(".json").read_text())
+        assert stats["settings"]["accel"] == kind and stats["accel"]["kind"] == kind
+        from beamtracer.film import read_exr
+        images[kind] = read_exr(out)[0]
+    assert abs(images["embree"] - images["grid"]).max() < 1e-6
