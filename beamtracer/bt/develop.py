@@ -85,6 +85,10 @@ class Developer:
         self.env, self.lat, self.stats = env, lat, stats
         self.lists = lists          # Per sphere light: the chunk's CandidateLists
         self.cx, self.cy = lat.cx, lat.cy
+        # The chunk's offset as opaque values: one compiled kernel serves every chunk (as literals,
+        # each chunk of an image compiled its own shading kernels).
+        self.ox, self.oy = dr.opaque(Float, float(lat.cx)), dr.opaque(Float, float(lat.cy))
+        self.ux, self.uy = dr.opaque(UInt32, lat.cx), dr.opaque(UInt32, lat.cy)
 
     def develop(self, uniform: list, leaves: list, film: Film) -> None:
         """Shade the uniform regions and the leaves of the chunk into ``film``."""
@@ -164,7 +168,7 @@ class Developer:
         if dr.width(marked):
             Yc = marked // cside
             Xc = marked - Yc * cside
-            raster = Array2f(Float(Xc) + float(self.cx), Float(Yc) + float(self.cy))
+            raster = Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy)
             # Known object (uniform regions) or traced record (corners of
             # regions ambiguous at the N = 1 limit): no traversal either way.
             rec = {} if split else None
@@ -194,7 +198,7 @@ class Developer:
         qx = q - qy * P
         px = dr.gather(UInt32, reg.X0, r) // N + qx
         py = dr.gather(UInt32, reg.Y0, r) // N + qy
-        valid = (px + self.cx < W) & (py + self.cy < H)
+        valid = (px + self.ux < W) & (py + self.uy < H)
         ci = px + cside * py
         quad = (ci, ci + 1, ci + cside + 1, ci + cside)         # A B C D
         Lc = [dr.gather(Array3f, corner_L, i) for i in quad]
@@ -212,7 +216,7 @@ class Developer:
                 if nodes is not None:
                     # On a mirror or glass: the textures seen through it, filtered the same way.
                     L += self.node_textures(nodes, quad, px, py, o_r)
-        pix = (px + self.cx) + W * (py + self.cy)
+        pix = (px + self.ux) + W * (py + self.uy)
         dr.scatter(film.image, L, pix, valid)
         dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid)
         klass = UInt32(reg.cls) if isinstance(reg.cls, int) else dr.gather(UInt32, reg.cls, r)
@@ -228,8 +232,8 @@ class Developer:
         env, N = self.env, self.env.N
         W, H = env.frame.width, env.frame.height
         X0, Y0, S = reg.X0, reg.Y0, reg.S
-        centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + float(self.cx),
-                         Float(Y0) * (1.0 / N) + (S * 0.5 / N) + float(self.cy))
+        centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + self.ox,
+                         Float(Y0) * (1.0 / N) + (S * 0.5 / N) + self.oy)
         key = self.global_key(X0 + S // 2, Y0 + S // 2) if S > 1 else self.global_key(X0, Y0) * 2 + 1
         spread = env.pixel_angle * S / N
         if reg.known:
@@ -268,7 +272,7 @@ class Developer:
         fwd = Array3f(*map(float, self.env.frame.forward))
         pts, depth = [], []
         for dx, dy in ((0, 0), (1, 0), (1, 1), (0, 1)):
-            raster = Array2f(Float(px + dx) + float(self.cx), Float(py + dy) + float(self.cy))
+            raster = Array2f(Float(px + dx) + self.ox, Float(py + dy) + self.oy)
             o, d = generate_rays(self.env.frame, raster)
             t = plane_t(n_k, d_k, o, d)
             pts.append(o + d * t)
@@ -335,8 +339,8 @@ class Developer:
         fwd = Array3f(*map(float, self.env.frame.forward))
         depth = []
         for (dx, dy), sl in zip(((0, 0), (1, 0), (1, 1), (0, 1)), slots):
-            raster = Array2f(Float(dr.gather(UInt32, px, pi) + dx) + float(self.cx),
-                             Float(dr.gather(UInt32, py, pi) + dy) + float(self.cy))
+            raster = Array2f(Float(dr.gather(UInt32, px, pi) + dx) + self.ox,
+                             Float(dr.gather(UInt32, py, pi) + dy) + self.oy)
             _, d = generate_rays(self.env.frame, raster)
             depth.append(dr.gather(Float, tab.length, sl) * dr.dot(d, fwd))
         n_obj, n_face = code // raytree.FACE_CODES, code % raytree.FACE_CODES

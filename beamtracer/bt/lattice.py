@@ -39,6 +39,7 @@ class Lattice:
     traced: UInt32                  # 1 once traced
     spec_row: UInt32                # Row of the point's ray-tree record (first hit specular), else NONE
     trees: raytree.Trees            # The ray-tree records of this chunk
+    claim: UInt32                   # Scratch (no initial value): the lane that traces a point this call
 
     @staticmethod
     def empty(env: BeamEnv, cx: int, cy: int, C: int) -> "Lattice":
@@ -48,11 +49,13 @@ class Lattice:
         return Lattice(side, cx, cy, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                        [dr.full(UInt32, NONE, n) for _ in env.point_lights], dr.zeros(UInt32, n),
                        dr.full(UInt32, NONE, n),
-                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))
+                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)),
+                       dr.empty(UInt32, n))
 
     def raster(self, N: int, X: UInt32, Y: UInt32) -> Array2f:
         """Raster position of lattice points ``(X, Y)`` (pixels, image-relative)."""
-        return Array2f(Float(X) * (1.0 / N) + float(self.cx), Float(Y) * (1.0 / N) + float(self.cy))
+        return Array2f(Float(X) * (1.0 / N) + dr.opaque(Float, float(self.cx)),
+                       Float(Y) * (1.0 / N) + dr.opaque(Float, float(self.cy)))
 
     def index(self, X: UInt32, Y: UInt32) -> UInt32:
         return X + self.side * Y
@@ -86,10 +89,16 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     X = dr.gather(UInt32, X0, r) + dx
     Y = dr.gather(UInt32, Y0, r) + dy
     idx = lat.index(X, Y)
-    # Mark, then take each untraced point once.
-    need = dr.zeros(UInt32, lat.side * lat.side)
-    dr.scatter(need, 1, idx)
-    todo = dr.compress((need == 1) & (lat.traced == 0))
+    # Each untraced point once: the first lane that asks for it claims it (deterministic). Over
+    # the requests only: marking the whole lattice and compressing it (16.8 M points a chunk at
+    # 8×8) cost more than the corner rays of a level (measured: 0.6 s of memsets and compressions
+    # in a 5.5 s render, cubes 1024², bt 8×8).
+    lane = dr.arange(UInt32, dr.width(idx))
+    fresh = dr.gather(UInt32, lat.traced, idx) == 0
+    dr.scatter(lat.claim, NONE, idx, fresh)
+    dr.eval(lat.claim)
+    dr.scatter_reduce(dr.ReduceOp.Min, lat.claim, lane, idx, fresh)
+    todo = dr.gather(UInt32, idx, dr.compress(fresh & (dr.gather(UInt32, lat.claim, idx, fresh) == lane)))
     n = dr.width(todo)
     if n:
         Yt = todo // lat.side
