@@ -160,10 +160,16 @@ class ShadingContext:
         return ctx
 
     def mark_seen(self, obj: UInt32, blockers=()) -> None:
-        """Record which objects samples hit and which blocked their shadow rays (detection, §4.1)."""
-        dr.scatter(self.seen, 1, obj, obj != NONE)
+        """Record which objects samples hit and which blocked their shadow rays (detection, §4.1).
+
+        Reductions, not scatters: a second plain scatter into an array with one
+        pending makes Dr.Jit launch the first at once, with the shadow rays it
+        reads, which the kernel of the radiance then traced again (measured:
+        rt 8×8 on ``cubes`` at 1024² traced the first light's shadow rays twice,
+        3.1 of 12.1 s of kernels)."""
+        dr.scatter_reduce(dr.ReduceOp.Max, self.seen, UInt32(1), obj, obj != NONE)
         for b in blockers:
-            dr.scatter(self.seen_blocker, 1, b, b != NONE)
+            dr.scatter_reduce(dr.ReduceOp.Max, self.seen_blocker, UInt32(1), b, b != NONE)
 
     def seen_ids(self) -> tuple[np.ndarray, np.ndarray]:
         """Ids of the objects seen by samples, and of those that blocked a shadow ray."""
