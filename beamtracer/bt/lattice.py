@@ -99,6 +99,7 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     dr.eval(lat.claim)
     dr.scatter_reduce(dr.ReduceOp.Min, lat.claim, lane, idx, fresh)
     todo = dr.gather(UInt32, idx, dr.compress(fresh & (dr.gather(UInt32, lat.claim, idx, fresh) == lane)))
+    del fresh   # an unevaluated gather of lat.traced: the scatter below would copy the whole lattice
     n = dr.width(todo)
     if n:
         Yt = todo // lat.side
