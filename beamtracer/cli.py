@@ -5,7 +5,7 @@ Subcommands::
     beamtracer scenes generate [NAME ...] [--dir scenes] [--count N] [--seed S]
     beamtracer scenes info FILE
     beamtracer export-mitsuba SCENE OUT.xml
-    beamtracer render SCENE --method rt|bt [--grid N] [--subdiv N] [--sphere-light exact|paper] ... -o OUT.exr
+    beamtracer render SCENE --method rt|bt [--accel embree|grid] [--grid N] [--subdiv N] [--sphere-light exact|paper] ... -o OUT.exr
     beamtracer reproduce [NAME ...] [--quick] [--force] [--scheduler tcp://HOST:PORT | --workers N]
     beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
                      [--scheduler tcp://HOST:PORT | --workers N]
@@ -67,7 +67,11 @@ def _parser() -> argparse.ArgumentParser:
     rd = sub.add_parser("render", help="render a scene with the ray tracer (rt) or the beam tracer (bt)")
     rd.add_argument("scene")
     rd.add_argument("--method", default="rt", help="rt (ray tracing) or bt (beam tracing)")
-    rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70)")
+    rd.add_argument("--accel", default="embree",
+                    help="what rays are traced through: embree (Mitsuba's Embree, the default) or grid "
+                         "(the paper's regular grid, 3D-DDA)")
+    rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70; "
+                    "the beams always walk it)")
     rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per pixel: 1, 2, 4, 8")
     # Both methods read --sphere-light (its value is checked with the settings both share).
     rd.add_argument("--sphere-light", default="exact",
@@ -183,13 +187,14 @@ def _cmd_render(args) -> int:
     grid_res = grid_mod.parse_resolution(args.grid)
     if args.method == "rt":
         from . import raytracer as renderer
-        settings = renderer.RTSettings(grid=grid_res, subdiv=args.subdiv, adaptive=args.adaptive,
+        settings = renderer.RTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, adaptive=args.adaptive,
                                        threshold=args.threshold, light_samples=args.light_samples,
                                        seed=args.seed, max_depth=args.max_depth,
                                        sphere_light=args.sphere_light).validate()
     else:
         from . import bt as renderer
-        settings = renderer.BTSettings(grid=grid_res, subdiv=args.subdiv, tile=args.tile, seed=args.seed,
+        settings = renderer.BTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, tile=args.tile,
+                                       seed=args.seed,
                                        face_normals=not args.paper_planes, max_depth=args.max_depth,
                                        specular_beams=not args.no_specular_beams,
                                        light_subdiv=args.light_subdiv, sphere_light=args.sphere_light,

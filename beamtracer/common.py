@@ -5,7 +5,9 @@ backend, so the substrate (``scene``, ``grid``, ``trace``, ``shading``, …) and
 both renderers can use it. What the two *drivers* share above the substrate
 (settings validation, ``prepare``) is in :mod:`.pipeline`.
 
-- Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`.
+- Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`; the options of
+  ``dr.freeze`` (:data:`FREEZE`).
+- Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
   :func:`plane_t` (the ray–plane distance, the one expression every
@@ -31,6 +33,15 @@ from .backend import Array3f, UInt32
 NONE = 0xFFFFFFFF
 INF = float("inf")
 
+#: The options of every ``dr.freeze`` of the project (DESIGN §9). Inputs are always opaque: a
+#: literal that later arrives as an array recorded anew (the eye of the first vision beam of every
+#: render). A frozen function records once per scene (the grid's bounds, the lights and the Mitsuba
+#: scene are part of its key) and per input layout, so a process that renders many scenes (the test
+#: suite, ``beamtracer reproduce``) records many times by design: Dr.Jit's warning after 10 would
+#: fire there without a fault. What matters, that a second render of a scene records nothing, is
+#: tested (tests/test_accel.py).
+FREEZE = {"auto_opaque": False, "warn_after": 10_000}
+
 
 # ---------------------------------------------------------------- lanes
 @dataclass(frozen=True)
@@ -46,6 +57,22 @@ def expand(n: int, m: int) -> Lanes:
     k = dr.arange(UInt32, n * m)
     r = k // m
     return Lanes(r, k - r * m)
+
+
+def device(t, a):
+    """The numpy array ``a`` as a Dr.Jit array of type ``t``, copied into Dr.Jit's own memory.
+
+    ``t(a)`` alone maps numpy's buffer, whose alignment varies from one
+    allocation to the next, and ``dr.freeze`` keys a recording on that
+    alignment (DESIGN §9): a grid built again for the same scene re-recorded
+    every frozen beam test (measured). A scatter copies it into Dr.Jit's own,
+    aligned memory (a gather by ``arange`` would be elided as an identity).
+    """
+    x = t(a)
+    y = dr.empty(t, dr.width(x))
+    dr.scatter(y, x, dr.arange(UInt32, dr.width(x)))
+    dr.eval(y)
+    return y
 
 
 def n_true(mask) -> int:

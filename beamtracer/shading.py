@@ -45,9 +45,10 @@ from typing import Callable
 import drjit as dr
 import numpy as np
 
+from . import accel as accel_mod
 from . import texture as texture_mod
 from . import trace
-from .common import INF, NONE, concat, expand, plane_t
+from .common import INF, NONE, concat, device, expand, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .errors import SettingsError
@@ -171,10 +172,11 @@ def refracted(d: Array3f, itf: Interface) -> Array3f:
 
 @dataclass(eq=False)
 class ShadingContext:
-    """Everything shading needs, on the device: grid, materials, lights, textures."""
+    """Everything shading needs, on the device: grid, ray accelerator, materials, lights, textures."""
 
     scene: Scene
     grid: Grid
+    accel: accel_mod.Accel   # What rays are traced through (DESIGN §4): the grid, or Embree
     obj_material: UInt32
     mat_kind: UInt32
     mat_albedo: Float        # flat RGB
@@ -200,7 +202,8 @@ class ShadingContext:
 
     @staticmethod
     def build(scene: Scene, grid: Grid, max_depth: int | None = None,
-              sphere_light: str = "exact") -> "ShadingContext":
+              sphere_light: str = "exact", accel: accel_mod.Accel | None = None) -> "ShadingContext":
+        """The context of ``scene``; rays are traced through ``accel`` (default: the grid itself)."""
         tex, tex_ids = texture_mod.build(scene)
         frames = []
         for o in scene.objects:
@@ -210,14 +213,14 @@ class ShadingContext:
                 frames.append(np.zeros((len(o.polyhedron.faces), 9)))
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         ctx = ShadingContext(
-            scene=scene, grid=grid,
-            obj_material=UInt32(np.array([o.material for o in scene.objects], np.uint32)),
-            mat_kind=UInt32(np.array([KIND[m.type] for m in scene.materials], np.uint32)),
-            mat_albedo=Float(np.array([m.albedo for m in scene.materials], np.float32).ravel()),
-            mat_reflectance=Float(np.array([m.reflectance for m in scene.materials], np.float32).ravel()),
-            mat_ior=Float(np.array([m.ior for m in scene.materials], np.float32)),
-            mat_texture=UInt32(np.array([NONE if t < 0 else t for t in tex_ids], np.uint32)),
-            face_uv=Float(np.vstack(frames).astype(np.float32).ravel()),
+            scene=scene, grid=grid, accel=accel if accel is not None else accel_mod.GridAccel(grid),
+            obj_material=device(UInt32, np.array([o.material for o in scene.objects], np.uint32)),
+            mat_kind=device(UInt32, np.array([KIND[m.type] for m in scene.materials], np.uint32)),
+            mat_albedo=device(Float, np.array([m.albedo for m in scene.materials], np.float32).ravel()),
+            mat_reflectance=device(Float, np.array([m.reflectance for m in scene.materials], np.float32).ravel()),
+            mat_ior=device(Float, np.array([m.ior for m in scene.materials], np.float32)),
+            mat_texture=device(UInt32, np.array([NONE if t < 0 else t for t in tex_ids], np.uint32)),
+            face_uv=device(Float, np.vstack(frames).astype(np.float32).ravel()),
             textures=tex, lights=list(scene.lights), ambient=tuple(scene.ambient),
             background=tuple(scene.background),
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),
@@ -228,10 +231,16 @@ class ShadingContext:
         return ctx
 
     def mark_seen(self, obj: UInt32, blockers=()) -> None:
-        """Record which objects samples hit and which blocked their shadow rays (detection, §4.1)."""
-        dr.scatter(self.seen, 1, obj, obj != NONE)
+        """Record which objects samples hit and which blocked their shadow rays (detection, §4.1).
+
+        Reductions, not scatters: a second plain scatter into an array with one
+        pending makes Dr.Jit launch the first at once, with the shadow rays it
+        reads, which the kernel of the radiance then traced again (measured:
+        rt 8×8 on ``cubes`` at 1024² traced the first light's shadow rays twice,
+        3.1 of 12.1 s of kernels)."""
+        dr.scatter_reduce(dr.ReduceOp.Max, self.seen, UInt32(1), obj, obj != NONE)
         for b in blockers:
-            dr.scatter(self.seen_blocker, 1, b, b != NONE)
+            dr.scatter_reduce(dr.ReduceOp.Max, self.seen_blocker, UInt32(1), b, b != NONE)
 
     def seen_ids(self) -> tuple[np.ndarray, np.ndarray]:
         """Ids of the objects seen by samples, and of those that blocked a shadow ray."""
@@ -352,7 +361,7 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
         dist = dr.norm(to_c)
         w = to_c / dist
         if light.type == "point" or K == 0:
-            b = trace.occluded(ctx.grid, p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
+            b = ctx.accel.occluded(p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
             ctx.mark_seen(UInt32(NONE), [dr.select(active, b, NONE)])
             return dr.select(b == NONE, 1.0, 0.0)
         return _sphere_visibility(ctx, k, p, n, obj, sample, active, K, seed)
@@ -411,13 +420,13 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, nrm: Array3f, ob
             # ---- exact: each sample weighted by its own cosine; none traced below the horizon ----
             cos_n = dr.dot(dr.gather(Array3f, nrm, point, act), dirn)
             act &= cos_n > 0
-            blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
+            blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
             ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
             dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, cos_n, 0.0), point, act)
             dr.scatter_reduce(dr.ReduceOp.Add, tot, cos_n, point, act)
             dr.eval(vis, tot)
             continue
-        blk = trace.occluded(ctx.grid, pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
+        blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
         ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
         dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), point, act)
         dr.eval(vis)
@@ -528,7 +537,7 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             tracer can filter them over the pixel too.
 
         stats: if given, ray counts are added to it: ``traced`` (rays that
-            walked the grid), ``known`` (known-object camera rays).
+            were traced through the accelerator), ``known`` (known-object camera rays).
 
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
@@ -550,8 +559,8 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             t = dr.select(known, plane_t(n_k, d_k, rays.o, rays.d), INF)
             stats["known"] = stats.get("known", 0) + n
         else:
-            t_air, obj_air, face_air = trace.hit(ctx.grid, rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
-                                                 active=~in_glass)
+            t_air, obj_air, face_air = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
+                                                     active=~in_glass)
             t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
             t = dr.select(in_glass, t_glass, t_air)
             obj = dr.select(in_glass, rays.inside, obj_air)

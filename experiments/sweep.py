@@ -164,7 +164,7 @@ def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=Non
     t0 = time.perf_counter()
     g = grid_mod.build(scene, N)
     build_s = time.perf_counter() - t0
-    specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n) for m in methods}
+    specs = {m: harness.spec(f"{m} {n}x{n}", m, grid=N, subdiv=n, accel="grid") for m in methods}
     if mitsuba:
         specs["direct"] = harness.spec(f"Mitsuba direct {n}x{n}", "direct", spp=n * n, sampler="regular")
     fns = {m: harness.warm_renderer(scene, sp, grid=g) for m, sp in specs.items()}

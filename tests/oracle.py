@@ -313,11 +313,13 @@ def box_pairs(lo, hi, tol):
     return out
 
 
-def corner_mean(scene, grid_res):
-    """The ray tracer's four pixel-corner rays per pixel, averaged (the paper's colour rule, §2.2.1)."""
+def corner_mean(scene, grid_res, accel_kind="grid"):
+    """The ray tracer's four pixel-corner rays per pixel, averaged (the paper's colour rule, §2.2.1),
+    traced through the accelerator ``accel_kind``."""
+    from beamtracer import accel
     W, H = scene.camera.width, scene.camera.height
     g = grid_mod.build(scene, grid_res)
-    ctx = ShadingContext.build(scene, g)
+    ctx = ShadingContext.build(scene, g, accel=accel.build(scene, g, accel_kind))
     fr = Frame.of(scene.camera)
     j, i = np.mgrid[0:H + 1, 0:W + 1]
     L = raytracer.trace_points(ctx, fr, Array2f(Float(i.ravel().astype(float)), Float(j.ravel().astype(float))),

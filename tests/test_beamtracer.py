@@ -6,22 +6,26 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
+from beamtracer import accel
 from beamtracer import bt
 from beamtracer import catalog
 from beamtracer import raytracer
 from oracle import check_regions, corner_mean, random_scene
 
 
+@pytest.mark.parametrize("accel_kind", accel.ACCELS)
 @pytest.mark.parametrize("name,res,tile", [("tiny_boxes", 48, 8), pytest.param("room", 96, 16, marks=pytest.mark.slow),
                                            ("cubes", 96, 32)])
-def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, load_scene):
-    """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays. With the pixel
-    texture filter (the default) this still holds for every pixel but the uniform ones on textured
-    faces or on mirrors and glass (whose trees may see a texture)."""
+def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, accel_kind, load_scene):
+    """The paper's colour rule (§2.2.1): a pixel is the mean of its four corner rays (both traced
+    through the same accelerator). With the pixel texture filter (the default) this still holds
+    for every pixel but the uniform ones on textured faces or on mirrors and glass (whose trees may
+    see a texture)."""
     s = load_scene(name).with_resolution(res, res)
-    settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners")
+    settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners",
+                             accel=accel_kind)
     r = bt.render(s, settings, progress=False)
-    want = corner_mean(s, 16)
+    want = corner_mean(s, 16, accel_kind)
     np.testing.assert_allclose(r.image, want, atol=1e-6, rtol=0)
     p = bt.render(s, dataclasses.replace(settings, texture_filter="pixel"), progress=False)
     textured = np.array([s.materials[o.material].texture is not None or s.materials[o.material].type != "diffuse"

@@ -25,40 +25,19 @@ fewer so that ``K J ≤ 64``), each weighted by its own solid angle (the table
 of ``K J``): the error of one centre ray per leaf cell was the largest gap to
 Monte Carlo (0.050 at ``K = 8``; 0.012 with the leaf rays).
 
-*Candidate blockers* (DESIGN §5.6). Every segment from a point of a
-region's base ABCD to the sphere lies in the region's soft-shadow beam, so
-the objects that beam may hold (all of them, not only the first:
-:func:`.beams.frustum_candidates`, up to :data:`M`) are the only possible
-blockers of all of its samples. :func:`.softbeam.classify_regions` returns them as one
-row of :class:`.softbeam.CandidateLists` per region; the beam tracer carries the row to
-the corner records of the region's samples (and of its sub-regions', whose
-bases lie in it), and checks that a sample's first hit is the row's
-receiver. A sample without a row (its region's beam invalid, or not on one
-face) collects its own by one walk of its whole-light pyramid ``p``–``P′``
-(:func:`.beams.pyramid_candidates`, through a coarser grid); one with more than
-:data:`M` candidates takes the grid path below. Each candidate is then tested
-against every cell, in one wavefront per level with a symbolic loop per cell
-over its candidate slots (no Python loop over objects or slots):
-
-- *2D, exact*: a convex candidate entirely in front of ``p`` and before ``Q``
-  (the plane parallel to ``P`` tangent to the sphere's near side) blocks
-  exactly the directions of the cone over the convex hull of its vertices'
-  central projections onto ``P`` (:class:`Silhouettes`: gift wrapping, then
-  checked against every vertex). The cell is lit for it iff the square and
-  the hull are disjoint, dark iff the hull contains the square (both with a
-  margin of :data:`SIL_MARGIN`), and a leaf ray is blocked iff its point of
-  ``P`` is inside.
-- *3D, conservative* (other candidates): dark if it blocks the four edge
-  segments of the cell (to the cell's corners on ``Q``: the blocked directions
-  of a convex object are convex); lit unless the separating planes of
-  :func:`.beams.separated` fail (the beam's and the object's planes; the edge
-  planes of Fig. 4.d only with ``edge_planes``); leaf rays clipped against it.
-
-*Grid path* (``candidates=False``, the reference; the fallback of crowded
-points): the four edge segments traced through the grid, all blocked by one
-object → dark; else the cell's pyramid walks the grid (:func:`.beams.blocked`):
-no object → lit. At the limit every ``K×K`` cell gets the ``J×J`` rays
-(traced). Both paths give the same fraction to 1e-3 (tests/test_soft.py).
+*Candidate blockers* (DESIGN §5.6): a sample tests the cells only against
+the objects its region's soft-shadow beam may hold (a row of
+:class:`.softbeam.CandidateLists` carried to its corner records), else the
+objects of its own whole-light pyramid ``p``–``P′`` (one walk of a coarser
+grid, :func:`.beams.pyramid_candidates`), one wavefront per level with a
+symbolic loop per cell over its candidate slots: in 2D and exactly against a
+candidate's silhouette on ``P`` (:class:`Silhouettes`) where it lies wholly
+between ``p`` and ``Q``, else in 3D and conservatively (four edge segments to
+``Q`` for dark, the separating planes of :func:`.beams.separated` for lit, leaf
+rays clipped against it). More than :data:`M` candidates, or
+``candidates=False`` (the reference): the *grid path*, segments traced and
+cell pyramids walked through the grid (:func:`.beams.blocked`); both paths give
+the same fraction to 1e-3 (tests/test_soft.py).
 
 The paper splits the region's base together with ``P′`` (Fig. 12). Here a
 penumbra sample's base is the sample point itself (a pixel corner at
@@ -81,12 +60,13 @@ irradiance that :func:`.shading.direct` multiplies back.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import drjit as dr
 
-from .. import beams, trace
+from .. import accel, beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
 from ..common import NONE, expand, n_true
 from ..shading import OUTSIDE, orthonormal_frame
@@ -161,12 +141,13 @@ class PointBeams:
             horizon-clipped irradiance; else the solid-angle fraction.
     """
 
-    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, ray_grid=None,
+    def __init__(self, grid, light_subdiv: int, eps: float, face_normals: bool, tmin: float, rays=None,
                  test_whole_light: bool = True, candidates: bool = True, leaf_rays: int | None = None,
                  edge_planes: bool = False, walk_grid=None, exact: bool = False):
         self.grid, self.K, self.eps, self.face_normals, self.tmin = grid, validate_light_subdiv(light_subdiv), \
             eps, face_normals, tmin
-        self.ray_grid = grid if ray_grid is None else ray_grid   # segments and rays (the beams walk ``grid``)
+        # The accelerator of the segments and rays (the beams walk ``grid``): default, the grid itself.
+        self.rays = accel.GridAccel(grid) if rays is None else rays
         self.test_whole_light = test_whole_light
         self.candidates = candidates
         self.edge_planes = edge_planes
@@ -174,18 +155,33 @@ class PointBeams:
         self.eps_o, self.tmin_o = dr.opaque(Float, float(eps)), dr.opaque(Float, float(tmin))
         self.walk_grid = grid if walk_grid is None else walk_grid   # the whole-light pyramids' candidate walks
         self.levels = int(round(math.log2(self.K)))
-        self.tables = [Float(t.ravel()) for t in cell_weights(self.K)]
         leaf_rays = (LEAF_RAYS_EXACT if exact else LEAF_RAYS_PAPER) if leaf_rays is None else leaf_rays
         self.J = max(1, min(int(leaf_rays), MAX_LEAF_RAYS, MAX_LEAF_SIDE // self.K))   # a bit per ray
-        KJ = self.K * self.J
-        self.leaf_table = Float(cell_weights(KJ, max(8 * KJ, 256))[-1].ravel())
         self.exact = bool(exact)
-        if self.exact:
-            self.moments = [Float(t.ravel()) for t in cell_moments(self.K)]
-            self.leaf_moments = Float(cell_moments(KJ, max(8 * KJ, 256))[-1].ravel())
         self.stats = {"cell_beams": 0, "umbra_segments": 0, "leaf_rays": 0, "points": 0, "leaf_cells": 0,
                       "candidate_cells": 0, "points_region_list": 0, "points_own_list": 0, "points_grid": 0,
                       "point_walks": 0}
+
+    # The weight tables, built on first use: a scene without sphere lights never needs them (their
+    # numpy integration cost 0.4 s in a fresh process, measured on cubes).
+    @functools.cached_property
+    def tables(self) -> list:
+        """Per split level, the cells' solid-angle weights (:func:`.weights.cell_weights`)."""
+        return [Float(t.ravel()) for t in cell_weights(self.K)]
+
+    @functools.cached_property
+    def leaf_table(self) -> Float:
+        """The weights of the ``K J × K J`` sub-cells of the leaf rays."""
+        return Float(cell_weights(self.K * self.J, max(8 * self.K * self.J, 256))[-1].ravel())
+
+    @functools.cached_property
+    def moments(self) -> list:
+        """Per split level, the cells' cosine moments (the exact model, :func:`.weights.cell_moments`)."""
+        return [Float(t.ravel()) for t in cell_moments(self.K)]
+
+    @functools.cached_property
+    def leaf_moments(self) -> Float:
+        return Float(cell_moments(self.K * self.J, max(8 * self.K * self.J, 256))[-1].ravel())
 
     def fraction(self, light, p: Array3f, obj: UInt32, active, lists: tuple | None = None,
                  nrm: Array3f | None = None) -> Float:
@@ -400,7 +396,7 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
             live = w > 0
             # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
             # cell's corners on Q, all blocked by one object ----
-            dark = one_blocker(pb.ray_grid, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
+            dark = one_blocker(pb.rays, [(pp, pp + (q - pp) * near) for q in corners], ob, live, pb.tmin)
             pb.stats["umbra_segments"] += 4 * n_true(live)
             test = live & ~dark
             if skip:   # split the whole light without testing it: a penumbra sample's is always blocked
@@ -471,7 +467,7 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     target = pp + g.u * far + (g.s * a + g.t * b) * (far * g.tan_a)
     d = dr.normalize(target - pp)
     tmax = _sphere_length(pp, d, g.c, g.rho)
-    blk = trace.occluded(pb.ray_grid, pp, d, tmax, tmin=pb.tmin, exclude=g.receiver, active=w > 0) != NONE
+    blk = pb.rays.blocked(pp, d, tmax, tmin=pb.tmin, exclude=g.receiver, active=w > 0)
     dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
     dr.eval(frac)
 

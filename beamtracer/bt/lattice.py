@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
+from .. import accel as accel_mod
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
 from ..common import NONE, expand
-from ..grid import Grid
-from ..trace import hit, light_blockers, plane_of
+from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
 from .regions import Stats
@@ -39,6 +39,7 @@ class Lattice:
     traced: UInt32                  # 1 once traced
     spec_row: UInt32                # Row of the point's ray-tree record (first hit specular), else NONE
     trees: raytree.Trees            # The ray-tree records of this chunk
+    claim: UInt32                   # Scratch (no initial value): the lane that traces a point this call
 
     @staticmethod
     def empty(env: BeamEnv, cx: int, cy: int, C: int) -> "Lattice":
@@ -48,29 +49,31 @@ class Lattice:
         return Lattice(side, cx, cy, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                        [dr.full(UInt32, NONE, n) for _ in env.point_lights], dr.zeros(UInt32, n),
                        dr.full(UInt32, NONE, n),
-                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))
+                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)),
+                       dr.empty(UInt32, n))
 
     def raster(self, N: int, X: UInt32, Y: UInt32) -> Array2f:
         """Raster position of lattice points ``(X, Y)`` (pixels, image-relative)."""
-        return Array2f(Float(X) * (1.0 / N) + float(self.cx), Float(Y) * (1.0 / N) + float(self.cy))
+        return Array2f(Float(X) * (1.0 / N) + dr.opaque(Float, float(self.cx)),
+                       Float(Y) * (1.0 / N) + dr.opaque(Float, float(self.cy)))
 
     def index(self, X: UInt32, Y: UInt32) -> UInt32:
         return X + self.side * Y
 
 
-@dr.freeze
-def _corner_records(grid: Grid, o: Array3f, d: Array3f, lights: tuple, tmin: float):
+@accel_mod.frozen
+def _corner_records(acc: accel_mod.Accel, o: Array3f, d: Array3f, lights: tuple, tmin: float):
     """Corner records of rays: nearest hit, and per point light the first blocker.
 
     Faces turned away from a light get no shadow ray (``NONE``: attached shadow
-    is decided from the face plane, not from the blocker). Frozen: recorded
-    once, replayed for every level and chunk.
+    is decided from the face plane, not from the blocker). Frozen on the grid:
+    recorded once, replayed for every level and chunk.
     """
-    t, obj, face = hit(grid, o, d, tmin=tmin)
+    t, obj, face = acc.hit(o, d, tmin=tmin)
     found = obj != NONE
     p = o + d * t
-    n_f, _ = plane_of(grid, obj, face, found)
-    return obj, face, light_blockers(grid, p, n_f, obj, lights, tmin, found)
+    n_f, _ = plane_of(acc.grid, obj, face, found)
+    return obj, face, accel_mod.light_blockers(acc, p, n_f, obj, lights, tmin, found)
 
 
 def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, stats: Stats) -> None:
@@ -86,16 +89,23 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     X = dr.gather(UInt32, X0, r) + dx
     Y = dr.gather(UInt32, Y0, r) + dy
     idx = lat.index(X, Y)
-    # Mark, then take each untraced point once.
-    need = dr.zeros(UInt32, lat.side * lat.side)
-    dr.scatter(need, 1, idx)
-    todo = dr.compress((need == 1) & (lat.traced == 0))
+    # Each untraced point once: the first lane that asks for it claims it (deterministic). Over
+    # the requests only: marking the whole lattice and compressing it (16.8 M points a chunk at
+    # 8×8) cost more than the corner rays of a level (measured: 0.6 s of memsets and compressions
+    # in a 5.5 s render, cubes 1024², bt 8×8).
+    lane = dr.arange(UInt32, dr.width(idx))
+    fresh = dr.gather(UInt32, lat.traced, idx) == 0
+    dr.scatter(lat.claim, NONE, idx, fresh)
+    dr.eval(lat.claim)
+    dr.scatter_reduce(dr.ReduceOp.Min, lat.claim, lane, idx, fresh)
+    todo = dr.gather(UInt32, idx, dr.compress(fresh & (dr.gather(UInt32, lat.claim, idx, fresh) == lane)))
+    del fresh   # an unevaluated gather of lat.traced: the scatter below would copy the whole lattice
     n = dr.width(todo)
     if n:
         Yt = todo // lat.side
         Xt = todo - Yt * lat.side
         o, d = generate_rays(env.frame, lat.raster(env.N, Xt, Yt))
-        obj, face, blockers = _corner_records(env.ctx.grid, o, d, env.point_positions, float(env.ctx.tmin))
+        obj, face, blockers = _corner_records(env.ctx.accel, o, d, env.point_positions, float(env.ctx.tmin))
         dr.scatter(lat.obj, obj, todo)
         dr.scatter(lat.face, face, todo)
         for k_l, b in enumerate(blockers):
