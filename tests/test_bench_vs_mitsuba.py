@@ -142,8 +142,10 @@ def test_accelerators_follow_the_settings(monkeypatch):
     assert specs[-1]["label"] == "bt 8x8, grid"
 
 
-def test_benchmark_is_registered_but_not_run_by_default(monkeypatch):
+def test_benchmark_is_registered_but_not_run_by_default(monkeypatch, tmp_path):
     """``beamtracer reproduce`` without names leaves the benchmark out; named, it runs."""
+    monkeypatch.setattr(runner, "yardstick", lambda: 0.0)                          # no render, and
+    monkeypatch.setattr(runner, "_times_file", lambda: tmp_path / "times.json")    # nothing in results/
     ran = []
     real = {n: runner.experiment(n) for n in runner.EXPERIMENTS}
     monkeypatch.setattr(runner, "experiment", lambda n: dataclasses.replace(
