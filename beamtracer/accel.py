@@ -41,7 +41,7 @@ import numpy as np
 from . import trace
 from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
 from .common import FREEZE, INF, NONE, device, plane_t
-from .errors import SettingsError
+from .errors import one_of
 from .grid import Grid
 from .scene import Scene
 
@@ -53,9 +53,7 @@ MAX_SKIPS = 6
 
 def validate(name) -> str:
     """``--accel``: one of :data:`ACCELS`."""
-    if name not in ACCELS:
-        raise SettingsError(f"--accel must be one of {', '.join(ACCELS)}, got {name!r}")
-    return name
+    return one_of("--accel", name, ACCELS)
 
 
 class Accel:

@@ -26,3 +26,10 @@ class SceneError(BeamtracerError):
 
 class SettingsError(BeamtracerError):
     """An impossible setting (grid 0, subdiv 3, negative size, unknown method)."""
+
+
+def one_of(flag: str, value, choices: tuple):
+    """``value`` if it is one of ``choices``, else a :class:`SettingsError` naming ``flag``."""
+    if value not in choices:
+        raise SettingsError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
+    return value

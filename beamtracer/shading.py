@@ -51,7 +51,7 @@ from . import trace
 from .common import INF, NONE, concat, device, expand, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
-from .errors import SettingsError
+from .errors import one_of
 from .scene import Scene
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
@@ -66,9 +66,7 @@ OUTSIDE = 1.0001
 
 def validate_sphere_light(model) -> str:
     """``--sphere-light``: one of :data:`SPHERE_LIGHT_MODELS`."""
-    if model not in SPHERE_LIGHT_MODELS:
-        raise SettingsError(f"--sphere-light must be one of {', '.join(SPHERE_LIGHT_MODELS)}, got {model!r}")
-    return model
+    return one_of("--sphere-light", model, SPHERE_LIGHT_MODELS)
 
 
 def cap_projected_solid_angle(cos_t: Float, sin_a: Float) -> Float:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SettingsError
+from ..errors import SettingsError, one_of
 from ..pipeline import validate_common
 
 #: How a uniform pixel's texture is filtered: over the pixel's quad ABCD, or the paper's mean of
@@ -55,7 +55,5 @@ class BTSettings:
         if self.chunk < 1:
             raise SettingsError(f"chunk must be positive, got {self.chunk}")
         validate_light_subdiv(self.light_subdiv)
-        if self.texture_filter not in TEXTURE_FILTERS:
-            raise SettingsError(f"--texture-filter must be one of {', '.join(TEXTURE_FILTERS)}, "
-                                f"got {self.texture_filter!r}")
+        one_of("--texture-filter", self.texture_filter, TEXTURE_FILTERS)
         return self
