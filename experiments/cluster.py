@@ -229,31 +229,42 @@ class Cluster:
         env = self.environment()
         waiting, running = list(tasks), {}
         ac = as_completed()
+        slots = 0
+
+        def fill():
+            """Hand out points until every worker thread holds one."""
+            while waiting and len(running) < max(1, slots):
+                t = waiting.pop(0)
+                f = self.client.submit(call, env, pickle.dumps((t.fn, t.kwargs)), key=f"point-{uuid.uuid4().hex}",
+                                       retries=TRIES - 1, pure=False)
+                running[f] = t
+                ac.add(f)
+            progress.set_running(min(len(running), slots))
+
         asked = 0.0
         while waiting or running:
             if time.monotonic() - asked > 2.0 or not running:
                 slots = self.slots()
                 asked = time.monotonic()
-                while waiting and len(running) < max(1, slots):
-                    t = waiting.pop(0)
-                    f = self.client.submit(call, env, pickle.dumps((t.fn, t.kwargs)), key=f"point-{uuid.uuid4().hex}",
-                                           retries=TRIES - 1, pure=False)
-                    running[f] = t
-                    ac.add(f)
-                progress.set_running(min(len(running), slots))
+                fill()
             batch = ac.next_batch(block=False)
+            done = []
             for f in batch:
                 t = running.pop(f)
-                progress.set_running(min(len(running), slots))
                 if f.status == "finished":
-                    yield Outcome(t, f.result())
+                    done.append(Outcome(t, f.result()))
                 elif f.status == "error":
-                    yield Outcome(t, error=one_line(f.exception()))
+                    done.append(Outcome(t, error=one_line(f.exception())))
                 else:  # cancelled: the scheduler lost it (it closed, or this client lost it)
-                    yield Outcome(t, error=f"the point was {f.status} by the scheduler")
+                    done.append(Outcome(t, error=f"the point was {f.status} by the scheduler"))
                 f.release()
             if batch:
-                asked = 0.0
+                # The freed threads get their next points before the results are handed on: a
+                # worker never waits for the client's caller (which writes the cache, draws the bar).
+                slots = self.slots()
+                asked = time.monotonic()
+                fill()
+                yield from done
             else:
                 time.sleep(0.1)
         progress.set_running(0)

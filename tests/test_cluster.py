@@ -7,6 +7,7 @@ import json
 import math
 import os
 import signal
+import time
 import socket
 import subprocess
 import sys
@@ -164,15 +165,24 @@ def test_the_command_lists_failed_points_and_exits_1(scenes_dir, tmp_path, monke
 
 class _Killer:
     """The cluster's engine, killing (SIGKILL) the process of a worker that holds a point, once,
-    when the first point comes back."""
+    after the first point comes back: it waits (up to 5 s) for a worker to hold one, since on a
+    quiet machine the next point may not have been handed out yet when a result arrives."""
 
     def __init__(self, inner):
         self.inner, self.name, self.killed = inner, inner.name, None
 
+    def _busy(self, wait_s: float) -> list:
+        deadline = time.monotonic() + wait_s
+        while True:
+            busy = [w for w, keys in self.inner.client.processing().items() if keys]
+            if busy or time.monotonic() > deadline:
+                return busy
+            time.sleep(0.01)
+
     def results(self, tasks, progress):
         for o in self.inner.results(tasks, progress):
             if self.killed is None:
-                busy = [w for w, keys in self.inner.client.processing().items() if keys]
+                busy = self._busy(5.0)
                 if busy:
                     pid = self.inner.client.run(os.getpid, workers=busy[:1])[busy[0]]
                     os.kill(pid, signal.SIGKILL)
