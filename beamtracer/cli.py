@@ -152,13 +152,11 @@ def _check_lattice(settings, width: int, height: int) -> None:
     per-chunk corner lattice, ``(C N + 1)²`` records for chunks of ``C`` pixels
     (its chunk size rounded up to whole tiles, at most the image rounded up to
     a tile) and ``--subdiv N``, within bounds."""
-    def ceil_to(x, m):
-        return -(-x // m) * m
     # One tile over the whole image (the paper's single root), or the default.
     root = max(1 << (max(width, height) - 1).bit_length(), METHOD_OPTIONS["bt"]["tile"][1])
     if settings.tile > root:
         raise SettingsError(f"--tile {settings.tile} is larger than the image ({width}x{height}): at most {root}")
-    C = min(ceil_to(settings.chunk, settings.tile), ceil_to(max(width, height), settings.tile))
+    C = settings.chunk_pixels(width, height)
     points = (C * settings.subdiv + 1) ** 2
     if points > limits.MAX_LATTICE_POINTS:
         raise SettingsError(f"--tile {settings.tile} with --subdiv {settings.subdiv} at {width}x{height}: chunks of "

@@ -12,6 +12,8 @@ both renderers can use it. What the two *drivers* share above the substrate
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
   :func:`plane_t` (the ray–plane distance, the one expression every
   known-object ray uses, bit-identical to the clipping in :func:`.trace.clip`).
+- Sums that do not depend on the order of their terms (:class:`ExactSum`): every float
+  scatter-add of the renderers, so that a rerun gives the same bytes.
 - The result of a render (:class:`Render`), numpy conversion of images and id
   AOVs, the progress bar.
 - Atomic file writes (write to a temporary file, then rename).
@@ -27,7 +29,7 @@ from pathlib import Path
 import drjit as dr
 import numpy as np
 
-from .backend import Array3f, UInt32
+from .backend import Array3f, Float, Float64, Int64, UInt32
 
 #: "No object" / "no face" / "no row".
 NONE = 0xFFFFFFFF
@@ -118,6 +120,49 @@ def plane_t(n: Array3f, d, o: Array3f, v: Array3f):
     traced ray would.
     """
     return (d - dr.dot(n, o)) / dr.dot(n, v)
+
+
+# ------------------------------------------------------------------ sums
+#: Fixed-point resolution of :class:`ExactSum`: terms are rounded to multiples of 2^-SUM_BITS.
+SUM_BITS = 32
+
+
+class ExactSum:
+    """Per-index sums of floats (``Float`` or ``Array3f``) independent of the order of their terms.
+
+    Dr.Jit's float ``scatter_reduce(Add)`` runs as atomics on every thread, and
+    which thread adds first changes the rounding: two renders of one scene
+    differed in the last bit of a few thousand pixels, and through a threshold
+    in the count of penumbra samples (DESIGN §9). Here each term is rounded to
+    a multiple of 2^-:data:`SUM_BITS` and added as a 64-bit integer. Integer
+    addition is associative, so the sum is the same bytes whatever order the
+    threads add in. Terms and sums must stay below 2^(63 − SUM_BITS) = 2^31 in
+    magnitude (radiance, weights and solid-angle fractions are far below it);
+    the rounding costs at most 2^-(SUM_BITS+1) a term, below a float's ulp at 1
+    for sums of up to 2^8 such terms per index.
+    """
+
+    SCALE = float(2 ** SUM_BITS)
+
+    def __init__(self, t, n: int):
+        if t not in (Float, Array3f):
+            raise TypeError(f"ExactSum of {t.__name__}: expected Float or Array3f")
+        self.t = t
+        self.parts = [dr.zeros(Int64, n) for _ in range(3 if t is Array3f else 1)]
+
+    def add(self, value, index: UInt32, active=True) -> None:
+        """``sum[index[k]] += value[k]`` where ``active[k]``."""
+        comps = [value[c] for c in range(3)] if self.t is Array3f else [value]
+        for part, v in zip(self.parts, comps):
+            dr.scatter_reduce(dr.ReduceOp.Add, part, Int64(dr.round(Float(v) * self.SCALE)), index, active)
+
+    def eval(self) -> None:
+        dr.eval(*self.parts)
+
+    def value(self):
+        """The sums, as ``Float`` or ``Array3f`` (rounded once from the exact integer sums)."""
+        comps = [Float(Float64(p) * (1.0 / self.SCALE)) for p in self.parts]
+        return Array3f(*comps) if self.t is Array3f else comps[0]
 
 
 # --------------------------------------------------------------- results

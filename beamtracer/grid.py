@@ -159,6 +159,32 @@ def _sat_axes(scene: Scene, which: np.ndarray | None = None):
 _PAIRS_PER_CHUNK = 2_000_000
 
 
+def _box(scene: Scene, res) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The grid box ``lo``, ``hi`` (the scene's, padded) and the voxel size at resolution ``res``."""
+    slo, shi = scene.bounds
+    pad = 1e-4 * max(float(np.max(shi - slo)), 1e-6)
+    lo, hi = slo - pad, shi + pad
+    return lo, hi, (hi - lo) / np.array(res)
+
+
+def _box_voxels(scene: Scene, lo: np.ndarray, cell: np.ndarray, res) -> tuple[np.ndarray, np.ndarray]:
+    """Per polyhedron the first and last voxel (per axis) its bounding box touches."""
+    res = np.asarray(res)
+    blo, bhi = scene.polyhedra.bounds
+    i0 = np.clip(np.floor((blo - lo) / cell).astype(np.int64), 0, res - 1)
+    i1 = np.clip(np.floor((bhi - lo) / cell).astype(np.int64), 0, res - 1)
+    return i0, i1
+
+
+def candidate_pairs(scene: Scene, resolution) -> int:
+    """(voxel, object) pairs the bounding boxes give at ``resolution``: an upper bound on the
+    grid's list entries, and what its build tests (read before building, for the memory estimate)."""
+    res = parse_resolution(resolution)
+    lo, _, cell = _box(scene, res)
+    i0, i1 = _box_voxels(scene, lo, cell, res)
+    return int(np.prod(i1 - i0 + 1, axis=1).sum())
+
+
 def overlap_pairs(scene: Scene, lo: np.ndarray, cell: np.ndarray, res) -> tuple[np.ndarray, np.ndarray]:
     """All (voxel, object) pairs whose solids overlap, by the separating-axis test.
 
@@ -167,9 +193,7 @@ def overlap_pairs(scene: Scene, lo: np.ndarray, cell: np.ndarray, res) -> tuple[
     voxel is listed there without a test.
     """
     res = np.asarray(res)
-    blo, bhi = scene.polyhedra.bounds
-    i0 = np.clip(np.floor((blo - lo) / cell).astype(np.int64), 0, res - 1)
-    i1 = np.clip(np.floor((bhi - lo) / cell).astype(np.int64), 0, res - 1)
+    i0, i1 = _box_voxels(scene, lo, cell, res)
     counts = np.prod(i1 - i0 + 1, axis=1)
     # An object whose box lies in one voxel overlaps it: no test needed.
     one = np.flatnonzero(counts == 1)
@@ -215,10 +239,7 @@ def build(scene: Scene, resolution=70) -> Grid:
     """Build the grid for a scene at a resolution (``N`` or ``(Nx, Ny, Nz)``)."""
     t0 = time.perf_counter()
     res = parse_resolution(resolution)
-    slo, shi = scene.bounds
-    pad = 1e-4 * max(float(np.max(shi - slo)), 1e-6)
-    lo, hi = slo - pad, shi + pad
-    cell = (hi - lo) / np.array(res)
+    lo, hi, cell = _box(scene, res)
     vox, obj = overlap_pairs(scene, lo, cell, res)
     order = np.lexsort((obj, vox))
     vox, obj = vox[order], obj[order]

@@ -20,6 +20,7 @@ import drjit as dr
 
 from . import accel as accel_mod
 from . import grid as grid_mod
+from . import memory
 from .camera import Frame
 from .errors import SettingsError
 from .scene import Scene
@@ -47,14 +48,24 @@ class Prepared:
     ctx: ShadingContext      # Materials, lights, textures on the device
     frame: Frame             # The camera
     build_s: float           # Seconds to build all of it (synchronised)
+    estimate: memory.Estimate  # What the render was expected to allocate (checked before the build)
+    meter: memory.PeakMeter    # The peak resident memory from the build on
+
+    def memory_stats(self) -> dict:
+        """The render JSON's memory figures: the peak measured and the estimate."""
+        return {**self.meter.stats(), "memory_estimate_mb": self.estimate.as_mb()}
 
 
-def prepare(scene: Scene, settings, grid: grid_mod.Grid | None = None) -> Prepared:
-    """Build (or take) the grid, the accelerator, the shading context and the frame for ``settings``."""
+def prepare(scene: Scene, settings, method: str, grid: grid_mod.Grid | None = None) -> Prepared:
+    """Build (or take) the grid, the accelerator, the shading context and the frame for ``settings``
+    of ``method`` (``"rt"``, ``"bt"``), once the memory estimate fits (:func:`.memory.check`)."""
+    est = memory.estimate(scene, settings, method)
+    memory.check(est)
+    meter = memory.PeakMeter()
     t0 = time.perf_counter()
     g = grid if grid is not None else grid_mod.build(scene, settings.grid)
     acc = accel_mod.build(scene, g, settings.accel)
     ctx = ShadingContext.build(scene, g, settings.max_depth, settings.sphere_light, acc)
     frame = Frame.of(scene.camera)
     dr.sync_thread()
-    return Prepared(g, acc, ctx, frame, time.perf_counter() - t0)
+    return Prepared(g, acc, ctx, frame, time.perf_counter() - t0, est, meter)

@@ -31,7 +31,7 @@ import drjit as dr
 from . import grid as grid_mod
 from .backend import Array2f, Array3f, Float, UInt32
 from .camera import Frame, generate_rays, tile_order
-from .common import NONE, Render, concat, expand, ids_to_numpy, image_to_numpy, progress_bar
+from .common import NONE, ExactSum, Render, concat, expand, ids_to_numpy, image_to_numpy, progress_bar
 from .errors import SettingsError
 from .pipeline import prepare, validate_common
 from .scene import Scene
@@ -92,7 +92,7 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
     """
     settings.validate()
     W, H = scene.camera.width, scene.camera.height
-    prep = prepare(scene, settings, grid)
+    prep = prepare(scene, settings, "rt", grid)
     ctx, frame = prep.ctx, prep.frame
     visibility = shadow_ray_visibility(settings.light_samples, settings.seed)
 
@@ -111,7 +111,7 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
         "method": "rt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
         "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s,
         "grid": prep.grid.stats, "accel": prep.accel.stats(), "rays": counts,
-        "rays_per_pixel": counts["camera"] / (W * H),
+        "rays_per_pixel": counts["camera"] / (W * H), **prep.memory_stats(),
     }
     return Render(image, {"object": obj_aov}, stats, seen={"objects": seen, "blockers": seen_blk})
 
@@ -143,7 +143,11 @@ def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
         rec = {}
         pix = i + W * j
         L = trace_points(ctx, frame, raster, pixel_angle / N, visibility, rec, key=pix * spp + sub, stats=counts)
-        dr.scatter_reduce(dr.ReduceOp.Add, image, L * (1.0 / spp), pix)
+        # A pixel's spp samples are consecutive lanes: summed in lane order, one block a pixel
+        # (atomic adds from several threads would round in whatever order they came; DESIGN §9).
+        first = dr.arange(UInt32, dr.width(pix) // spp) * spp
+        dr.scatter(image, dr.block_reduce(dr.ReduceOp.Add, L, spp, mode="evaluated") * (1.0 / spp),
+                   dr.gather(UInt32, pix, first))
         dr.scatter(obj_aov, rec["object"], pix, sub == centre)
         dr.eval(image, obj_aov)
         counts["camera"] += dr.width(raster)
@@ -175,7 +179,7 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
     x0, y0 = Float(i), Float(j)
     size = 1.0
     pix = pidx
-    image = dr.zeros(Array3f, W * H)
+    image = ExactSum(Array3f, W * H)
     for level in range(levels + 1):
         n = dr.width(pix)
         counts["regions_per_level"].append(n)
@@ -184,8 +188,8 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
         for c in (c00, c10, c01, c11):
             diff = dr.maximum(diff, dr.max(dr.abs(c - mean)))
         split = diff > settings.threshold if level < levels else dr.zeros(type(diff > 0), n)
-        dr.scatter_reduce(dr.ReduceOp.Add, image, mean * (size * size), pix, ~split)
-        dr.eval(image)
+        image.add(mean * (size * size), pix, ~split)
+        image.eval()
         sel = dr.compress(split)
         if dr.width(sel) == 0:
             break
@@ -210,7 +214,7 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
                               concat([left, mid, c01, bottom]), concat([mid, right, bottom, c11]))
         size = h
     obj_aov = dr.full(UInt32, NONE, W * H)
-    return image_to_numpy(image, W, H), ids_to_numpy(obj_aov, W, H), counts
+    return image_to_numpy(image.value(), W, H), ids_to_numpy(obj_aov, W, H), counts
 
 
 def _trace_chunked(ctx, frame, raster: Array2f, spread, visibility, chunk, counts, progress, label,

@@ -48,7 +48,7 @@ import numpy as np
 from . import accel as accel_mod
 from . import texture as texture_mod
 from . import trace
-from .common import INF, NONE, concat, device, expand, plane_t
+from .common import INF, NONE, ExactSum, concat, device, expand, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .errors import one_of
@@ -384,10 +384,10 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, nrm: Array3f, ob
     exact = ctx.exact
     if exact:
         nrm = dr.zeros(Array3f, n) + nrm
-        tot = dr.zeros(Float, n)                 # Σ cos⁺ over a point's samples, visible or not
-        dr.eval(nrm, tot)
+        tot = ExactSum(Float, n)                 # Σ cos⁺ over a point's samples, visible or not
+        dr.eval(nrm)
     dr.eval(p, obj, sample, active)
-    vis = dr.zeros(Float, n)
+    vis = ExactSum(Float, n)                     # order-independent sums: reruns give the same bytes
     per_block = max(1, SHADOW_BLOCK // (K * K))
     for start in range(0, n, per_block):
         count = min(per_block, n - start)
@@ -420,18 +420,19 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, nrm: Array3f, ob
             act &= cos_n > 0
             blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
             ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
-            dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, cos_n, 0.0), point, act)
-            dr.scatter_reduce(dr.ReduceOp.Add, tot, cos_n, point, act)
-            dr.eval(vis, tot)
+            vis.add(cos_n, point, act & (blk == NONE))
+            tot.add(cos_n, point, act)
+            dr.eval(*vis.parts, *tot.parts)
             continue
         blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
         ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
-        dr.scatter_reduce(dr.ReduceOp.Add, vis, dr.select(blk == NONE, 1.0, 0.0), point, act)
-        dr.eval(vis)
+        vis.add(Float(1.0), point, act & (blk == NONE))
+        vis.eval()
     if exact:
         # The visible share of Σ cos / pdf (the pdf is uniform: it cancels).
-        return dr.select(tot > 0, vis / tot, 0.0)
-    return vis / (K * K)
+        v, t = vis.value(), tot.value()
+        return dr.select(t > 0, v / t, 0.0)
+    return vis.value() / (K * K)
 
 
 def orthonormal_frame(w: Array3f) -> tuple[Array3f, Array3f]:
@@ -540,7 +541,8 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
     Returns:
         ``Array3f[n_samples]``: radiance per camera sample.
     """
-    L = dr.zeros(Array3f, n_samples)
+    L = dr.zeros(Array3f, n_samples)   # depth 1: one ray a sample, no two terms meet
+    deeper = None                      # depth ≥ 2: a sample's branches meet; summed exactly (DESIGN §9)
     bg = Array3f(*ctx.background)
     stats = {} if stats is None else stats
     stats.setdefault("traced", 0)
@@ -571,7 +573,7 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         if depth == 1:
             ctx.mark_seen(obj)
         # ------------------------------------------------------------ miss
-        dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * bg, rays.sample, ~found)
+        deeper = _add_radiance(L, deeper, depth, rays.weight * bg, rays.sample, ~found)
         # ---------------------------------------------------------- shade
         p = rays.o + rays.d * t
         n_out, d_out = trace.plane_of(ctx.grid, obj, face, found)
@@ -615,8 +617,8 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
                     sample=smp, node=node, C=g(rays.weight * Ld), T=g(tex), p=g(p),
                     length=g(width / dr.maximum(rays.spread, 1e-30)), obj=g(obj), face=g(face)))
             Ld = Ld * tex
-        dr.scatter_reduce(dr.ReduceOp.Add, L, rays.weight * Ld, rays.sample, diffuse)
-        dr.eval(L)
+        deeper = _add_radiance(L, deeper, depth, rays.weight * Ld, rays.sample, diffuse)
+        dr.eval(L, *(deeper.parts if deeper is not None else ()))
         if depth == ctx.max_depth:
             break
         # -------------------------------------------- specular branches
@@ -646,4 +648,15 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
         if not nxt:
             break
         rays = _concat(nxt)
-    return L
+    return L if deeper is None else L + deeper.value()
+
+
+def _add_radiance(L: Array3f, deeper: ExactSum | None, depth: int, value: Array3f, sample: UInt32, active):
+    """Add a depth's radiance to its samples: into ``L`` at depth 1 (one ray a sample), else into
+    ``deeper``, an order-independent sum (created on first use). Returns ``deeper``."""
+    if depth == 1:
+        dr.scatter_reduce(dr.ReduceOp.Add, L, value, sample, active)
+        return deeper
+    deeper = ExactSum(Array3f, dr.width(L)) if deeper is None else deeper
+    deeper.add(value, sample, active)
+    return deeper

@@ -29,7 +29,7 @@ import drjit as dr
 import numpy as np
 
 from .backend import Array2f, Array3f, Bool, Float, Int32, UInt32
-from .common import expand
+from .common import ExactSum, expand
 from .scene import Scene
 
 #: Texels per side of a rasterised checkerboard tile (two checks).
@@ -232,10 +232,10 @@ def lookup_footprint(tex: Textures, t: UInt32, uv: list[Array2f], w: list[Float]
         ``Array3f``: the mean of the probes (0 on inactive lanes).
     """
     n = dr.width(active)
-    out = dr.zeros(Array3f, n)
+    out = ExactSum(Array3f, n)     # a lane's probes add in any order: same bytes
     sel_all = dr.compress(Bool(active) | dr.zeros(Bool, n))
     if dr.width(sel_all) == 0:
-        return out
+        return out.value()
     su = dr.gather(Float, tex.texels_per_unit_u, t, active)
     sv = dr.gather(Float, tex.texels_per_unit_v, t, active)
     Xw = [Array2f(c.x * su, c.y * sv) * wc for c, wc in zip(uv, w)]
@@ -277,6 +277,6 @@ def lookup_footprint(tex: Textures, t: UInt32, uv: list[Array2f], w: list[Float]
         h = dr.maximum(g(s1) / (2.0 * k_cur), g(s2) * 0.5)
         su_r, sv_r = g(su), g(sv)
         val = lookup(tex, g(t), Array2f(X.x / su_r, X.y / sv_r), h * h / (su_r * sv_r), Bool(True))
-        dr.scatter_reduce(dr.ReduceOp.Add, out, val * (1.0 / P), r)
-    dr.eval(out)
-    return out
+        out.add(val * (1.0 / P), r)
+    out.eval()
+    return out.value()

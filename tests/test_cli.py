@@ -215,3 +215,35 @@ def test_generate_crowd_on_demand(tmp_path):
         run("scenes", "generate", "tiny_plane", "--count", "60", "--dir", str(tmp_path)))
     assert "--count must be >= 1, got 0" in _one_line_error(run("scenes", "generate", "crowd", "--count", "0",
                                                                  "--dir", str(tmp_path)))
+
+
+@pytest.mark.parametrize("args, limit, words", [
+    (("--grid", "600"), "1GiB", "most of it is the grid: lower --grid"),
+    (("--method", "bt", "--subdiv", "8", "--width", "2048", "--height", "2048"), "300MiB",
+     "most of it is the lattice: lower --subdiv"),
+    (("--width", "8192", "--height", "8192"), "500MiB", "most of it is the film: lower --width/--height"),
+])
+def test_a_render_over_the_memory_estimate_is_refused(scenes_dir, tmp_path, args, limit, words):
+    out = tmp_path / "never.exr"
+    line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), *args, "--no-progress", "-o", str(out),
+                               env={"BEAMTRACER_MAX_MEMORY": limit}))
+    assert words in line and "GiB" in line and "BEAMTRACER_MAX_MEMORY" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bad_memory_limit_is_one_line(scenes_dir, tmp_path):
+    line = _one_line_error(run("render", str(scenes_dir / "tiny_plane.json"), "-o", str(tmp_path / "never.exr"),
+                               env={"BEAMTRACER_MAX_MEMORY": "lots"}))
+    assert "BEAMTRACER_MAX_MEMORY='lots'" in line
+
+
+def test_the_render_json_has_its_peak_memory_and_estimate(scenes_dir, tmp_path):
+    out = tmp_path / "r.exr"
+    r = run("render", str(scenes_dir / "tiny_plane.json"), "--method", "bt", "--width", "32", "--no-progress",
+            "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    stats = json.loads(out.with_suffix(".json").read_text())
+    assert stats["peak_rss_mb"] >= stats["start_rss_mb"] > 0
+    assert stats["peak_scope"] in ("render", "process")
+    est = stats["memory_estimate_mb"]
+    assert est["total"] == pytest.approx(sum(v for k, v in est.items() if k != "total"), abs=0.5)

@@ -30,7 +30,7 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, cat, expand, n_true, plane_t
+from ..common import NONE, ExactSum, cat, expand, n_true, plane_t
 from ..shading import DIFFUSE, Rays, radiance
 from ..trace import plane_of
 from . import raytree
@@ -43,14 +43,14 @@ from .regions import LIT, SHADOW, UNKNOWN, Regions, Stats
 class Film:
     """The render's image and AOVs (whole image, row-major), written chunk by chunk."""
 
-    image: Array3f      # Linear RGB
+    image: ExactSum     # Linear RGB (sub-pixel samples add in any order: same bytes)
     depth: UInt32       # Deepest quadtree level that touched the pixel
     cls: UInt32         # Highest region class that touched the pixel
     obj: UInt32         # First-hit object (NONE: background)
 
     @staticmethod
     def empty(n: int) -> "Film":
-        return Film(dr.zeros(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
+        return Film(ExactSum(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
 
 
 @dataclass
@@ -100,7 +100,7 @@ class Developer:
             self.pixels(reg, table, corner_L, corner_T, nodes, film)
         for reg in sub_samples:
             self.sub_pixel(reg, film)
-        dr.eval(film.image, film.depth, film.cls, film.obj)
+        dr.eval(*film.image.parts, film.depth, film.cls, film.obj)
 
     # ------------------------------------------------------ corner records
     def corner_table(self, uniform: list, leaves: list) -> tuple:
@@ -112,7 +112,12 @@ class Developer:
         t = CornerTable(cside, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                         [dr.full(UInt32, SHADOW, n) for _ in env.state_lights], dr.zeros(UInt32, n),
                         [dr.full(UInt32, NONE, n) for _ in env.sphere_lights])
-        pixel_regions = []
+        pixel_regions, writes = [], []
+        # A corner on the edge of two uniform regions gets one record, whole: the first writer (in
+        # region order) claims it by a min-reduction. Racing scatters kept whichever thread came last,
+        # object and face possibly from different regions, and the rerun differed.
+        claim = dr.full(UInt32, NONE, n)
+        first = 0
         for reg in uniform:
             if reg.S < N:
                 continue
@@ -122,15 +127,25 @@ class Developer:
             qy = q // (P + 1)
             qx = q - qy * (P + 1)
             ci = (dr.gather(UInt32, reg.X0, r) // N + qx) + cside * (dr.gather(UInt32, reg.Y0, r) // N + qy)
-            dr.scatter(t.obj, dr.gather(UInt32, reg.obj, r), ci)
-            dr.scatter(t.face, dr.gather(UInt32, reg.face, r), ci)
+            key = dr.arange(UInt32, dr.width(ci)) + dr.opaque(UInt32, first)
+            first += dr.width(ci)
+            dr.scatter_reduce(dr.ReduceOp.Min, claim, key, ci)
+            writes.append((reg, r, ci, key))
+            pixel_regions.append(reg)
+        dr.eval(claim)
+        for reg, r, ci, key in writes:
+            win = dr.gather(UInt32, claim, ci) == key
+            dr.scatter(t.obj, dr.gather(UInt32, reg.obj, r), ci, win)
+            dr.scatter(t.face, dr.gather(UInt32, reg.face, r), ci, win)
             for k_l in range(len(env.state_lights)):
-                dr.scatter(t.states[k_l], dr.gather(UInt32, reg.states[k_l], r), ci)
+                dr.scatter(t.states[k_l], dr.gather(UInt32, reg.states[k_l], r), ci, win)
             for k_s, rw in enumerate(reg.rows):
                 # Any such row holds the corner's blockers; the smallest wins, so a list beats none.
                 dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], dr.gather(UInt32, rw, r), ci)
-            dr.scatter(t.known, 1, ci)
-            pixel_regions.append(reg)
+            dr.scatter(t.known, 1, ci, win)
+        # Then the leaves' corners, evaluated apart so that they override: their own traced records
+        # (every leaf writes the same record at a shared corner).
+        dr.eval(t.obj, t.face, t.known, *t.states, *t.rows)
         for reg in leaves:
             if reg.S < N:
                 continue
@@ -217,7 +232,7 @@ class Developer:
                     # On a mirror or glass: the textures seen through it, filtered the same way.
                     L += self.node_textures(nodes, quad, px, py, o_r)
         pix = (px + self.ux) + W * (py + self.uy)
-        dr.scatter(film.image, L, pix, valid)
+        film.image.add(L, pix, valid)   # each pixel once: its only term on the zero film
         dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid)
         klass = UInt32(reg.cls) if isinstance(reg.cls, int) else dr.gather(UInt32, reg.cls, r)
         dr.scatter_reduce(dr.ReduceOp.Max, film.cls, klass, pix, valid)
@@ -248,10 +263,13 @@ class Developer:
         valid = (px < W) & (py < H)
         pix = px + W * py
         w = (S / N) ** 2
-        dr.scatter_reduce(dr.ReduceOp.Add, film.image, L * w, pix, valid)
+        film.image.add(L * w, pix, valid)
         dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid)
         dr.scatter_reduce(dr.ReduceOp.Max, film.cls, UInt32(reg.cls), pix, valid)
-        dr.scatter(film.obj, ids, pix, valid)
+        # The object AOV: the cell holding the pixel's centre (one writer a pixel, as in the ray tracer).
+        half = N // 2
+        mid = (X0 % N <= half) & (half < X0 % N + S) & (Y0 % N <= half) & (half < Y0 % N + S)
+        dr.scatter(film.obj, ids, pix, valid & mid)
 
     def global_key(self, X: UInt32, Y: UInt32) -> UInt32:
         """A global id of lattice point (X, Y) of this chunk (seeds random numbers)."""
@@ -313,11 +331,11 @@ class Developer:
         unfolded path (exact through mirrors: a virtual camera; close through glass)."""
         ctx = self.env.ctx
         n = dr.width(px)
-        out = dr.zeros(Array3f, n)
+        out = ExactSum(Array3f, n)
         spec = (obj != NONE) & (ctx.kind(ctx.material(obj, obj != NONE), obj != NONE) != DIFFUSE)
         pix = dr.compress(spec)
         if dr.width(pix) == 0:
-            return out
+            return out.value()
         K = tab.K
         lane = dr.arange(UInt32, dr.width(pix) * K)
         pi = dr.gather(UInt32, pix, lane // K)
@@ -329,7 +347,7 @@ class Developer:
         ok &= (codes[0] == codes[1]) & (codes[0] == codes[2]) & (codes[0] == codes[3]) & (codes[0] != NONE)
         sel = dr.compress(ok)
         if dr.width(sel) == 0:
-            return out
+            return out.value()
         pi = dr.gather(UInt32, pi, sel)
         slots = [dr.gather(UInt32, sl, sel) for sl in slots]
         code = dr.gather(UInt32, codes[0], sel)
@@ -348,8 +366,8 @@ class Developer:
         Tpix = ctx.pixel_texture(n_obj, n_face, mat, pts, depth, Bool(True))
         delta = Tpix * ((C[0] + C[1] + C[2] + C[3]) * 0.25) - \
             (T[0] * C[0] + T[1] * C[1] + T[2] * C[2] + T[3] * C[3]) * 0.25
-        dr.scatter_reduce(dr.ReduceOp.Add, out, delta, pi)
-        return out
+        out.add(delta, pi)
+        return out.value()
 
     def shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
                      key: UInt32, rows=None, records: dict | None = None) -> Array3f:

@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import grid as grid_mod
 from ..backend import UInt32
-from ..common import NONE, Render, ceil_to, expand, ids_to_numpy, image_to_numpy, n_true, progress_bar
+from ..common import NONE, Render, expand, ids_to_numpy, image_to_numpy, n_true, progress_bar
 from ..pipeline import prepare
 from ..scene import Scene
 from . import raytree
@@ -58,15 +58,14 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
     """
     settings.validate()
     W, H = scene.camera.width, scene.camera.height
-    prep = prepare(scene, settings, grid)
+    prep = prepare(scene, settings, "bt", grid)
 
     t1 = time.perf_counter()
     env = BeamEnv.build(scene, prep, settings)
     stats = Stats()
     film = Film.empty(W * H)
     regions = []
-    # Chunks hold whole tiles: a tile as large as the image is the paper's single root.
-    C = min(ceil_to(settings.chunk, settings.tile), ceil_to(max(W, H), settings.tile))
+    C = settings.chunk_pixels(W, H)    # whole tiles; the lattice budget bounds a chunk's memory
     chunks = [(x, y) for y in range(0, H, C) for x in range(0, W, C)]
     bar = progress_bar(len(chunks), progress, f"bt {settings.subdiv}x{settings.subdiv}")
     for cx, cy in chunks:
@@ -77,7 +76,7 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
     render_s = time.perf_counter() - t1
 
     seen, seen_blk = prep.ctx.seen_ids()
-    out = Render(image_to_numpy(film.image, W, H),
+    out = Render(image_to_numpy(film.image.value(), W, H),
                  {"object": ids_to_numpy(film.obj, W, H),
                   "depth": np.array(film.depth).reshape(H, W).astype(np.float32),
                   "class": np.array(film.cls).reshape(H, W).astype(np.float32)},
@@ -120,6 +119,7 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
     }
     stats["seen"] = {"objects": len(seen), "blockers": len(seen_blk)}
     stats["rays_per_pixel"] = stats["rays"]["camera"] / (W * H)
+    stats.update(prep.memory_stats())
     stats["traversals_per_pixel"] = stats["rays"]["traced"] / (W * H)
     return stats
 

@@ -68,7 +68,7 @@ import drjit as dr
 
 from .. import accel, beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
-from ..common import NONE, expand, n_true
+from ..common import NONE, ExactSum, expand, n_true
 from ..shading import OUTSIDE, orthonormal_frame
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
@@ -291,7 +291,7 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     tan_a = sin_a / dr.safe_sqrt(1.0 - sin_a * sin_a)
     s_ax, t_ax = orthonormal_frame(u)
     dr.eval(P0, O0, u, sin_a, tan_a, s_ax, t_ax, dist)
-    frac = dr.zeros(Float, m)
+    frac = ExactSum(Float, m)   # the lit weights: the same sum whatever order the threads add in
     # The sphere per point too (gathered with the rest).
     C = dr.zeros(Array3f, m) + c
     R = dr.zeros(Float, m) + rho
@@ -310,9 +310,8 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
     else:
         pb.stats["points_grid"] += m
         _split(pb, geo, frac, dr.arange(UInt32, m), None)
-    if pb.exact:
-        frac = irradiance_share(frac, n_l.x, sin_a)
-    dr.scatter(out, frac, sel)
+    lit = frac.value()
+    dr.scatter(out, irradiance_share(lit, n_l.x, sin_a) if pb.exact else lit, sel)
     return out
 
 
@@ -362,7 +361,7 @@ def _point_candidates(pb: PointBeams, geo, sel: UInt32, lists):
     return slots, count
 
 
-def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
+def _split(pb: PointBeams, geo, frac: ExactSum, start: UInt32, cand):
     """The recursive split of ``P′`` for the points ``start``, adding the lit weights to ``frac``.
 
     ``cand``: the points' :class:`Candidates` (every test against the
@@ -412,9 +411,9 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
             test &= ~below
             blocked |= ~above
         lit = test & ~blocked
-        dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(lit, w, 0.0), smp, lit)
+        frac.add(w, smp, lit)
         split = test & blocked
-        dr.eval(frac, split)
+        dr.eval(*frac.parts, split)
         idx = dr.compress(split)
         nk = dr.width(idx)
         if nk == 0:
@@ -434,7 +433,7 @@ def _split(pb: PointBeams, geo, frac: Float, start: UInt32, cand):
         dr.eval(smp, ci, cj)
 
 
-def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int, cand):
+def _leaf_rays(pb: PointBeams, geo, frac: ExactSum, smp: UInt32, ci: UInt32, cj: UInt32, side: int, cand):
     """Cells ``(smp, ci, cj)`` of the last level: ``J×J`` rays through the centres of each cell's
     sub-cells, each weighted by its own solid angle (``pb.leaf_table``), the lit ones added to ``frac``.
 
@@ -448,8 +447,8 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     pb.stats["leaf_cells"] += k
     if cand is not None:
         lit = _leaf_cells(pb, geo, cand, smp, ci, cj, fs)
-        dr.scatter_reduce(dr.ReduceOp.Add, frac, lit, smp)
-        dr.eval(frac)
+        frac.add(lit, smp)
+        frac.eval()
         return
     lanes = expand(k, J * J)                   # (cell, sub-cell ray) lanes
     r, sub = lanes.r, lanes.q
@@ -468,8 +467,8 @@ def _leaf_rays(pb: PointBeams, geo, frac: Float, smp: UInt32, ci: UInt32, cj: UI
     d = dr.normalize(target - pp)
     tmax = _sphere_length(pp, d, g.c, g.rho)
     blk = pb.rays.blocked(pp, d, tmax, tmin=pb.tmin, exclude=g.receiver, active=w > 0)
-    dr.scatter_reduce(dr.ReduceOp.Add, frac, dr.select(~blk, w, 0.0), smp_r, (w > 0) & ~blk)
-    dr.eval(frac)
+    frac.add(w, smp_r, (w > 0) & ~blk)
+    frac.eval()
 
 
 def _leaf_cells(pb: PointBeams, geo: LightCone, cand: Candidates, smp, ci, cj, fs: int):

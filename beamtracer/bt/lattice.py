@@ -26,6 +26,10 @@ from .env import BeamEnv
 from .regions import Stats
 
 
+#: ``Lattice.obj`` of a point not traced yet (object ids stay far below it; NONE is a miss).
+UNTRACED = NONE - 1
+
+
 @dataclass
 class Lattice:
     """Corner records of one chunk, dense over its lattice points (``side × side``)."""
@@ -33,24 +37,22 @@ class Lattice:
     side: int                       # Lattice points per row (C N + 1)
     cx: int                         # The chunk's first pixel column
     cy: int                         # Its first pixel row
-    obj: UInt32                     # Nearest hit's object (NONE: miss)
+    obj: UInt32                     # Nearest hit's object (NONE: miss; UNTRACED: not traced yet)
     face: UInt32                    # Its face
     blockers: list                  # Per point light: the first blocker (NONE: lit)
-    traced: UInt32                  # 1 once traced
-    spec_row: UInt32                # Row of the point's ray-tree record (first hit specular), else NONE
+    spec_row: UInt32 | None         # Row of the point's ray-tree record (first hit specular), else NONE;
+                                    # None without reflection and refraction beams
     trees: raytree.Trees            # The ray-tree records of this chunk
-    claim: UInt32                   # Scratch (no initial value): the lane that traces a point this call
 
     @staticmethod
     def empty(env: BeamEnv, cx: int, cy: int, C: int) -> "Lattice":
         """The lattice of the chunk at pixel ``(cx, cy)`` of side ``C`` pixels, nothing traced."""
         side = C * env.N + 1
         n = side * side
-        return Lattice(side, cx, cy, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
-                       [dr.full(UInt32, NONE, n) for _ in env.point_lights], dr.zeros(UInt32, n),
-                       dr.full(UInt32, NONE, n),
-                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)),
-                       dr.empty(UInt32, n))
+        return Lattice(side, cx, cy, dr.full(UInt32, UNTRACED, n), dr.full(UInt32, NONE, n),
+                       [dr.full(UInt32, NONE, n) for _ in env.point_lights],
+                       dr.full(UInt32, NONE, n) if env.specular_beams else None,
+                       raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))
 
     def raster(self, N: int, X: UInt32, Y: UInt32) -> Array2f:
         """Raster position of lattice points ``(X, Y)`` (pixels, image-relative)."""
@@ -89,17 +91,16 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     X = dr.gather(UInt32, X0, r) + dx
     Y = dr.gather(UInt32, Y0, r) + dy
     idx = lat.index(X, Y)
-    # Each untraced point once: the first lane that asks for it claims it (deterministic). Over
+    # Each untraced point once: the first lane that asks for it claims it (deterministic), in the
+    # point's face record, NONE until it is traced (no scratch array: 4 bytes a point less). Over
     # the requests only: marking the whole lattice and compressing it (16.8 M points a chunk at
     # 8×8) cost more than the corner rays of a level (measured: 0.6 s of memsets and compressions
     # in a 5.5 s render, cubes 1024², bt 8×8).
     lane = dr.arange(UInt32, dr.width(idx))
-    fresh = dr.gather(UInt32, lat.traced, idx) == 0
-    dr.scatter(lat.claim, NONE, idx, fresh)
-    dr.eval(lat.claim)
-    dr.scatter_reduce(dr.ReduceOp.Min, lat.claim, lane, idx, fresh)
-    todo = dr.gather(UInt32, idx, dr.compress(fresh & (dr.gather(UInt32, lat.claim, idx, fresh) == lane)))
-    del fresh   # an unevaluated gather of lat.traced: the scatter below would copy the whole lattice
+    fresh = dr.gather(UInt32, lat.obj, idx) == UNTRACED
+    dr.scatter_reduce(dr.ReduceOp.Min, lat.face, lane, idx, fresh)
+    todo = dr.gather(UInt32, idx, dr.compress(fresh & (dr.gather(UInt32, lat.face, idx, fresh) == lane)))
+    del fresh   # an unevaluated gather of lat.obj: the scatter below would copy the whole lattice
     n = dr.width(todo)
     if n:
         Yt = todo // lat.side
@@ -112,8 +113,7 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
             dr.scatter(lat.blockers[k_l], b, todo)
         env.ctx.mark_seen(obj, blockers)
         stats.tree_rays += record_trees(env, lat, todo, o, d, obj, face)
-        dr.scatter(lat.traced, 1, todo)
-        dr.eval(lat.obj, lat.face, lat.traced, *lat.blockers)
+        dr.eval(lat.obj, lat.face, *lat.blockers)
         stats.traced_points += n
         stats.shadow_rays += n * len(env.point_lights)
     stats.time["trace_corners"] += time.perf_counter() - t0

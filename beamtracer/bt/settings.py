@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..common import ceil_to
 from ..errors import SettingsError, one_of
 from ..pipeline import validate_common
 
 #: How a uniform pixel's texture is filtered: over the pixel's quad ABCD, or the paper's mean of
 #: the four corner rays' own lookups (each over a pixel-sized quad around its corner; §2.2.1).
 TEXTURE_FILTERS = ("pixel", "corners")
+#: Corner records of one chunk by default: chunks of ``C`` pixels with ``(C N)² ≤ LATTICE_POINTS``
+#: (``C`` = 512 at 8×8, 4096 at 1×1). The lattice and what a chunk's levels allocate grow with it,
+#: so it bounds the beam tracer's memory whatever the image (DESIGN §5.1). Measured (`cubes`
+#: 1024², bt 8×8): chunks of 256 pixels took 39% less memory and 18–30% more time than 512.
+LATTICE_POINTS = 1 << 24
 #: Largest ``--light-subdiv``.
 MAX_LIGHT_SUBDIV = 64
 
@@ -39,7 +46,7 @@ class BTSettings:
     record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
     false_positive_sample: int = 256  # "intersects" verdicts checked by an exact test (statistics)
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
-    chunk: int = 512              # chunk side in pixels (rounded up to whole tiles)
+    chunk: int | None = None      # chunk side in pixels (rounded up to whole tiles); None: chunk_pixels's
     light_subdiv: int = 8         # sphere lights: P′ split to at most K×K cells per penumbra sample (§3.3)
     soft_candidates: bool = True  # sphere lights: test the split against candidate blockers (False: the grid walks)
     specular_beams: bool = True   # reflection and refraction beams (False: mirror and glass regions ambiguous)
@@ -48,11 +55,18 @@ class BTSettings:
     max_depth: int | None = None
     sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
 
+    def chunk_pixels(self, width: int, height: int) -> int:
+        """The chunk side in pixels: ``chunk`` (default: the lattice budget,
+        :data:`LATTICE_POINTS`) in whole tiles, at most the image rounded up to a tile (a tile
+        as large as the image is the paper's single root)."""
+        c = self.chunk if self.chunk is not None else math.isqrt(LATTICE_POINTS) // self.subdiv
+        return min(ceil_to(max(c, 1), self.tile), ceil_to(max(width, height), self.tile))
+
     def validate(self) -> "BTSettings":
         validate_common(self)
         if self.tile < 1 or self.tile & (self.tile - 1):
             raise SettingsError(f"--tile must be a power of two, got {self.tile}")
-        if self.chunk < 1:
+        if self.chunk is not None and self.chunk < 1:
             raise SettingsError(f"chunk must be positive, got {self.chunk}")
         validate_light_subdiv(self.light_subdiv)
         one_of("--texture-filter", self.texture_filter, TEXTURE_FILTERS)
