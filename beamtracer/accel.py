@@ -221,20 +221,18 @@ def mitsuba():
 def triangles(scene: Scene) -> dict[str, np.ndarray]:
     """Every polyhedron's faces as a fan of triangles: ``positions`` (V, 3), ``faces`` (T, 3), and per
     triangle its ``object`` and ``face`` (as the Mitsuba export's per-triangle ids, DESIGN §3)."""
-    polys = [o.polyhedron for o in scene.objects]
-    n_vert = np.array([len(p.vertices) for p in polys])
-    first_vert = np.concatenate([[0], np.cumsum(n_vert)[:-1]])
-    faces = [f for p in polys for f in p.faces]
-    obj = np.repeat(np.arange(len(polys)), [len(p.faces) for p in polys])      # per face
-    local = np.concatenate([np.arange(len(p.faces)) for p in polys])           # per face
-    size = np.array([len(f) for f in faces])
-    flat = np.fromiter((i for f in faces for i in f), np.int64, int(size.sum())) + np.repeat(first_vert[obj], size)
-    start = np.concatenate([[0], np.cumsum(size)[:-1]])
-    tri_face = np.repeat(np.arange(len(faces)), size - 2)                         # a fan: faces are convex
+    ps = scene.polyhedra                       # flat arrays of all polyhedra: no loop over objects
+    n_faces = np.diff(ps.first_face)
+    obj = np.repeat(np.arange(len(n_faces)), n_faces)                          # per face
+    local = np.arange(len(obj)) - np.repeat(ps.first_face[:-1], n_faces)       # per face
+    size = np.diff(ps.first_index)
+    flat = ps.index + np.repeat(ps.first_vertex[:-1][obj], size)              # global vertex ids
+    start = ps.first_index[:-1]
+    tri_face = np.repeat(np.arange(len(size)), size - 2)                         # a fan: faces are convex
     k = np.arange(len(tri_face)) - np.repeat(np.cumsum(size - 2) - (size - 2), size - 2) + 1
     s0 = start[tri_face]
     tris = np.stack([flat[s0], flat[s0 + k], flat[s0 + k + 1]], axis=1)
-    return {"positions": np.vstack([p.vertices for p in polys]), "faces": tris.astype(np.uint32),
+    return {"positions": ps.vertices, "faces": tris.astype(np.uint32),
             "object": obj[tri_face].astype(np.uint32), "face": local[tri_face].astype(np.uint32)}
 
 

@@ -31,7 +31,7 @@ import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from itertools import chain, compress, repeat
-from operator import itemgetter
+from operator import attrgetter, itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +126,24 @@ class Scene:
         scene has them from validation; a scene built in memory gathers them once)."""
         return PolyhedronSet.of(o.polyhedron for o in self.objects)
 
+    @cached_property
+    def object_material(self) -> np.ndarray:
+        """Per object its material index (``int64``)."""
+        return np.fromiter(map(attrgetter("material"), self.objects), np.int64, len(self.objects))
+
+    @cached_property
+    def face_frames(self) -> np.ndarray:
+        """Per face of every polyhedron (in ``polyhedra`` order) its texture frame ``o, U, V``
+        (``(F, 9)``; zeros on objects without ``uv``)."""
+        out = np.zeros((int(self.polyhedra.first_face[-1]), 9))
+        uv = list(map(attrgetter("uv"), self.objects))
+        has = np.flatnonzero(np.fromiter(map(lambda f: f is not None, uv), bool, len(uv)))
+        if len(has):
+            first, n = self.polyhedra.first_face[has], np.diff(self.polyhedra.first_face)[has]
+            rows = np.repeat(first, n) + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+            out[rows] = np.concatenate(list(map(uv.__getitem__, has))).reshape(-1, 9)
+        return out
+
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounding box of all polyhedra."""
@@ -144,7 +162,7 @@ class Scene:
             "vertices": int(self.polyhedra.first_vertex[-1]),
             "lights": {t: sum(l.type == t for l in self.lights) for t in ("point", "sphere")},
             "materials": dict(zip((m.name for m in self.materials), np.bincount(
-                [o.material for o in self.objects], minlength=len(self.materials)).tolist())),
+                self.object_material, minlength=len(self.materials)).tolist())),
             "bounds": [lo.tolist(), hi.tolist()],
             "camera": {"width": self.camera.width, "height": self.camera.height,
                        "fov": self.camera.fov},
@@ -164,7 +182,12 @@ class Scene:
 
     def with_resolution(self, width: int, height: int) -> "Scene":
         from dataclasses import replace
-        return replace(self, camera=self.camera.with_resolution(width, height))
+        out = replace(self, camera=self.camera.with_resolution(width, height))
+        # The per-object arrays are the same: kept, not gathered again object by object.
+        for k in ("polyhedra", "object_material", "face_frames"):
+            if k in self.__dict__:
+                out.__dict__[k] = self.__dict__[k]
+        return out
 
 
 # ----------------------------------------------------------------- writing

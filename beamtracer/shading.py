@@ -203,22 +203,16 @@ class ShadingContext:
               sphere_light: str = "exact", accel: accel_mod.Accel | None = None) -> "ShadingContext":
         """The context of ``scene``; rays are traced through ``accel`` (default: the grid itself)."""
         tex, tex_ids = texture_mod.build(scene)
-        frames = []
-        for o in scene.objects:
-            if o.uv is not None:
-                frames.append(o.uv)
-            else:
-                frames.append(np.zeros((len(o.polyhedron.faces), 9)))
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         ctx = ShadingContext(
             scene=scene, grid=grid, accel=accel if accel is not None else accel_mod.GridAccel(grid),
-            obj_material=device(UInt32, np.array([o.material for o in scene.objects], np.uint32)),
+            obj_material=device(UInt32, scene.object_material.astype(np.uint32)),
             mat_kind=device(UInt32, np.array([KIND[m.type] for m in scene.materials], np.uint32)),
             mat_albedo=device(Float, np.array([m.albedo for m in scene.materials], np.float32).ravel()),
             mat_reflectance=device(Float, np.array([m.reflectance for m in scene.materials], np.float32).ravel()),
             mat_ior=device(Float, np.array([m.ior for m in scene.materials], np.float32)),
             mat_texture=device(UInt32, np.array([NONE if t < 0 else t for t in tex_ids], np.uint32)),
-            face_uv=device(Float, np.vstack(frames).astype(np.float32).ravel()),
+            face_uv=device(Float, scene.face_frames.astype(np.float32).ravel()),
             textures=tex, lights=list(scene.lights), ambient=tuple(scene.ambient),
             background=tuple(scene.background),
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),

@@ -104,7 +104,9 @@ def measure(stage: str, path: str, size: int, grid_res: int, repeats: int) -> di
             times.append(r.stats["render_s"])
         return {"time_s": statistics.median(times),
                 "details": {"times_s": times, "load_s": load["time_s"], "build_s": g.build_s,
-                            "rays": r.stats["rays"]}}
+                            "rays": r.stats["rays"], "rays_per_pixel": r.stats["rays_per_pixel"],
+                            "estimate_mb": r.stats["memory_estimate_mb"],
+                            "render_peak_mb": r.stats["peak_rss_mb"], "render_start_mb": r.stats["start_rss_mb"]}}
     if stage == "mitsuba direct 8x8":
         import drjit as dr
 
@@ -155,7 +157,7 @@ def _source_hash() -> str:
     """Hash of the package sources: a cached measurement is stale when they change."""
     h = hashlib.sha256()
     for d in ("beamtracer", "reference"):
-        for p in sorted((ROOT / d).glob("*.py")):
+        for p in sorted((ROOT / d).rglob("*.py")):
             h.update(p.name.encode())
             h.update(p.read_bytes())
     return h.hexdigest()[:12]
@@ -188,9 +190,13 @@ def main(counts=COUNTS, size: int = SIZE, grid_res: int = 70, repeats: int = 1, 
                 atomic_write_text(key, json.dumps(res, indent=2) + "\n")
             row = {**info, "stage": stage, "width": size, "grid": grid_res, "time_s": round(res["time_s"], 4),
                    "cpu_s": round(res["cpu_s"], 4) if "cpu_s" in res else None,
-                   "peak_rss_mb": round(res["peak_rss_mb"], 1), "growth": None, "details": res["details"]}
+                   "peak_rss_mb": round(res["peak_rss_mb"], 1),
+                   # The render's own estimate (memory.estimate) beside what the process held at its peak.
+                   "estimate_mb": res["details"].get("estimate_mb", {}).get("total"),
+                   "growth": None, "details": res["details"]}
             rows.append(row)
-            print(f"crowd {count:>7} {size}²  {stage:20s} {row['time_s']:9.3f} s  peak {row['peak_rss_mb']:8.1f} MiB",
+            est = "" if row["estimate_mb"] is None else f"  (estimate {row['estimate_mb']:8.1f} MiB over the loaded scene)"
+            print(f"crowd {count:>7} {size}²  {stage:20s} {row['time_s']:9.3f} s  peak {row['peak_rss_mb']:8.1f} MiB{est}",
                   flush=True)
     # Growth exponent k of time ∝ N^k from the previous count, per stage.
     for stage in stages:

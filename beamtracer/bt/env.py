@@ -74,14 +74,13 @@ class BeamEnv:
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         bg_d = float(np.max((corners - frame.eye) @ frame.forward) + frame.forward @ frame.eye)
         # Material kind per object (diffuse or not), for the vision classification.
-        kinds = [KIND[scene.materials[o.material].type] for o in scene.objects]
-        specular_beams = settings.specular_beams and not all(k == DIFFUSE for k in kinds) \
-            and raytree.supported(scene)
+        diffuse = np.array([KIND[m.type] == DIFFUSE for m in scene.materials])[scene.object_material]
+        specular_beams = settings.specular_beams and not diffuse.all() and raytree.supported(scene)
         return BeamEnv(
             scene=scene, ctx=ctx, frame=frame, s=settings, N=settings.subdiv,
             point_lights=point_lights, sphere_lights=sphere_lights, state_lights=point_lights + sphere_lights,
             point_positions=tuple(tuple(float(x) for x in scene.lights[li].position) for li in point_lights),
             eps=eps, size=size, beam_grid=beam_grid, walk_grid=walk_grid, point_beams=point_beams,
-            visibility=visibility, bg_d=bg_d, obj_diffuse=device(Bool, np.array([k == DIFFUSE for k in kinds])),
+            visibility=visibility, bg_d=bg_d, obj_diffuse=device(Bool, diffuse),
             specular_beams=specular_beams, pixel_angle=2.0 * frame.tan_half / frame.height,
             split_texture=settings.texture_filter == "pixel" and ctx.textures is not None)

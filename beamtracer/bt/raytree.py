@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import drjit as dr
+import numpy as np
 
 from .. import accel as accel_mod
 from ..backend import Array3f, Bool, Float, UInt32
@@ -48,7 +49,7 @@ def pack(obj: UInt32, face: UInt32) -> UInt32:
 
 def supported(scene) -> bool:
     """Whether the packed node codes can name every face of the scene."""
-    return max(len(o.polyhedron.faces) for o in scene.objects) < FACE_CODES and len(scene.objects) < (1 << 23)
+    return int(np.diff(scene.polyhedra.first_face).max()) < FACE_CODES and len(scene.objects) < (1 << 23)
 
 
 # ------------------------------------------------------------------ records
