@@ -237,6 +237,64 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
     harness.save_plot(fig, path)
 
 
+# ------------------------------------------------------------ the report
+TITLE = "Scaling: crowds of 2,000 to 200,000 cubes"
+#: Targets: load and validation seconds by count; at 20,000 cubes bt 8×8 no slower than rt 8×8 and its
+#: peak memory at most twice rt's; the largest scene rendered by both at 8×8 within the machine's memory.
+TARGETS = {"load_s": {200000: 10.0, 20000: 2.0}, "bt8_over_rt8_time": 1.0, "bt8_over_rt8_peak": 2.0,
+           "machine_gib": 24.0}
+
+
+def run(quick: bool = False, force: bool = False):
+    """``beamtracer reproduce bench_scale``: the benchmark (``--quick``: 200 and 2,000 cubes at 256²)."""
+    return main(counts=(200, 2000), size=256, force=force) if quick else main(force=force)
+
+
+def report(results: Path) -> list[str]:
+    """The table of every stage and count, the targets beside the figures, the plot."""
+    folder = results / NAME
+    if not (folder / f"{NAME}.json").exists():
+        raise harness.NotRun(NAME)
+    rows = json.loads((folder / f"{NAME}.json").read_text())
+    rows = rows["rows"] if isinstance(rows, dict) else rows
+    at = {(r["count"], r["stage"]): r for r in rows}
+    size = rows[0]["width"]
+    out = [f"`crowd` scenes (N cubes on a floor, seeded), {size}², grid {rows[0]['grid']}; each stage in a process of "
+           "its own, renders the median render phase after a warm-up on a grid built once; peak: the process's "
+           "peak resident memory (scene loading included), estimate: the render's own estimate of what it adds "
+           "over the loaded scene (`beamtracer/memory.py`). Shared machine, 2 cores.", "",
+           "| cubes | stage | time [s] | peak memory [MiB] | estimate [MiB] | time ∝ N^k: k |",
+           "| --- | --- | --- | --- | --- | --- |"]
+    out += [f"| {r['count']:,} | {r['stage']} | {r['time_s']:.3f} | {r['peak_rss_mb']:.0f} | "
+            f"{harness.fmt(r.get('estimate_mb'), '.0f')} | {harness.fmt(r.get('growth'), '.2f')} |" for r in rows]
+    v, sent = harness.verdict, []
+    for n, limit in TARGETS["load_s"].items():
+        r = at.get((n, "load"))
+        if r:
+            sent.append(f"{n:,} cubes load and validate in {r['time_s']:.2f} s (target ≤ {limit} s: "
+                        f"{v(r['time_s'], (0.0, limit), words=('', 'met', 'missed'))}).")
+    bt8, rt8 = at.get((20000, "bt 8x8")), at.get((20000, "rt 8x8"))
+    if bt8 and rt8:
+        t, m = bt8["time_s"] / rt8["time_s"], bt8["peak_rss_mb"] / rt8["peak_rss_mb"]
+        sent.append(f"At 20,000 cubes bt 8×8 takes {t:.2f}× rt 8×8's time (target ≤ {TARGETS['bt8_over_rt8_time']}: "
+                    f"{v(t, (0.0, TARGETS['bt8_over_rt8_time']), words=('', 'met', 'missed'))}) and {m:.2f}× its "
+                    f"peak memory (target ≤ {TARGETS['bt8_over_rt8_peak']}: "
+                    f"{v(m, (0.0, TARGETS['bt8_over_rt8_peak']), words=('', 'met', 'missed'))}).")
+    top = max(r["count"] for r in rows)
+    peaks = [at[(top, k)]["peak_rss_mb"] for k in ("rt 8x8", "bt 8x8") if (top, k) in at]
+    if peaks:
+        sent.append(f"At {top:,} cubes both render at 8×8 with a peak of at most {max(peaks) / 1024:.2f} GiB "
+                    f"(the machine has {TARGETS['machine_gib']:.0f} GiB).")
+    return out + ["", harness.image_link(f"{NAME}/{NAME}.png", "time and peak memory against the number of cubes"),
+                  "", harness.sentences(*sent)]
+
+
+EXPERIMENT = harness.Experiment(
+    NAME, run, TITLE, None, report, by_default=False,
+    not_run="`python -m experiments.bench_scale` or `beamtracer reproduce bench_scale`; not part of "
+            "`beamtracer reproduce` by default (about 15 minutes; the 200,000-cube scene is 80 MB, generated)")
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--counts", default=",".join(map(str, COUNTS)), help="cube counts (default: %(default)s)")

@@ -31,6 +31,7 @@ EXPERIMENTS = {
     "textures": "experiments.textures",
     "sweep": "experiments.sweep",
     "bench_vs_mitsuba": "experiments.bench_vs_mitsuba",
+    "bench_scale": "experiments.bench_scale",
     "report": "experiments.report",
 }
 
