@@ -17,8 +17,8 @@ import pytest
 
 from beamtracer import bt, film, raytracer
 
-#: Statistics that are timings (they differ from run to run by nature).
-TIMES = ("render_s", "build_s", "time", "grid", "accel")
+#: Statistics that are measurements of the machine (times, resident memory): they differ by nature.
+TIMES = ("render_s", "build_s", "time", "grid", "accel", "peak_rss_mb", "start_rss_mb")
 
 
 def _counts(stats: dict) -> dict:
