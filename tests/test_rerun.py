@@ -74,3 +74,14 @@ def test_two_processes_write_the_same_image(tmp_path, scenes_dir):
         assert layers_a[k].tobytes() == layers_b[k].tobytes(), f"EXR layer {k!r} differs"
     sa, sb = (json.loads(o.with_suffix(".json").read_text()) for o in outs)
     assert json.dumps(_counts(sa), sort_keys=True) == json.dumps(_counts(sb), sort_keys=True)
+
+
+def test_sub_pixel_blocks_do_not_change_the_bytes(load_scene, monkeypatch):
+    """Leaves shaded in blocks of lanes (``develop.SUB_PIXEL_BLOCK``) give the image of one wavefront."""
+    from beamtracer.bt import develop
+    s = load_scene("cubes").with_resolution(48, 48)
+    whole = bt.render(s, bt.BTSettings(subdiv=4), progress=False)
+    monkeypatch.setattr(develop, "SUB_PIXEL_BLOCK", 1000)
+    parts = bt.render(s, bt.BTSettings(subdiv=4), progress=False)
+    assert whole.stats["rays"]["leaf_traversals"] > 3000      # several blocks
+    _same(whole, parts)

@@ -38,6 +38,10 @@ from .env import BeamEnv
 from .lattice import Lattice
 from .regions import LIT, SHADOW, UNKNOWN, Regions, Stats
 
+#: Sub-pixel samples shaded in one wavefront at most (as the ray tracer's ``chunk_rays``): a
+#: chunk's leaves at 8×8 are millions of rays, whose ray-tree state would otherwise be held at once.
+SUB_PIXEL_BLOCK = 1 << 21
+
 
 @dataclass
 class Film:
@@ -99,7 +103,8 @@ class Developer:
         for reg in pixel_regions:
             self.pixels(reg, table, corner_L, corner_T, nodes, film)
         for reg in sub_samples:
-            self.sub_pixel(reg, film)
+            for part in _blocks(reg, SUB_PIXEL_BLOCK):
+                self.sub_pixel(part, film)
         dr.eval(*film.image.parts, film.depth, film.cls, film.obj)
 
     # ------------------------------------------------------ corner records
@@ -439,3 +444,16 @@ class Developer:
         L = radiance(self.env.ctx, rays, n, self.env.visibility, records, first_visibility=first())
         self.stats.full_rays += n
         return L
+
+
+def _blocks(reg: Regions, size: int) -> list:
+    """``reg`` in consecutive parts of at most ``size`` lanes (itself when it fits)."""
+    if reg.n <= size:
+        return [reg]
+    out = []
+    for start in range(0, reg.n, size):
+        idx = dr.arange(UInt32, min(size, reg.n - start)) + dr.opaque(UInt32, start)
+        g = lambda v: v if v is None or isinstance(v, int) else dr.gather(UInt32, v, idx)  # noqa: E731
+        out.append(Regions(g(reg.X0), g(reg.Y0), reg.S, reg.level, g(reg.cls), [g(rw) for rw in reg.rows],
+                           g(reg.obj), g(reg.face), None if reg.states is None else [g(st) for st in reg.states]))
+    return out
