@@ -228,6 +228,7 @@ class Cluster:
         from distributed import as_completed
         env = self.environment()
         waiting, running = list(tasks), {}
+        lost = {}   # id(task) → times its result was lost with a worker (handed out again, up to TRIES)
         ac = as_completed()
         slots = 0
 
@@ -255,6 +256,11 @@ class Cluster:
                     done.append(Outcome(t, f.result()))
                 elif f.status == "error":
                     done.append(Outcome(t, error=one_line(f.exception())))
+                elif f.status == "lost" and lost.get(id(t), 0) < TRIES - 1:
+                    # Its result died with the worker that held it before this client fetched it:
+                    # the point is handed out again (a worker killed mid-sweep loses no point).
+                    lost[id(t)] = lost.get(id(t), 0) + 1
+                    waiting.insert(0, t)
                 else:  # cancelled: the scheduler lost it (it closed, or this client lost it)
                     done.append(Outcome(t, error=f"the point was {f.status} by the scheduler"))
                 f.release()
