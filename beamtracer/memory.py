@@ -39,8 +39,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import drjit as dr
-
+from . import grid as grid_mod
 from .errors import SettingsError
 
 MIB = 1 << 20
@@ -93,10 +92,10 @@ class Estimate:
 
 def estimate(scene, settings, method: str) -> Estimate:
     """The memory estimate of rendering ``scene`` (its camera sets the size) with ``settings``."""
-    from . import grid as grid_mod
     W, H = scene.camera.width, scene.camera.height
     res = grid_mod.parse_resolution(settings.grid)
-    parts = {"base": BASE, "grid": GRID_PER_VOXEL * math.prod(res) + GRID_PER_PAIR * grid_mod.candidate_pairs(scene, res)}
+    parts = {"base": BASE,
+             "grid": GRID_PER_VOXEL * math.prod(res) + GRID_PER_PAIR * grid_mod.candidate_pairs(scene, res)}
     if settings.accel == "embree":
         ps = scene.polyhedra
         # Faces are fans: a face of k vertices is k − 2 triangles.
@@ -109,8 +108,9 @@ def estimate(scene, settings, method: str) -> Estimate:
         point_lights = sum(light.type == "point" for light in scene.lights)
         parts["lattice"] = (LATTICE_PER_POINT + LATTICE_PER_POINT_LIGHT * point_lights) * points
     else:
-        parts["wavefront"] = WAVEFRONT_PER_RAY * min(settings.chunk_rays, W * H * N * N) * \
-            max(1, settings.light_samples ** 2 if any(light.type == "sphere" for light in scene.lights) else 1)
+        # Each camera ray of a chunk, times its K×K shadow rays under a sphere light.
+        shadow = settings.light_samples ** 2 if any(light.type == "sphere" for light in scene.lights) else 1
+        parts["wavefront"] = WAVEFRONT_PER_RAY * min(settings.chunk_rays, W * H * N * N) * shadow
     return Estimate(parts)
 
 
@@ -159,6 +159,16 @@ def _status_kib(field: str) -> int | None:
     return None
 
 
+def process_peak_kib() -> tuple[int, bool]:
+    """This process's peak resident memory in KiB (``VmHWM``, else ``ru_maxrss``), and whether
+    it came from ``VmHWM`` (the one :class:`PeakMeter` can reset)."""
+    kib = _status_kib("VmHWM")
+    if kib is not None:
+        return kib, True
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, False
+
+
 class PeakMeter:
     """The peak resident memory over a render (module docstring)."""
 
@@ -174,9 +184,8 @@ class PeakMeter:
         """``peak_rss_mb``: the process's peak resident memory over the render (Python, the
         libraries, the scene and Dr.Jit's cache of freed blocks included); ``start_rss_mb``: its
         resident memory when the render began (the difference is what the render added)."""
-        kib = _status_kib("VmHWM")
-        if kib is None:
-            import resource
-            kib, self.scope = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "process"
+        kib, resettable = process_peak_kib()
+        if not resettable:
+            self.scope = "process"
         start = None if self.start_kib is None else round(self.start_kib / 1024, 1)
         return {"peak_rss_mb": round(kib / 1024, 1), "start_rss_mb": start, "peak_scope": self.scope}

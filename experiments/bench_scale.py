@@ -43,6 +43,7 @@ import sys
 import time
 from pathlib import Path
 
+from beamtracer import memory
 from beamtracer.common import atomic_write_text
 
 from . import harness
@@ -56,18 +57,6 @@ STAGES = ("load", "grid", "rt 1x1", "rt 8x8", "bt 1x1", "bt 8x8", "mitsuba direc
 
 
 # ------------------------------------------------------------ one stage
-def _peak_rss_mb() -> float:
-    """This process's peak resident memory (``VmHWM``), in MiB."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    import resource
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
 def measure(stage: str, path: str, size: int, grid_res: int, repeats: int) -> dict:
     """Run one stage on one scene file (in this process) and time it."""
     import statistics
@@ -137,7 +126,7 @@ def _child(spec: str) -> None:
     """``--child``: one stage in this process; prints its result as one JSON line."""
     a = json.loads(spec)
     out = measure(a["stage"], a["path"], a["size"], a["grid"], a["repeats"])
-    out["peak_rss_mb"] = _peak_rss_mb()
+    out["peak_rss_mb"] = memory.process_peak_kib()[0] / 1024
     print(json.dumps(out))
 
 
