@@ -93,6 +93,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="bt: the paper's separating planes only (without the polyhedra's face planes)")
     rd.add_argument("--no-specular-beams", action="store_true", default=None,
                     help="bt: no reflection and refraction beams (regions on mirrors and glass subdivide to the limit)")
+    rd.add_argument("--no-beam-payoff", action="store_true", default=None,
+                    help="bt: beam-test every level down to the limit, as the paper does, even where the level "
+                         "above found so few regions uniform that the tests cost more than they save")
     rd.add_argument("--texture-filter", default=None,
                     help="bt: a uniform pixel's texture filtered over the pixel's ABCD (pixel, the default) "
                          "or the mean of its four corner rays' lookups (corners, the paper's colour rule)")
@@ -121,7 +124,8 @@ METHOD_OPTIONS: dict[str, dict[str, tuple[str, object]]] = {
     "rt": {"adaptive": ("--adaptive", False), "threshold": ("--threshold", 0.05),
            "light_samples": ("--light-samples", 1)},
     "bt": {"tile": ("--tile", 16), "light_subdiv": ("--light-subdiv", 8), "paper_planes": ("--paper-planes", False),
-           "no_specular_beams": ("--no-specular-beams", False), "texture_filter": ("--texture-filter", "pixel")},
+           "no_specular_beams": ("--no-specular-beams", False),
+           "no_beam_payoff": ("--no-beam-payoff", False), "texture_filter": ("--texture-filter", "pixel")},
 }
 
 
@@ -195,6 +199,7 @@ def _cmd_render(args) -> int:
                                        seed=args.seed,
                                        face_normals=not args.paper_planes, max_depth=args.max_depth,
                                        specular_beams=not args.no_specular_beams,
+                                       beam_payoff=not args.no_beam_payoff,
                                        light_subdiv=args.light_subdiv, sphere_light=args.sphere_light,
                                        texture_filter=args.texture_filter).validate()
     s = scene_mod.load(args.scene)

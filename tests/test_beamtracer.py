@@ -23,7 +23,7 @@ def test_subdiv1_equals_mean_of_ray_traced_pixel_corners(name, res, tile, accel_
     see a texture)."""
     s = load_scene(name).with_resolution(res, res)
     settings = bt.BTSettings(grid=16, subdiv=1, tile=tile, chunk=tile * 2, min_beam_cells=2, texture_filter="corners",
-                             accel=accel_kind)
+                             accel=accel_kind, beam_payoff=False)  # every level classified: uniform regions tested
     r = bt.render(s, settings, progress=False)
     want = corner_mean(s, 16, accel_kind)
     np.testing.assert_allclose(r.image, want, atol=1e-6, rtol=0)

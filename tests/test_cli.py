@@ -145,6 +145,7 @@ def test_render_records_its_accelerator(scenes_dir, tmp_path):
     (("--light-subdiv", "4"), "--light-subdiv is an option of --method bt"),
     (("--paper-planes",), "--paper-planes is an option of --method bt"),
     (("--no-specular-beams",), "--no-specular-beams is an option of --method bt"),
+    (("--no-beam-payoff",), "--no-beam-payoff is an option of --method bt"),
     (("--texture-filter", "corners"), "--texture-filter is an option of --method bt"),
 ])
 def test_absurd_or_foreign_render_settings_are_one_line(scenes_dir, tmp_path, args, words):

@@ -73,7 +73,8 @@ def _glass_scene(load_scene):
 def test_refraction_is_exact(load_scene):
     """bt --subdiv 1 through the glass block equals the mean of the ray tracer's four pixel-corner rays (1e-5)."""
     s = _glass_scene(load_scene).with_resolution(128, 128)
-    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=8, chunk=64, min_beam_cells=2, texture_filter="corners"),
+    r = bt.render(s, bt.BTSettings(grid=16, subdiv=1, tile=8, chunk=64, min_beam_cells=2, texture_filter="corners",
+                                   beam_payoff=False),   # every level classified: the uniform regions tested
                   progress=False)   # the corner mean everywhere (the floor is textured): matched positions
     np.testing.assert_allclose(r.image, corner_mean(s, 16), atol=1e-5, rtol=0)
     # Pixels seen through the glass lie in uniform regions (measured: 96 of 770), so the test covers them.

@@ -41,6 +41,7 @@ from .classify import Classified, classify
 from .develop import Developer, Film
 from .env import BeamEnv
 from .lattice import Lattice, trace_corners
+from .payoff import LevelYield, Tally, beams_pay
 from .regions import AMBIGUOUS_VISION, CLASS_NAMES, UNIFORM, Regions, Stats
 from .settings import BTSettings
 from .softbeam import CandidateTable
@@ -141,14 +142,19 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
                     [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights])
     uniform, leaves = [], []
     trace_corners(env, lat, level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)), stats)
+    previous = None                       # the yield of the level above (payoff.beams_pay)
     while level is not None and level.n:
         row = stats.level(level.level, level.S / N)
-        if 1 < level.S < s.min_beam_cells and not s.classify_limit:
+        small = 1 < level.S < s.min_beam_cells and not s.classify_limit
+        if small or (level.S > 1 and not beams_pay(s, N, bool(env.sphere_lights), previous, level.S)):
             # Too small for beams to pay (measured: a beam test costs about
-            # as much as ten traced samples): go straight to the limit.
+            # as much as ten traced samples), or the level above found so few
+            # regions uniform that this level's tests would cost more than
+            # they save: go straight to the limit.
             leaves.append(_limit_leaves(env, lat, level, stats))
             row["regions"] += level.n
             row["unclassified"] += level.n
+            row["unpaid"] += 0 if small else level.n
             break
         if level.S == 1 and not s.classify_limit:
             # At the limit the render does not depend on the class: a pixel
@@ -159,7 +165,9 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
             row["unclassified"] += level.n
             leaves.append(level)
             break
+        before, n = Tally.of(stats, row), level.n
         level = _classify_level(env, lat, table, level, row, uniform, leaves, stats, regions)
+        previous = LevelYield.since(before, n, stats, row)
     t0 = time.perf_counter()
     Developer(env, lat, table.tables(), stats).develop(uniform, leaves, film)
     stats.time["render"] += time.perf_counter() - t0

@@ -110,6 +110,6 @@ class Stats:
     def level(self, level: int, size_px: float) -> dict:
         """The counters of quadtree level ``level`` (created on first use)."""
         while len(self.levels) <= level:
-            self.levels.append({"size_px": size_px, "regions": 0, "unclassified": 0,
+            self.levels.append({"size_px": size_px, "regions": 0, "unclassified": 0, "unpaid": 0,
                                 **{c: 0 for c in CLASS_NAMES}})
         return self.levels[level]
