@@ -7,11 +7,13 @@ a process of its own, so that the peak resident memory measured (``VmHWM``
 of that process, scene loading included) is its own:
 
 - ``load``: ``scene.load`` of the file: JSON parsing and every validation
-  (polyhedra, placement, overlaps);
+  (polyhedra, placement, overlaps); the median of :data:`LOAD_REPEATS` loads;
 - ``grid``: ``grid.build`` of the loaded scene;
 - ``rt 1x1``, ``rt 8x8``, ``bt 1x1``, ``bt 8x8``: the ray tracer and the beam
   tracer at ``--subdiv 1`` and ``8``, on a grid built once; the median render
   phase (``render_s``) of ``--repeats`` renders after a warm-up render;
+  ``bt 8x8 every level`` is the paper's recursion, without the beam payoff
+  (``bt/payoff.py``: levels whose tests would not pay go to the limit);
 - ``mitsuba direct 8x8``: Mitsuba 3's stock ``direct`` integrator (one
   emitter sample, no BSDF sample) under the regular 8×8 sampler (``stratified``
   without jitter, 64 spp; ``reference.export``), the median of ``--repeats``
@@ -53,7 +55,10 @@ from .tables import write_rows
 NAME = "bench_scale"
 COUNTS = (2000, 20000, 200000)
 SIZE = 1024
-STAGES = ("load", "grid", "rt 1x1", "rt 8x8", "bt 1x1", "bt 8x8", "mitsuba direct 8x8")
+STAGES = ("load", "grid", "rt 1x1", "rt 8x8", "bt 1x1", "bt 8x8", "bt 8x8 every level", "mitsuba direct 8x8")
+#: Loads timed in the load stage's process (the median is reported): one load of 200,000 cubes
+#: took 8.8 to 13.9 s on this machine as its neighbours came and went.
+LOAD_REPEATS = 3
 
 
 # ------------------------------------------------------------ one stage
@@ -68,7 +73,12 @@ def measure(stage: str, path: str, size: int, grid_res: int, repeats: int) -> di
     s = scene.load(path)
     load = {"time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
     if stage == "load":
-        return {**load, "details": {}}
+        loads = [load["time_s"]]
+        for _ in range(LOAD_REPEATS - 1):
+            t0 = time.perf_counter()
+            scene.load(path)
+            loads.append(time.perf_counter() - t0)
+        return {**load, "time_s": statistics.median(loads), "details": {"times_s": loads}}
     s = s.with_resolution(size, size)
     g = grid_mod.build(s, grid_res)
     if stage == "grid":
@@ -83,8 +93,11 @@ def measure(stage: str, path: str, size: int, grid_res: int, repeats: int) -> di
             def render():
                 return raytracer.render(s, raytracer.RTSettings(grid=grid_res, subdiv=n), progress=False, grid=g)
         else:
+            # "every level": the paper's recursion, without the beam payoff (bt/payoff.py).
+            payoff = not stage.endswith("every level")
+
             def render():
-                return bt.render(s, bt.BTSettings(grid=grid_res, subdiv=n), progress=False, grid=g)
+                return bt.render(s, bt.BTSettings(grid=grid_res, subdiv=n, beam_payoff=payoff), progress=False, grid=g)
         r = render()  # warm-up: kernels compiled and cached
         times = []
         for _ in range(repeats):
@@ -196,8 +209,9 @@ def main(counts=COUNTS, size: int = SIZE, grid_res: int = 70, repeats: int = 1, 
     write_rows(out, NAME, rows, {"counts": list(counts), "width": size, "height": size, "grid": grid_res,
                                  "repeats": repeats, "stages": list(stages), "scene": "crowd (catalog.crowd, seed 1998)",
                                  "timing": "each stage in its own process; renders: median render_s of the repeats "
-                                           "after a warm-up, grid built once; load: scene.load wall time (JSON and "
-                                           "validation); peak memory: VmHWM of the stage's process"})
+                                           "after a warm-up, grid built once; load: median scene.load wall time of "
+                                           f"{LOAD_REPEATS} in one process (JSON and validation); peak memory: VmHWM of "
+                                           "the stage's process; 'bt 8x8 every level': without the beam payoff"})
     plot(rows, out / f"{NAME}.png", f"crowd, {size}², grid {grid_res}")
     return rows
 
@@ -269,6 +283,10 @@ def report(results: Path) -> list[str]:
                     f"{v(t, (0.0, TARGETS['bt8_over_rt8_time']), words=('', 'met', 'missed'))}) and {m:.2f}× its "
                     f"peak memory (target ≤ {TARGETS['bt8_over_rt8_peak']}: "
                     f"{v(m, (0.0, TARGETS['bt8_over_rt8_peak']), words=('', 'met', 'missed'))}).")
+    every = at.get((20000, "bt 8x8 every level"))
+    if every and rt8:
+        sent.append(f"Without the beam payoff (every level beam-tested, the paper's recursion) bt 8×8 takes "
+                    f"{every['time_s'] / rt8['time_s']:.2f}× rt 8×8's time there.")
     top = max(r["count"] for r in rows)
     peaks = [at[(top, k)]["peak_rss_mb"] for k in ("rt 8x8", "bt 8x8") if (top, k) in at]
     if peaks:

@@ -51,6 +51,10 @@ def test_a_crowd_skips_its_fine_levels_and_keeps_its_picture():
     # Same objects seen in every pixel, and the image within what the shortcut of small regions allows.
     assert (on.layers["object"] == off.layers["object"]).mean() > 0.999
     assert np.abs(on.image - off.image).mean() < 1e-4
+    # The decision is made from counts: a rerun skips the same levels and gives the same bytes.
+    again = _render(s, 4, True)
+    assert again.image.tobytes() == on.image.tobytes()
+    assert again.stats["regions_per_level"] == on.stats["regions_per_level"]
     # Against the ray tracer at the same finest samples (4×4), the skipped levels are no worse.
     rt = raytracer.render(s, raytracer.RTSettings(grid=24, subdiv=4), progress=False)
     assert np.abs(on.image - rt.image).mean() <= np.abs(off.image - rt.image).mean() + 1e-6
