@@ -14,24 +14,27 @@ DEFAULT = bt.BTSettings()
 
 def test_the_rule_weighs_the_saving_against_the_cost():
     """A level whose yield saves more leaf samples than its tests cost is tested; one that does not is
-    skipped; the first level, ``classify_limit``, ``beam_payoff=False``, rays on the grid and sphere
-    lights always test."""
+    skipped; the first level, ``classify_limit``, ``beam_payoff=False``, rays on the grid, sphere
+    lights and filtered textures at ``--subdiv 1`` always test."""
     rich = LevelYield(regions=100, uniform=40, beams=80, tests=300)   # cubes-like: 40% uniform
     poor = LevelYield(regions=100, uniform=1, beams=40, tests=10000)  # crowd-like: 1%, 100 tests a region
     assert rich.cost() == pytest.approx(payoff.REGION_COST + payoff.BEAM_COST * 0.8 + payoff.TEST_COST * 3)
     assert rich.saving(8, 8) == pytest.approx(41 / 102 * 64)
     assert rich.saving(8, 1) == pytest.approx(41 / 102 * 64 * payoff.PIXEL_SAVING)
     # A few regions none of which was uniform do not prove the next level barren; many do.
-    assert beams_pay(DEFAULT, 8, False, LevelYield(regions=16, uniform=0, beams=10, tests=100), 64)
-    assert not beams_pay(DEFAULT, 8, False, LevelYield(regions=10000, uniform=0, beams=10, tests=100), 64)
-    assert beams_pay(DEFAULT, 8, False, rich, 8)
-    assert not beams_pay(DEFAULT, 8, False, poor, 8)
-    assert beams_pay(DEFAULT, 8, False, poor, 128)                 # a big region saves enough even at 1%
-    assert beams_pay(DEFAULT, 8, False, None, 8)
-    assert beams_pay(dataclasses.replace(DEFAULT, classify_limit=True), 8, False, poor, 8)
-    assert beams_pay(dataclasses.replace(DEFAULT, beam_payoff=False), 8, False, poor, 8)
-    assert beams_pay(DEFAULT, 8, True, poor, 8)
-    assert beams_pay(dataclasses.replace(DEFAULT, accel="grid"), 8, False, poor, 8)
+    assert beams_pay(DEFAULT, 8, LevelYield(regions=16, uniform=0, beams=10, tests=100), 64)
+    assert not beams_pay(DEFAULT, 8, LevelYield(regions=10000, uniform=0, beams=10, tests=100), 64)
+    assert beams_pay(DEFAULT, 8, rich, 8)
+    assert not beams_pay(DEFAULT, 8, poor, 8)
+    assert beams_pay(DEFAULT, 8, poor, 128)                 # a big region saves enough even at 1%
+    assert beams_pay(DEFAULT, 8, None, 8)
+    assert beams_pay(dataclasses.replace(DEFAULT, classify_limit=True), 8, poor, 8)
+    assert beams_pay(dataclasses.replace(DEFAULT, beam_payoff=False), 8, poor, 8)
+    assert beams_pay(DEFAULT, 8, poor, 8, sphere_lights=True)
+    # Filtered textures at --subdiv 1: a limit pixel would take its corners' lookups instead.
+    assert beams_pay(DEFAULT, 1, poor, 8, pixel_textures=True)
+    assert not beams_pay(DEFAULT, 1, poor, 8) and not beams_pay(DEFAULT, 8, poor, 8, pixel_textures=True)
+    assert beams_pay(dataclasses.replace(DEFAULT, accel="grid"), 8, poor, 8)
 
 
 def _render(s, N, payoff_on, **kw):
@@ -73,3 +76,12 @@ def test_skipping_every_level_is_the_limit(N, load_scene, monkeypatch):
     assert levels[0]["unpaid"] == 0 and levels[1]["unpaid"] == levels[1]["regions"] > 0
     tol = 1e-6 if N == 1 else 1e-4
     assert np.abs(base.image - skip.image).mean() < tol
+
+
+def test_filtered_textures_at_subdiv_1_keep_the_paper_recursion(load_scene):
+    """A uniform pixel filters its texture over its footprint; a limit pixel takes its corners' mean
+    lookup. At ``--subdiv 1`` on a textured scene the payoff therefore skips nothing: the same bytes."""
+    s = load_scene("room").with_resolution(64, 64)
+    on, off = _render(s, 1, True), _render(s, 1, False)
+    assert sum(lv["unpaid"] for lv in on.stats["regions_per_level"]) == 0
+    assert on.image.tobytes() == off.image.tobytes()

@@ -86,16 +86,22 @@ class LevelYield:
         return self.yield_() * S * S * cell
 
 
-def beams_pay(s, N: int, has_sphere_lights: bool, previous: LevelYield | None, S: int) -> bool:
+def beams_pay(s, N: int, previous: LevelYield | None, S: int, sphere_lights: bool = False,
+              pixel_textures: bool = False) -> bool:
     """Whether to beam-test the next level (side ``S`` lattice units), from the level above it.
 
     Always true for the first level (nothing to predict from), with
     ``classify_limit`` or ``beam_payoff=False`` (the paper's recursion), with
-    rays on the grid (the costs are calibrated on Embree rays), and in scenes
-    with sphere lights, where a penumbra region turns uniform only at the
-    pixel (§3.3) and a leaf costs a light fraction, not a ray: the level above
-    predicts neither.
+    rays on the grid (the costs are calibrated on Embree rays), in scenes with
+    ``sphere_lights``, where a penumbra region turns uniform only at the pixel
+    (§3.3) and a leaf costs a light fraction, not a ray (the level above
+    predicts neither), and at ``--subdiv 1`` in scenes whose textures a
+    uniform pixel filters over its footprint (``pixel_textures``, the
+    ``pixel`` texture filter): a pixel at the limit takes its corners' mean
+    lookup instead, so skipping there would change the picture, not the cost.
     """
-    if previous is None or s.classify_limit or not s.beam_payoff or s.accel != "embree" or has_sphere_lights:
+    if previous is None or s.classify_limit or not s.beam_payoff or s.accel != "embree" or sphere_lights:
+        return True
+    if N == 1 and pixel_textures:
         return True
     return previous.saving(S, N) >= previous.cost()
