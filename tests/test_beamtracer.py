@@ -117,3 +117,14 @@ def test_texture_prefiltering_beats_8x8_oversampling():
     rt8 = raytracer.render(s, raytracer.RTSettings(grid=8, subdiv=8), progress=False)
     assert rmse(bt1.image) < 0.75 * rmse(rt8.image) < rmse(corners.image)
     assert bt1.stats["rays"]["camera"] < 1.1 * 97 * 97   # no over-sampling: about one ray per pixel corner
+
+
+def test_a_face_edge_on_a_lattice_line_is_shaded_from_each_side(load_scene):
+    """At 256² ``town``'s camera looks straight down a box's vertical edge: the edge lies on a column
+    of pixel corners, Embree puts those corners on one face, and the uniform pixels on the other
+    side once took their shared corners' shading from that face (up to 0.088 off rt 8×8). Each
+    uniform pixel now shades such corners with its own region's face (``Developer.own_corners``)."""
+    s = load_scene("town").with_resolution(256, 256)
+    b = bt.render(s, bt.BTSettings(subdiv=8), progress=False)
+    r = raytracer.render(s, raytracer.RTSettings(subdiv=8), progress=False)
+    assert np.abs(b.image - r.image).max() < 1e-3

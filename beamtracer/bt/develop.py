@@ -222,10 +222,12 @@ class Developer:
         ci = px + cside * py
         quad = (ci, ci + 1, ci + cside + 1, ci + cside)         # A B C D
         Lc = [dr.gather(Array3f, corner_L, i) for i in quad]
+        Tc = [dr.gather(Array3f, corner_T, i) for i in quad] if env.split_texture else None
+        if reg.known:
+            self.own_corners(reg, r, px, py, quad, t, Lc, Tc)
         if not env.split_texture:
             L = (Lc[0] + Lc[1] + Lc[2] + Lc[3]) * 0.25
         else:
-            Tc = [dr.gather(Array3f, corner_T, i) for i in quad]
             L = (Tc[0] * Lc[0] + Tc[1] * Lc[1] + Tc[2] * Lc[2] + Tc[3] * Lc[3]) * 0.25
             if reg.known:
                 # A uniform pixel on a textured diffuse face: the texture filtered over the
@@ -246,6 +248,42 @@ class Developer:
         else:  # the traced record of the pixel's top-left corner
             ids = dr.gather(UInt32, self.lat.obj, px * N + self.lat.side * (py * N))
         dr.scatter(film.obj, ids, pix, valid)
+
+    def own_corners(self, reg: Regions, r: UInt32, px: UInt32, py: UInt32, quad: tuple, t: CornerTable,
+                    Lc: list, Tc: list | None) -> None:
+        """A uniform pixel's corners whose shared record is not its region's, shaded with its own.
+
+        A pixel corner holds one record (the first region's, or a leaf's traced one). Where an
+        edge of a face lies exactly on a lattice line (a tie: ``town``'s camera looks straight
+        down a box's vertical edge), the region on each side is uniform on its own face, and the
+        record of their shared corners is one face's: the other side's pixel then mixed the two
+        faces' shading (up to 0.088 on ``town`` at 256², bt 8×8, Embree). The point lies on both
+        faces, so its shading with the region's own face, object and light states is as exact,
+        and the pixel stays the mean of its region's corners (paper §2.2.1). Rare, so only those
+        corners are shaded again (``Lc``, ``Tc`` updated in place)."""
+        env, N = self.env, self.env.N
+        o_r, f_r = dr.gather(UInt32, reg.obj, r), dr.gather(UInt32, reg.face, r)
+        s_r = [dr.gather(UInt32, st, r) for st in reg.states]
+        for k, (i, (dx, dy)) in enumerate(zip(quad, ((0, 0), (1, 0), (1, 1), (0, 1)))):
+            other = (dr.gather(UInt32, t.obj, i) != o_r) | (dr.gather(UInt32, t.face, i) != f_r)
+            for st, mine in zip(t.states, s_r):
+                other |= (dr.gather(UInt32, st, i) != mine) & (o_r != NONE)   # a miss has no light states
+            sel = dr.compress(other)
+            if dr.width(sel) == 0:
+                continue
+            rr = dr.gather(UInt32, r, sel)
+            Xc, Yc = dr.gather(UInt32, px, sel) + dx, dr.gather(UInt32, py, sel) + dy
+            rec = {} if Tc is not None else None
+            L = self.shade_known(Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy),
+                                 dr.gather(UInt32, reg.obj, rr), dr.gather(UInt32, reg.face, rr),
+                                 [dr.gather(UInt32, st, rr) for st in reg.states], env.pixel_angle, Bool(True),
+                                 key=self.global_key(Xc * N, Yc * N),
+                                 rows=[dr.gather(UInt32, rw, rr) for rw in reg.rows], records=rec)
+            Lc[k] = Array3f(Lc[k])
+            dr.scatter(Lc[k], L, sel)
+            if Tc is not None:
+                Tc[k] = Array3f(Tc[k])
+                dr.scatter(Tc[k], rec["texture"], sel)
 
     def sub_pixel(self, reg: Regions, film: Film) -> None:
         """Sub-pixel regions: one ray through the middle, weighted by area (box filter)."""
