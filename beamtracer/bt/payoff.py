@@ -6,7 +6,7 @@ tests cost: a uniform region of side ``S`` finest cells is shaded from its
 known object instead of tracing its ``S²`` leaf samples, while every region
 tested pays for its beams, their object tests and, when it is ambiguous, the
 five new corners of its children. Where almost every region comes out
-ambiguous (a crowd of small objects: at 1024², 8×8, 1.1% of the 2-pixel
+ambiguous (a crowd of small objects: at 512², 8×8, 1.1% of the 2-pixel
 regions of ``crowd`` 20,000 were uniform, against 27% on ``cubes``), the tests
 are pure cost: this module predicts a level's yield from the level above it in
 the same chunk and sends the regions straight to the limit when the saving
