@@ -156,6 +156,13 @@ class ExactSum:
         for part, v in zip(self.parts, comps):
             dr.scatter_reduce(dr.ReduceOp.Add, part, Int64(dr.round(Float(v) * self.SCALE)), index, active)
 
+    def put(self, value, index: UInt32, active=True) -> None:
+        """``sum[index[k]] = value[k]`` where ``active[k]``: the only term of indices that get no
+        other (a plain scatter, no atomics; the same bytes as :meth:`add` on a zero sum)."""
+        comps = [value[c] for c in range(3)] if self.t is Array3f else [value]
+        for part, v in zip(self.parts, comps):
+            dr.scatter(part, Int64(dr.round(Float(v) * self.SCALE)), index, active)
+
     def eval(self) -> None:
         dr.eval(*self.parts)
 

@@ -37,7 +37,7 @@ from .env import BeamEnv
 from .lattice import Lattice
 from .reflection import classify_trees
 from .regions import (AMBIGUOUS_PENUMBRA, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR, AMBIGUOUS_VISION, LIT, SHADOW,
-                      UNIFORM, Stats, first_match)
+                      UNIFORM, UNKNOWN, KnownHit, Stats, first_match)
 from .shadows import point_shadow
 
 
@@ -52,6 +52,7 @@ class Classified:
     rows: list           # Per sphere light: the region's row of candidate blockers (NONE: none)
     tree_codes: UInt32   # Per (region, node): the ray tree's agreed record (tests: record_regions)
     tree_states: list    # Per light, per (region, node): the light state at the node
+    hit: KnownHit        # Where the vision beam was uniform on a diffuse face: the face and the uniform lights
 
 
 @dataclass
@@ -82,7 +83,7 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
     """
     vis = _vision(env, lat, X0, Y0, S, stats)
     case3_ok = vis.case3 & vis.ok
-    shadow_ok, states = Bool(True), []
+    shadow_ok, states, hit_states = Bool(True), [], []
     for k_l, li in enumerate(env.point_lights):
         bl = [dr.gather(UInt32, lat.blockers[k_l], i) for i in vis.ids]
         sh = point_shadow(env, env.scene.lights[li].position, vis.P, (vis.n_f, vis.d_f), vis.obj, bl, case3_ok)
@@ -92,6 +93,7 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
         stats.beams["shadow"] += n_true(sh.need)
         shadow_ok &= sh.ok | ~vis.case3
         states.append(dr.select(sh.lit, UInt32(LIT), UInt32(SHADOW)))
+        hit_states.append(dr.select(sh.ok, states[-1], UInt32(UNKNOWN)))
     # Soft-shadow beams, per sphere light, for case-3 regions whose vision beam is uniform (§3.2).
     soft_ok, rows = Bool(True), []
     for k_s, li in enumerate(env.sphere_lights):
@@ -100,6 +102,7 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
         sc.add_to(stats.soft)
         soft_ok &= sc.ok | ~vis.case3
         states.append(sc.state)
+        hit_states.append(sc.state)      # UNKNOWN in a penumbra: the fraction at each sample
         rows.append(table.add(k_s, sc.lists))
     # Reflection and refraction beams of the ray tree.
     tc = classify_trees(env, lat, vis.ids, vis.dirs, vis.obj, vis.face, vis.spec3 & vis.ok)
@@ -117,7 +120,8 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
                        (vis.specular & ~vis.spec3, AMBIGUOUS_SPECULAR),
                        (case3_ok & ~shadow_ok, AMBIGUOUS_SHADOW),
                        (case3_ok, AMBIGUOUS_PENUMBRA)], AMBIGUOUS_VISION)
-    return Classified(cls, vis.obj, vis.face, states, rows, tc.codes, tc.states)
+    hit = KnownHit(dr.select(case3_ok, vis.obj, NONE), vis.face, hit_states)
+    return Classified(cls, vis.obj, vis.face, states, rows, tc.codes, tc.states, hit)
 
 
 def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: Stats) -> Vision:

@@ -24,6 +24,7 @@ its area, to the pixel that holds it (box filter).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import drjit as dr
@@ -80,6 +81,7 @@ class CornerTable:
     states: list        # Per light (point, then sphere): LIT, SHADOW or UNKNOWN (the fraction)
     known: UInt32       # 0: not a corner of such a region; 1: known object (uniform); 2: traced record
     rows: list          # Per sphere light: the smallest candidate row of a region with the corner as a sample
+    contested: UInt32   # 1 where a uniform region's own record at the corner is not the corner's record
 
 
 class Developer:
@@ -116,7 +118,7 @@ class Developer:
         n = cside * cside
         t = CornerTable(cside, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                         [dr.full(UInt32, SHADOW, n) for _ in env.state_lights], dr.zeros(UInt32, n),
-                        [dr.full(UInt32, NONE, n) for _ in env.sphere_lights])
+                        [dr.full(UInt32, NONE, n) for _ in env.sphere_lights], dr.zeros(UInt32, n))
         pixel_regions, writes = [], []
         # A corner on the edge of two uniform regions gets one record, whole: the first writer (in
         # region order) claims it by a min-reduction. Racing scatters kept whichever thread came last,
@@ -170,6 +172,16 @@ class Developer:
                     dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci)
                 dr.scatter(t.known, 2, ci)
             pixel_regions.append(reg)
+        # The corners where some uniform region's own record lost (to another region's, or to a
+        # leaf's traced one): only the pixels at such corners need :meth:`own_corners`.
+        dr.eval(t.obj, t.face, t.known, *t.states, *t.rows)
+        for reg, r, ci, key in writes:
+            o_r = dr.gather(UInt32, reg.obj, r)
+            other = (dr.gather(UInt32, t.obj, ci) != o_r) | (dr.gather(UInt32, t.face, ci) != dr.gather(UInt32, reg.face, r))
+            for st, mine in zip(t.states, reg.states):
+                other |= (dr.gather(UInt32, st, ci) != dr.gather(UInt32, mine, r)) & (o_r != NONE)  # a miss: no states
+            dr.scatter(t.contested, 1, ci, other)
+        dr.eval(t.contested)
         return t, pixel_regions
 
     def shade_corners(self, t: CornerTable) -> tuple:
@@ -239,10 +251,12 @@ class Developer:
                     # On a mirror or glass: the textures seen through it, filtered the same way.
                     L += self.node_textures(nodes, quad, px, py, o_r)
         pix = (px + self.ux) + W * (py + self.uy)
-        film.image.add(L, pix, valid)   # each pixel once: its only term on the zero film
-        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid)
+        # A pixel of a region of a pixel or more is that region's alone (regions tile the image, chunks
+        # are whole pixels): its only term, written by plain scatters (no atomics).
+        film.image.put(L, pix, valid)
+        dr.scatter(film.depth, UInt32(reg.level), pix, valid)
         klass = UInt32(reg.cls) if isinstance(reg.cls, int) else dr.gather(UInt32, reg.cls, r)
-        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, klass, pix, valid)
+        dr.scatter(film.cls, klass, pix, valid)
         if reg.known:
             ids = dr.gather(UInt32, reg.obj, r)
         else:  # the traced record of the pixel's top-left corner
@@ -262,15 +276,23 @@ class Developer:
         and the pixel stays the mean of its region's corners (paper §2.2.1). Rare, so only those
         corners are shaded again (``Lc``, ``Tc`` updated in place)."""
         env, N = self.env, self.env.N
-        o_r, f_r = dr.gather(UInt32, reg.obj, r), dr.gather(UInt32, reg.face, r)
-        s_r = [dr.gather(UInt32, st, r) for st in reg.states]
+        # First the pixels with a contested corner (few, often none), then the exact test on those.
+        some = dr.compress((dr.gather(UInt32, t.contested, quad[0]) | dr.gather(UInt32, t.contested, quad[1]) |
+                            dr.gather(UInt32, t.contested, quad[2]) | dr.gather(UInt32, t.contested, quad[3])) != 0)
+        if dr.width(some) == 0:
+            return
+        r_s = dr.gather(UInt32, r, some)
+        o_r, f_r = dr.gather(UInt32, reg.obj, r_s), dr.gather(UInt32, reg.face, r_s)
+        s_r = [dr.gather(UInt32, st, r_s) for st in reg.states]
         for k, (i, (dx, dy)) in enumerate(zip(quad, ((0, 0), (1, 0), (1, 1), (0, 1)))):
+            i = dr.gather(UInt32, i, some)
             other = (dr.gather(UInt32, t.obj, i) != o_r) | (dr.gather(UInt32, t.face, i) != f_r)
             for st, mine in zip(t.states, s_r):
                 other |= (dr.gather(UInt32, st, i) != mine) & (o_r != NONE)   # a miss has no light states
-            sel = dr.compress(other)
-            if dr.width(sel) == 0:
+            sel_s = dr.compress(other)
+            if dr.width(sel_s) == 0:
                 continue
+            sel = dr.gather(UInt32, some, sel_s)     # the pixels' lanes in the region's wavefront
             rr = dr.gather(UInt32, r, sel)
             Xc, Yc = dr.gather(UInt32, px, sel) + dx, dr.gather(UInt32, py, sel) + dy
             rec = {} if Tc is not None else None
@@ -286,7 +308,20 @@ class Developer:
                 dr.scatter(Tc[k], rec["texture"], sel)
 
     def sub_pixel(self, reg: Regions, film: Film) -> None:
-        """Sub-pixel regions: one ray through the middle, weighted by area (box filter)."""
+        """Sub-pixel regions: one ray through the middle, weighted by area (box filter).
+
+        A leaf under a uniform vision beam (:class:`.regions.KnownHit`) shades its known face
+        (a ray–plane intersection) and traces shadow rays only to the lights still unknown."""
+        if not reg.known and reg.hit is not None:
+            on = reg.hit.obj != NONE
+            for sel, inherited in ((dr.compress(on), True), (dr.compress(~on), False)):
+                if dr.width(sel):
+                    part = reg.gather(sel)
+                    self._sub_pixel(part if inherited else dataclasses.replace(part, hit=None), film, inherited)
+            return
+        self._sub_pixel(reg, film, False)
+
+    def _sub_pixel(self, reg: Regions, film: Film, inherited: bool) -> None:
         env, N = self.env, self.env.N
         W, H = env.frame.width, env.frame.height
         X0, Y0, S = reg.X0, reg.Y0, reg.S
@@ -297,6 +332,12 @@ class Developer:
         if reg.known:
             L = self.shade_known(centre, reg.obj, reg.face, reg.states, spread, Bool(True), key=key, rows=reg.rows)
             ids = reg.obj
+        elif inherited:
+            h = reg.hit
+            L = self.shade_known(centre, h.obj, h.face, h.states, spread, Bool(True), key=key, rows=reg.rows,
+                                 trace_unknown=True)
+            ids = h.obj
+            self.stats.known_leaves += reg.n
         else:
             rec = {}
             L = self.shade_full(centre, spread, Bool(True), key=key, records=rec, rows=reg.rows)
@@ -413,11 +454,12 @@ class Developer:
         return out.value()
 
     def shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
-                     key: UInt32, rows=None, records: dict | None = None) -> Array3f:
+                     key: UInt32, rows=None, records: dict | None = None, trace_unknown: bool = False) -> Array3f:
         """Shade samples whose first hit and light states are known; ``rows``: per sphere light the
         samples' rows of candidate blockers (``self.lists``), for the light fraction;
         ``records``: if given, the first hits' textures are kept apart in ``records["texture"]``
-        (``radiance(split_texture=True)``)."""
+        (``radiance(split_texture=True)``); ``trace_unknown``: a point light's state may be
+        ``UNKNOWN`` (a :class:`.regions.KnownHit`), and those samples trace its shadow ray."""
         o, d = generate_rays(self.env.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
@@ -426,6 +468,10 @@ class Developer:
         vis = [None] * len(self.env.scene.lights)
         for k_s, k in enumerate(self.env.state_lights):
             vis[k] = dr.select(states[k_s] == LIT, 1.0, 0.0)
+            if trace_unknown and k_s < len(self.env.point_lights):
+                st, known_v, trace_v = states[k_s], vis[k], self.env.visibility
+                vis[k] = lambda ctx, k_, p, nrm, o_, smp, act_, st=st, v=known_v, f=trace_v: \
+                    dr.select(st == UNKNOWN, f(ctx, k_, p, nrm, o_, smp, act_ & (st == UNKNOWN)), v)
         if self.env.sphere_lights:
             # Penumbra at the limit (UNKNOWN): the light fraction at the known hit point, where some
             # of the sphere is above the horizon (paper model: its centre, DESIGN §2).
@@ -488,10 +534,5 @@ def _blocks(reg: Regions, size: int) -> list:
     """``reg`` in consecutive parts of at most ``size`` lanes (itself when it fits)."""
     if reg.n <= size:
         return [reg]
-    out = []
-    for start in range(0, reg.n, size):
-        idx = dr.arange(UInt32, min(size, reg.n - start)) + dr.opaque(UInt32, start)
-        g = lambda v: v if v is None or isinstance(v, int) else dr.gather(UInt32, v, idx)  # noqa: E731
-        out.append(Regions(g(reg.X0), g(reg.Y0), reg.S, reg.level, g(reg.cls), [g(rw) for rw in reg.rows],
-                           g(reg.obj), g(reg.face), None if reg.states is None else [g(st) for st in reg.states]))
-    return out
+    return [reg.gather(dr.arange(UInt32, min(size, reg.n - start)) + dr.opaque(UInt32, start))
+            for start in range(0, reg.n, size)]

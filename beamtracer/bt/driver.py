@@ -40,7 +40,7 @@ from . import raytree
 from .classify import Classified, classify
 from .develop import Developer, Film
 from .env import BeamEnv
-from .lattice import Lattice, trace_corners
+from .lattice import Lattice, trace_corners, trace_points
 from .payoff import LevelYield, Tally, beams_pay
 from .regions import AMBIGUOUS_VISION, CLASS_NAMES, UNIFORM, Regions, Stats
 from .settings import BTSettings
@@ -102,6 +102,7 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
                               "planes": "paper + face normals" if s.face_normals else "paper"},
         "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
                  "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
+                 "leaf_known_object": st.known_leaves,
                  "corner_tree_secondary": st.tree_rays,
                  "camera": st.traced_points + st.full_rays + st.known_rays},
         # Sphere lights (§3): region beams and their umbra segments; per penumbra sample the cells of
@@ -199,7 +200,8 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
     if dr.width(sel) == 0:
         return None
     g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
-    amb = Regions(g(level.X0), g(level.Y0), level.S, level.level, g(c.cls), [g(rw) for rw in rows])
+    amb = Regions(g(level.X0), g(level.Y0), level.S, level.level, g(c.cls), [g(rw) for rw in rows],
+                  hit=c.hit.gather(sel) if env.s.inherit_hits else None)
     if level.S == 1:
         leaves.append(amb)
         return None
@@ -212,7 +214,8 @@ def _children(env: BeamEnv, lat: Lattice, amb: Regions, stats: Stats) -> Regions
     lanes = expand(amb.n, 4)
     r, q = lanes.r, lanes.q
     children = Regions(dr.gather(UInt32, amb.X0, r) + (q & 1) * h, dr.gather(UInt32, amb.Y0, r) + (q >> 1) * h,
-                       h, amb.level + 1, dr.gather(UInt32, amb.cls, r), [dr.gather(UInt32, rw, r) for rw in amb.rows])
+                       h, amb.level + 1, dr.gather(UInt32, amb.cls, r), [dr.gather(UInt32, rw, r) for rw in amb.rows],
+                       hit=None if amb.hit is None else amb.hit.gather(r))
     trace_corners(env, lat, amb.X0, amb.Y0, ((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)), stats)
     return children
 
@@ -227,9 +230,15 @@ def _limit_leaves(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> R
     X = dr.gather(UInt32, level.X0, r) + (q - qy * f)
     Y = dr.gather(UInt32, level.Y0, r) + qy
     if env.N == 1:
-        trace_corners(env, lat, X, Y, ((0, 0), (1, 0), (0, 1), (1, 1)), stats)
+        # The (f + 1)² pixel corners of each region, each asked for once (four corners a pixel
+        # asked for each point up to four times, and the claim of a point is paid per request).
+        g = expand(level.n, (f + 1) * (f + 1))
+        gy = g.q // (f + 1)
+        trace_points(env, lat, dr.gather(UInt32, level.X0, g.r) + (g.q - gy * (f + 1)),
+                     dr.gather(UInt32, level.Y0, g.r) + gy, stats)
     return Regions(X, Y, 1, level.level + int(math.log2(f)), dr.gather(UInt32, level.cls, r),
-                   [dr.gather(UInt32, pr, r) for pr in level.rows])
+                   [dr.gather(UInt32, pr, r) for pr in level.rows],
+                   hit=None if level.hit is None else level.hit.gather(r))
 
 
 def _region_record(env: BeamEnv, lat: Lattice, u: Regions, c: Classified, sel: UInt32) -> dict:

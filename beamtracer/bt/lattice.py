@@ -80,7 +80,6 @@ def _corner_records(acc: accel_mod.Accel, o: Array3f, d: Array3f, lights: tuple,
 
 def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, stats: Stats) -> None:
     """Trace the lattice points ``(X0 + dx, Y0 + dy)`` (``(dx, dy)`` in ``offsets``) not traced yet."""
-    t0 = time.perf_counter()
     lanes = expand(dr.width(X0), len(offsets))
     r, q = lanes.r, lanes.q
     dx = UInt32(0)
@@ -88,8 +87,12 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     for j, (ox, oy) in enumerate(offsets):
         dx = dr.select(q == j, ox, dx)
         dy = dr.select(q == j, oy, dy)
-    X = dr.gather(UInt32, X0, r) + dx
-    Y = dr.gather(UInt32, Y0, r) + dy
+    trace_points(env, lat, dr.gather(UInt32, X0, r) + dx, dr.gather(UInt32, Y0, r) + dy, stats)
+
+
+def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats) -> None:
+    """Trace the lattice points ``(X, Y)`` not traced yet (a point may be asked for more than once)."""
+    t0 = time.perf_counter()
     idx = lat.index(X, Y)
     # Each untraced point once: the first lane that asks for it claims it (deterministic), in the
     # point's face record, NONE until it is traced (no scratch array: 4 bytes a point less). Over

@@ -62,6 +62,29 @@ SHADOW, LIT, UNKNOWN = 0, 1, 2
 
 # ---------------------------------------------------------------- named data
 @dataclass
+class KnownHit:
+    """What an ambiguous region's beams did prove, handed down to its sub-regions and leaves.
+
+    Where the region's vision beam was uniform (case 3 of Fig. 2, the pyramid
+    eye–ABCD holding no other object) but a shadow beam was not (class
+    ambiguous-shadow, or a penumbra above the pixel), every ray through the
+    region hits its face first, and a light whose shadow beam was uniform has
+    the same state at every point of it. A sub-region's beams lie inside its
+    parent's (§2.1), so its leaves shade the known face by ray–plane
+    intersections and trace shadow rays only to the lights still ``UNKNOWN``
+    (DESIGN §5.5).
+    """
+
+    obj: UInt32       # The face's object; NONE where the vision beam was not uniform (samples traced)
+    face: UInt32
+    states: list      # Per light (point, then sphere): LIT, SHADOW, or UNKNOWN (shadow ray, or the fraction)
+
+    def gather(self, idx: UInt32) -> "KnownHit":
+        return KnownHit(dr.gather(UInt32, self.obj, idx), dr.gather(UInt32, self.face, idx),
+                        [dr.gather(UInt32, st, idx) for st in self.states])
+
+
+@dataclass
 class Regions:
     """Regions of one level of a chunk's quadtree, one lane each (lattice units, chunk-relative).
 
@@ -79,6 +102,7 @@ class Regions:
     obj: UInt32 | None = None   # Uniform: the object all four corners hit (NONE: background)
     face: UInt32 | None = None  # Uniform: its face
     states: list | None = None  # Uniform: per light (point lights, then sphere lights) its state
+    hit: KnownHit | None = None  # Ambiguous: what its (or its ancestor's) vision beam proved (None: nothing)
 
     @property
     def known(self) -> bool:
@@ -88,6 +112,13 @@ class Regions:
     @property
     def n(self) -> int:
         return dr.width(self.X0)
+
+    def gather(self, idx: UInt32) -> "Regions":
+        """The regions ``idx`` of this list (every per-lane field gathered)."""
+        g = lambda v: v if v is None or isinstance(v, int) else dr.gather(UInt32, v, idx)  # noqa: E731
+        return Regions(g(self.X0), g(self.Y0), self.S, self.level, g(self.cls), [g(rw) for rw in self.rows],
+                       g(self.obj), g(self.face), None if self.states is None else [g(st) for st in self.states],
+                       None if self.hit is None else self.hit.gather(idx))
 
 
 @dataclass
@@ -99,6 +130,7 @@ class Stats:
     shadow_rays: int = 0
     known_rays: int = 0
     full_rays: int = 0
+    known_leaves: int = 0           # sub-pixel leaves shaded on an inherited known face (KnownHit)
     tree_rays: int = 0              # secondary rays of the corner ray trees (mirrors and glass)
     object_tests: int = 0
     beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0, "reflection": 0,
