@@ -153,25 +153,28 @@ class Developer:
         # Then the leaves' corners, evaluated apart so that they override: their own traced records
         # (every leaf writes the same record at a shared corner).
         dr.eval(t.obj, t.face, t.known, *t.states, *t.rows)
-        for reg in leaves:
-            if reg.S < N:
-                continue
-            # N = 1: the pixel is the mean of its four traced corners.
-            for dx, dy in ((0, 0), (reg.S, 0), (0, reg.S), (reg.S, reg.S)):
-                li = (reg.X0 + dx) + lat.side * (reg.Y0 + dy)
-                ci = (reg.X0 + dx) // N + cside * ((reg.Y0 + dy) // N)
-                # The corner's own record: its hit and its shadow rays are known.
-                dr.scatter(t.obj, dr.gather(UInt32, lat.obj, li), ci)
-                dr.scatter(t.face, dr.gather(UInt32, lat.face, li), ci)
-                for k_l in range(len(env.point_lights)):
-                    b = dr.gather(UInt32, lat.blockers[k_l], li)
-                    dr.scatter(t.states[k_l], dr.select(b == NONE, UInt32(LIT), UInt32(SHADOW)), ci)
-                for k_l in range(len(env.point_lights), len(env.state_lights)):
-                    dr.scatter(t.states[k_l], UInt32(UNKNOWN), ci)  # the fraction, at the corner
-                for k_s, rw in enumerate(reg.rows):
-                    dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci)
-                dr.scatter(t.known, 2, ci)
-            pixel_regions.append(reg)
+        pixel_leaves = [reg for reg in leaves if reg.S >= N]
+        if pixel_leaves:
+            # N = 1: the pixel is the mean of its four traced corners. Mark them, then take every
+            # marked corner's own record (its hit and its shadow rays) from the lattice in one dense
+            # pass: at N = 1 the lattice is the grid of pixel corners (gathers and scatters of each
+            # record, four a pixel, had cost a tenth of a bt 1×1 render: town 1024²).
+            assert N == 1 and lat.side == cside
+            for reg in pixel_leaves:
+                for dx, dy in ((0, 0), (reg.S, 0), (0, reg.S), (reg.S, reg.S)):
+                    ci = (reg.X0 + dx) + cside * (reg.Y0 + dy)
+                    for k_s, rw in enumerate(reg.rows):
+                        dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci)
+                    dr.scatter(t.known, 2, ci)
+                pixel_regions.append(reg)
+            dr.eval(t.known, *t.rows)
+            leaf = t.known == 2
+            t.obj = dr.select(leaf, lat.obj, t.obj)
+            t.face = dr.select(leaf, lat.face, t.face)
+            for k_l, b in enumerate(lat.blockers):
+                t.states[k_l] = dr.select(leaf, dr.select(b == NONE, UInt32(LIT), UInt32(SHADOW)), t.states[k_l])
+            for k_l in range(len(env.point_lights), len(env.state_lights)):
+                t.states[k_l] = dr.select(leaf, UInt32(UNKNOWN), t.states[k_l])  # the fraction, at the corner
         # The corners where some uniform region's own record lost (to another region's, or to a
         # leaf's traced one): only the pixels at such corners need :meth:`own_corners`.
         dr.eval(t.obj, t.face, t.known, *t.states, *t.rows)
