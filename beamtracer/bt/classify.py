@@ -52,7 +52,8 @@ class Classified:
     rows: list           # Per sphere light: the region's row of candidate blockers (NONE: none)
     tree_codes: UInt32   # Per (region, node): the ray tree's agreed record (tests: record_regions)
     tree_states: list    # Per light, per (region, node): the light state at the node
-    hit: KnownHit        # Where the vision beam was uniform on a diffuse face: the face and the uniform lights
+    hit: KnownHit | None  # Where the vision beam was uniform on a diffuse face: the face and the uniform
+                          # lights (None without BTSettings.inherit_hits)
 
 
 @dataclass
@@ -71,29 +72,42 @@ class Vision:
     P: list              # The corner rays' points on the cap plane (the face, or the background plane)
     n_f: Array3f         # The face's outward plane (valid on case3 | spec3)
     d_f: object
+    inherited: Bool      # Case 3 on the face the parent's uniform vision beam proved: no walk
 
 
 def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UInt32, Y0: UInt32, S: int,
-             stats: Stats) -> Classified:
+             stats: Stats, hit: KnownHit | None = None) -> Classified:
     """Classify the regions ``(X0, Y0)`` of side ``S`` (lattice units) of one chunk.
 
     A region's row lists the candidate blockers of its soft-shadow beam
     (:func:`.softbeam.classify_regions`), valid for every point of its base: its
     own samples and those of its sub-regions (``table``, per chunk).
+
+    ``hit``: what the regions' parents proved (:class:`.regions.KnownHit`). A region
+    inside a parent whose vision beam was uniform, and whose four corners hit that
+    face, walks no vision beam (its pyramid lies inside the parent's), nor the shadow
+    beam of a light whose state the parent proved: those are inherited (counted in
+    ``Stats.inherited``).
     """
-    vis = _vision(env, lat, X0, Y0, S, stats)
+    vis = _vision(env, lat, X0, Y0, S, stats, hit)
     case3_ok = vis.case3 & vis.ok
     shadow_ok, states, hit_states = Bool(True), [], []
     for k_l, li in enumerate(env.point_lights):
         bl = [dr.gather(UInt32, lat.blockers[k_l], i) for i in vis.ids]
-        sh = point_shadow(env, env.scene.lights[li].position, vis.P, (vis.n_f, vis.d_f), vis.obj, bl, case3_ok)
+        known = vis.inherited & (hit.states[k_l] != UNKNOWN) if hit is not None else Bool(False)
+        sh = point_shadow(env, env.scene.lights[li].position, vis.P, (vis.n_f, vis.d_f), vis.obj, bl,
+                          case3_ok & ~known)
         _sample_false_positives(env, Array3f(*env.scene.lights[li].position), vis.P, sh.blocked & sh.need,
                                 sh.blocker, stats)
         stats.object_tests += total(sh.tests)
         stats.beams["shadow"] += n_true(sh.need)
-        shadow_ok &= sh.ok | ~vis.case3
-        states.append(dr.select(sh.lit, UInt32(LIT), UInt32(SHADOW)))
-        hit_states.append(dr.select(sh.ok, states[-1], UInt32(UNKNOWN)))
+        if hit is not None:
+            stats.inherited["shadow"] += n_true(known)
+        ok = sh.ok | known
+        shadow_ok &= ok | ~vis.case3
+        state = dr.select(sh.lit, UInt32(LIT), UInt32(SHADOW))
+        states.append(UInt32(dr.select(known, hit.states[k_l], state)) if hit is not None else state)
+        hit_states.append(dr.select(ok, states[-1], UInt32(UNKNOWN)))
     # Soft-shadow beams, per sphere light, for case-3 regions whose vision beam is uniform (§3.2).
     soft_ok, rows = Bool(True), []
     for k_s, li in enumerate(env.sphere_lights):
@@ -120,12 +134,19 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
                        (vis.specular & ~vis.spec3, AMBIGUOUS_SPECULAR),
                        (case3_ok & ~shadow_ok, AMBIGUOUS_SHADOW),
                        (case3_ok, AMBIGUOUS_PENUMBRA)], AMBIGUOUS_VISION)
-    hit = KnownHit(dr.select(case3_ok, vis.obj, NONE), vis.face, hit_states)
-    return Classified(cls, vis.obj, vis.face, states, rows, tc.codes, tc.states, hit)
+    known = None
+    if env.s.inherit_hits:
+        # Evaluated here: left lazy, it held every intermediate of the level's beams alive while the
+        # children's corners were traced (260 MiB more at the peak, crowd 20,000 1024² bt 8×8).
+        known = KnownHit(UInt32(dr.select(case3_ok, vis.obj, NONE)), vis.face, [UInt32(h) for h in hit_states])
+        dr.eval(known.obj, known.face, *known.states)
+    return Classified(cls, vis.obj, vis.face, states, rows, tc.codes, tc.states, known)
 
 
-def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: Stats) -> Vision:
-    """The four cases of Fig. 2 and the vision beam of every region (§2.1.1)."""
+def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: Stats,
+            hit: KnownHit | None = None) -> Vision:
+    """The four cases of Fig. 2 and the vision beam of every region (§2.1.1); a case-3 region on
+    the face its parent's uniform vision beam proved (``hit``) inherits the verdict."""
     ctx, side = env.ctx, lat.side
     ids = [X0 + side * Y0, X0 + S + side * Y0, X0 + S + side * (Y0 + S), X0 + side * (Y0 + S)]  # A B C D
     objs = [dr.gather(UInt32, lat.obj, i) for i in ids]
@@ -150,15 +171,20 @@ def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: S
     cap_n = dr.select(case3 | spec3, n_f, fwd)
     cap_d = dr.select(case3 | spec3, d_f, env.bg_d)
     P = [eye + d * ((cap_d - dr.dot(cap_n, eye)) / dr.dot(cap_n, d)) for d in dirs]
-    test = case3 | spec3 | all_miss
+    inherited = Bool(False)
+    if hit is not None:
+        inherited = case3 & (obj == hit.obj) & (face == hit.face)
+        stats.inherited["vision"] += n_true(inherited)
+    test = (case3 | spec3 | all_miss) & ~inherited
     blocked, tests, blocker = beams.blocked(env.beam_grid, eye, P, cap_n, cap_d,
                                             dr.select(case3 | spec3, obj, NONE),
                                             env.eps, env.s.face_normals, test)
     _sample_false_positives(env, eye, P, blocked & test, blocker, stats)
     stats.object_tests += total(tests)
-    stats.beams["vision"] += n_true(case3 | spec3)
+    stats.beams["vision"] += n_true((case3 | spec3) & ~inherited)
     stats.beams["background"] += n_true(all_miss)
-    return Vision(ids, obj, face, case3, spec3, specular, all_miss, test & ~blocked, dirs, P, n_f, d_f)
+    return Vision(ids, obj, face, case3, spec3, specular, all_miss, (test & ~blocked) | inherited, dirs, P, n_f, d_f,
+                  inherited)
 
 
 def _sample_false_positives(env: BeamEnv, apex, P, blocked, blocker, stats: Stats, per_call: int = 16):

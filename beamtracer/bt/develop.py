@@ -317,6 +317,10 @@ class Developer:
         (a ray–plane intersection) and traces shadow rays only to the lights still unknown."""
         if not reg.known and reg.hit is not None:
             on = reg.hit.obj != NONE
+            n_on = n_true(on)
+            if n_on in (0, reg.n):      # the driver's limit leaves come split by their regions
+                self._sub_pixel(reg, film, n_on > 0)
+                return
             for sel, inherited in ((dr.compress(on), True), (dr.compress(~on), False)):
                 if dr.width(sel):
                     part = reg.gather(sel)

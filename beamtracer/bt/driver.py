@@ -24,6 +24,7 @@ the leaves, whose samples are traced.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import asdict
@@ -97,7 +98,7 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
         "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s, "grid": prep.grid.stats,
         "accel": prep.accel.stats(),
         "regions_per_level": st.levels,
-        "beams": st.beams, "object_tests": st.object_tests,
+        "beams": st.beams, "beams_inherited": st.inherited, "object_tests": st.object_tests,
         "separating_planes": {**st.fp, "rate": st.fp["false_positives"] / max(st.fp["checked"], 1),
                               "planes": "paper + face normals" if s.face_normals else "paper"},
         "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
@@ -153,7 +154,7 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
             # as much as ten traced samples), or the level above found so few
             # regions uniform that this level's tests would cost more than
             # they save: go straight to the limit.
-            leaves.append(_limit_leaves(env, lat, level, stats))
+            leaves.extend(_limit_leaves(env, lat, level, stats))
             row["regions"] += level.n
             row["unclassified"] += level.n
             row["unpaid"] += 0 if small else level.n
@@ -180,7 +181,7 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
     """Classify one level: keep its uniform regions, and return the children of the ambiguous ones
     (``None`` when none is left, or at the limit, where they become leaves)."""
     t0 = time.perf_counter()
-    c = classify(env, lat, table, level.X0, level.Y0, level.S, stats)
+    c = classify(env, lat, table, level.X0, level.Y0, level.S, stats, level.hit)
     # A region without a list of its own keeps its parent's (its base lies in the parent's).
     rows = [dr.select(rw != NONE, rw, pr) for rw, pr in zip(c.rows, level.rows)]
     dr.eval(c.cls, c.obj, c.face, *c.states)
@@ -201,7 +202,9 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
         return None
     g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
     amb = Regions(g(level.X0), g(level.Y0), level.S, level.level, g(c.cls), [g(rw) for rw in rows],
-                  hit=c.hit.gather(sel) if env.s.inherit_hits else None)
+                  hit=None if c.hit is None else c.hit.gather(sel))
+    dr.eval(amb.X0, amb.Y0, amb.cls, *amb.rows, *(() if amb.hit is None else (amb.hit.obj, amb.hit.face, *amb.hit.states)))
+    del c, rows     # the level's beam intermediates: not held while the children's corners are traced
     if level.S == 1:
         leaves.append(amb)
         return None
@@ -220,9 +223,26 @@ def _children(env: BeamEnv, lat: Lattice, amb: Regions, stats: Stats) -> Regions
     return children
 
 
-def _limit_leaves(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> Regions:
+def _limit_leaves(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> list:
     """Regions too small for beams, cut into their finest cells (pixels when ``N = 1``, corners
-    traced; sub-pixel cells get one fully traced ray at their centre, as always)."""
+    traced; sub-pixel cells get one ray at their centre, as always): one list of leaves, or two
+    when some regions know their face (:class:`.regions.KnownHit`: those leaves first).
+
+    The regions are split before they are cut: splitting the leaves themselves materialised
+    every field of every leaf (440 MiB more at the peak, ``crowd`` 20,000 1024² bt 8×8)."""
+    if level.hit is None or env.N == 1:
+        return [_cut(env, lat, dataclasses.replace(level, hit=None), stats)]
+    on = level.hit.obj != NONE
+    parts = []
+    for sel, known in ((dr.compress(on), True), (dr.compress(~on), False)):
+        if dr.width(sel):
+            part = level.gather(sel)
+            parts.append(_cut(env, lat, part if known else dataclasses.replace(part, hit=None), stats))
+    return parts
+
+
+def _cut(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> Regions:
+    """The finest cells of regions ``level``."""
     f = level.S                           # finest cells a side (the finest cell: a pixel when N = 1)
     lanes = expand(level.n, f * f)
     r, q = lanes.r, lanes.q

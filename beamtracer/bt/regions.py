@@ -136,6 +136,7 @@ class Stats:
     beams: dict = field(default_factory=lambda: {"vision": 0, "background": 0, "shadow": 0, "reflection": 0,
                                                  "refraction": 0, "soft_shadow": 0})
     soft: dict = field(default_factory=lambda: {"beams": 0, "object_tests": 0, "umbra_segments": 0})
+    inherited: dict = field(default_factory=lambda: {"vision": 0, "shadow": 0})  # verdicts a parent proved (KnownHit)
     time: dict = field(default_factory=lambda: {"trace_corners": 0.0, "classify": 0.0, "render": 0.0})
     fp: dict = field(default_factory=lambda: {"checked": 0, "false_positives": 0})  # sampled beam verdicts
 
