@@ -1,4 +1,4 @@
-"""What a region's beams proved is handed down (``KnownHit``; DESIGN §5.2, §5.5).
+"""What a region's beams proved is handed down (``KnownHit``; DESIGN §5.5).
 
 A region whose vision beam is uniform but whose shadow beam is not (class
 ambiguous-shadow) proves every ray through it hits its face first, and proves

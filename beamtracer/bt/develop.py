@@ -180,7 +180,8 @@ class Developer:
         dr.eval(t.obj, t.face, t.known, *t.states, *t.rows)
         for reg, r, ci, key in writes:
             o_r = dr.gather(UInt32, reg.obj, r)
-            other = (dr.gather(UInt32, t.obj, ci) != o_r) | (dr.gather(UInt32, t.face, ci) != dr.gather(UInt32, reg.face, r))
+            other = (dr.gather(UInt32, t.obj, ci) != o_r) | \
+                (dr.gather(UInt32, t.face, ci) != dr.gather(UInt32, reg.face, r))
             for st, mine in zip(t.states, reg.states):
                 other |= (dr.gather(UInt32, st, ci) != dr.gather(UInt32, mine, r)) & (o_r != NONE)  # a miss: no states
             dr.scatter(t.contested, 1, ci, other)

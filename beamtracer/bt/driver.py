@@ -17,7 +17,9 @@ corners, tracing only the new edge midpoints and centres.
 
 Per level: every region is classified at once (:mod:`.classify`); uniform
 regions are done; ambiguous regions larger than the limit split into four
-(``dr.compress``, then gathers) and inherit their parent's candidate rows;
+(``dr.compress``, then gathers) and inherit their parent's candidate rows and
+what its beams proved (:class:`.regions.KnownHit`: a uniform vision beam's face
+and the lights found uniform; DESIGN §5.5);
 ambiguous regions at the limit (and regions too small for beams to pay) are
 the leaves, whose samples are traced.
 """
@@ -203,7 +205,8 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
     g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
     amb = Regions(g(level.X0), g(level.Y0), level.S, level.level, g(c.cls), [g(rw) for rw in rows],
                   hit=None if c.hit is None else c.hit.gather(sel))
-    dr.eval(amb.X0, amb.Y0, amb.cls, *amb.rows, *(() if amb.hit is None else (amb.hit.obj, amb.hit.face, *amb.hit.states)))
+    known = () if amb.hit is None else (amb.hit.obj, amb.hit.face, *amb.hit.states)
+    dr.eval(amb.X0, amb.Y0, amb.cls, *amb.rows, *known)
     del c, rows     # the level's beam intermediates: not held while the children's corners are traced
     if level.S == 1:
         leaves.append(amb)

@@ -44,7 +44,7 @@ class BTSettings:
     classify_limit: bool = False  # run the beam tests at every level, the limit included (same image, slower)
     min_beam_cells: int = 8       # regions smaller than this many finest cells a side are not beam-tested
     beam_payoff: bool = True      # skip a level's beam tests where the level above predicts they cost more than they save
-    inherit_hits: bool = True     # what a uniform vision beam proved is handed down: no walks, leaves on its face (False: off)
+    inherit_hits: bool = True     # a uniform vision beam's proof handed down: fewer walks, known leaves (False: off)
     record_regions: bool = False  # keep every uniform region in Render.regions (for tests)
     false_positive_sample: int = 256  # "intersects" verdicts checked by an exact test (statistics)
     weaken_for_testing: float = 0.0  # > 0: call objects within this distance of a beam "outside" (wrong!)
