@@ -150,18 +150,21 @@ class ExactSum:
         self.t = t
         self.parts = [dr.zeros(Int64, n) for _ in range(3 if t is Array3f else 1)]
 
+    def _terms(self, value) -> list:
+        """Per part, the terms ``value`` as integers in units of 2^-SUM_BITS."""
+        comps = [value[c] for c in range(3)] if self.t is Array3f else [value]
+        return [Int64(dr.round(Float(v) * self.SCALE)) for v in comps]
+
     def add(self, value, index: UInt32, active=True) -> None:
         """``sum[index[k]] += value[k]`` where ``active[k]``."""
-        comps = [value[c] for c in range(3)] if self.t is Array3f else [value]
-        for part, v in zip(self.parts, comps):
-            dr.scatter_reduce(dr.ReduceOp.Add, part, Int64(dr.round(Float(v) * self.SCALE)), index, active)
+        for part, v in zip(self.parts, self._terms(value)):
+            dr.scatter_reduce(dr.ReduceOp.Add, part, v, index, active)
 
     def put(self, value, index: UInt32, active=True) -> None:
         """``sum[index[k]] = value[k]`` where ``active[k]``: the only term of indices that get no
         other (a plain scatter, no atomics; the same bytes as :meth:`add` on a zero sum)."""
-        comps = [value[c] for c in range(3)] if self.t is Array3f else [value]
-        for part, v in zip(self.parts, comps):
-            dr.scatter(part, Int64(dr.round(Float(v) * self.SCALE)), index, active)
+        for part, v in zip(self.parts, self._terms(value)):
+            dr.scatter(part, v, index, active)
 
     def eval(self) -> None:
         dr.eval(*self.parts)

@@ -24,7 +24,6 @@ its area, to the pixel that holds it (box filter).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import drjit as dr
@@ -316,18 +315,9 @@ class Developer:
 
         A leaf under a uniform vision beam (:class:`.regions.KnownHit`) shades its known face
         (a ray–plane intersection) and traces shadow rays only to the lights still unknown."""
-        if not reg.known and reg.hit is not None:
-            on = reg.hit.obj != NONE
-            n_on = n_true(on)
-            if n_on in (0, reg.n):      # the driver's limit leaves come split by their regions
-                self._sub_pixel(reg, film, n_on > 0)
-                return
-            for sel, inherited in ((dr.compress(on), True), (dr.compress(~on), False)):
-                if dr.width(sel):
-                    part = reg.gather(sel)
-                    self._sub_pixel(part if inherited else dataclasses.replace(part, hit=None), film, inherited)
-            return
-        self._sub_pixel(reg, film, False)
+        # The driver's limit leaves come split by their regions already (one part, no gathers).
+        for part, inherited in reg.split_by_hit():
+            self._sub_pixel(part, film, inherited)
 
     def _sub_pixel(self, reg: Regions, film: Film, inherited: bool) -> None:
         env, N = self.env, self.env.N

@@ -233,15 +233,9 @@ def _limit_leaves(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> l
 
     The regions are split before they are cut: splitting the leaves themselves materialised
     every field of every leaf (440 MiB more at the peak, ``crowd`` 20,000 1024² bt 8×8)."""
-    if level.hit is None or env.N == 1:
+    if env.N == 1:      # pixel leaves: their corners are lattice records, the proof is not used
         return [_cut(env, lat, dataclasses.replace(level, hit=None), stats)]
-    on = level.hit.obj != NONE
-    parts = []
-    for sel, known in ((dr.compress(on), True), (dr.compress(~on), False)):
-        if dr.width(sel):
-            part = level.gather(sel)
-            parts.append(_cut(env, lat, part if known else dataclasses.replace(part, hit=None), stats))
-    return parts
+    return [_cut(env, lat, part, stats) for part, _ in level.split_by_hit()]
 
 
 def _cut(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> Regions:

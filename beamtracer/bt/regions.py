@@ -9,11 +9,13 @@ the order of :data:`PRIORITY` (DESIGN §5.2: the table there).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import drjit as dr
 
 from ..backend import UInt32
+from ..common import NONE, n_true
 
 # ------------------------------------------------------------ region classes
 #: Uniform: every beam of the region is uniform; its pixels are shaded by known-object rays.
@@ -119,6 +121,21 @@ class Regions:
         return Regions(g(self.X0), g(self.Y0), self.S, self.level, g(self.cls), [g(rw) for rw in self.rows],
                        g(self.obj), g(self.face), None if self.states is None else [g(st) for st in self.states],
                        None if self.hit is None else self.hit.gather(idx))
+
+    def split_by_hit(self) -> list:
+        """``[(regions, knows_its_face)]``: the regions with a :class:`KnownHit` face first, then the
+        others (their ``hit`` dropped); a part with no region is left out, one that is all of them
+        is this list itself (no gathers)."""
+        if self.hit is None:
+            return [(self, False)]
+        on = self.hit.obj != NONE
+        n_on = n_true(on)
+        if n_on == self.n:
+            return [(self, True)]
+        rest = dataclasses.replace(self, hit=None)
+        if n_on == 0:
+            return [(rest, False)]
+        return [(self.gather(dr.compress(on)), True), (rest.gather(dr.compress(~on)), False)]
 
 
 @dataclass
