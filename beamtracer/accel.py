@@ -135,22 +135,43 @@ class EmbreeAccel(Accel):
     build_s: ClassVar[float] = 0.0
 
     def hit(self, o, d, tmin=0.0, tmax=INF, exclude=None, active=True):
-        obj, face = _embree_first(self, o, d, Float(tmin), Float(tmax), _exclude(exclude), Bool(active))
+        tmin, tmax, active = Float(tmin), Float(tmax), Bool(active)
+        if exclude is None:     # camera rays: one query, no loop
+            obj, face = _embree_nearest(self, o, d, tmin, tmax, active)
+        else:
+            obj, face = _embree_first(self, o, d, tmin, tmax, _exclude(exclude), active)
         found = obj != NONE
         n, dist = trace.plane_of(self.grid, obj, face, found)
         return dr.select(found, plane_t(n, dist, o, d), INF), obj, face
 
     def occluded(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> UInt32:
-        return _embree_first(self, o, d, Float(tmin), Float(tmax), _exclude(exclude), Bool(active))[0]
+        """``ray_test`` first (an any-hit query: it stops at the first triangle); only the segments
+        it finds blocked look for their blocker, by the nearest-hit loop that also steps past the
+        object left (3% of the blocked shadow rays of ``cubes``' leaves first met their own object,
+        by round-off).
+
+        Measured (``cubes`` 1024², shadow rays to one light from 8.2 M hits of the beam tracer's
+        leaves, 37% blocked): ``ray_test`` 23 ns a ray; the loop on every ray 113 ns, after
+        ``ray_test`` 92-111 ns (the same with the blocked lanes compressed into a wavefront of
+        their own: a blocked ray's nearest hit alone costs 150-200 ns). The same blockers."""
+        tmin, tmax, active = Float(tmin), Float(tmax), Bool(active)
+        blocked = self._any_hit(o, d, tmin, tmax, active)
+        if exclude is None:
+            return _embree_nearest(self, o, d, tmin, tmax, blocked)[0]
+        return _embree_first(self, o, d, tmin, tmax, _exclude(exclude), blocked)[0]
+
+    def _any_hit(self, o, d, tmin: Float, tmax: Float, active: Bool) -> Bool:
+        """Whether any triangle lies on the segment ``(tmin, tmax)`` (``ray_test``)."""
+        import mitsuba as mi
+        ray = mi.Ray3f(mi.Point3f(o + d * tmin), mi.Vector3f(d))
+        ray.maxt = mi.Float(tmax - tmin)
+        return Bool(self.scene.ray_test(ray, mi.Bool(self.coherent), mi.Bool(active)))
 
     def blocked(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> Bool:
         """``ray_test``; where it finds a hit and the ray leaves an object, the nearest-hit loop
         decides (the hit may be the object left, at ``t ≈ 0``)."""
-        import mitsuba as mi
         tmin, tmax, active = Float(tmin), Float(tmax), Bool(active)
-        ray = mi.Ray3f(mi.Point3f(o + d * tmin), mi.Vector3f(d))
-        ray.maxt = mi.Float(tmax - tmin)
-        any_hit = Bool(self.scene.ray_test(ray, mi.Bool(self.coherent), mi.Bool(active)))
+        any_hit = self._any_hit(o, d, tmin, tmax, active)
         if exclude is None:
             return any_hit
         ex = _exclude(exclude)
@@ -165,6 +186,19 @@ class EmbreeAccel(Accel):
 
 def _exclude(exclude) -> UInt32:
     return UInt32(NONE) if exclude is None else UInt32(exclude)
+
+
+def _embree_nearest(acc: EmbreeAccel, o: Array3f, d: Array3f, tmin: Float, tmax: Float, active: Bool):
+    """The nearest triangle hit in ``(tmin, tmax)``: ``(obj, face)`` (:func:`_embree_first` with
+    nothing excluded, whose loop would run once)."""
+    import mitsuba as mi
+    ray = mi.Ray3f(mi.Point3f(o + d * tmin), mi.Vector3f(d))
+    ray.maxt = mi.Float(tmax - tmin)
+    pi = acc.scene.ray_intersect_preliminary(ray, mi.Bool(acc.coherent), mi.Bool(active))
+    valid = Bool(pi.is_valid()) & active
+    prim = UInt32(pi.prim_index)
+    return (dr.select(valid, dr.gather(UInt32, acc.tri_obj, prim, valid), NONE),
+            dr.select(valid, dr.gather(UInt32, acc.tri_face, prim, valid), NONE))
 
 
 @dr.syntax

@@ -552,6 +552,10 @@ def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: Visibi
             n_k, d_k = trace.plane_of(ctx.grid, obj, face, known)
             t = dr.select(known, plane_t(n_k, d_k, rays.o, rays.d), INF)
             stats["known"] = stats.get("known", 0) + n
+        elif depth == 1:
+            # Camera rays: in air, leaving no object (one query each, no exclusion loop).
+            t, obj, face = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin)
+            stats["traced"] += n
         else:
             t_air, obj_air, face_air = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
                                                      active=~in_glass)
