@@ -17,7 +17,11 @@ scene interleaved, the median of ``--repeats`` render phases
 (:func:`experiments.timing.interleaved`; our grid build and Mitsuba's scene
 load apart). Beside it, the wall time of a fresh ``beamtracer render``
 process per scene at 256² (rt and bt at 1×1 and 8×8) and the warm render time
-of the same image in this process.
+of the same image in this process. Each command runs twice and the second is
+the one measured: the first fills Dr.Jit's kernel cache (``~/.drjit``), which a
+user's machine holds after its first render (on an empty cache the first
+``bt 8×8`` process of ``cubes`` paid 1.7 s of compilation); its ``render_s`` is
+kept as ``first_render_s``.
 
 **Error**: against the Mitsuba ground truth (:func:`experiments.harness.ground_truth`,
 cached in ``results/references/``): PSNR and mean CIEDE2000
@@ -322,17 +326,21 @@ def fresh_processes(name: str, s: Scene, width: int, repeats: int, workdir: Path
         out = workdir / f"{name}_{m}{n}.exr"
         cmd = [sys.executable, "-m", "beamtracer", "render", str(path), "--method", m, "--subdiv", str(n),
                "--grid", str(GRID), "--width", str(W), "--height", str(H), "--no-progress", "-o", str(out)]
-        t0 = time.perf_counter()
-        p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
-        wall = time.perf_counter() - t0
-        if p.returncode != 0:
-            tail = (p.stderr.strip().splitlines() or ["no output"])[-1]
-            raise BeamtracerError(f"fresh process `beamtracer render {path.name} --method {m} --subdiv {n}` "
-                                  f"exited {p.returncode}: {tail}")
-        st = json.loads(out.with_suffix(".json").read_text())
+        runs = []
+        for _ in range(2):      # the first fills the kernel cache; the second is measured
+            t0 = time.perf_counter()
+            p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+            wall = time.perf_counter() - t0
+            if p.returncode != 0:
+                tail = (p.stderr.strip().splitlines() or ["no output"])[-1]
+                raise BeamtracerError(f"fresh process `beamtracer render {path.name} --method {m} --subdiv {n}` "
+                                      f"exited {p.returncode}: {tail}")
+            runs.append((wall, json.loads(out.with_suffix(".json").read_text())))
+        (_, first), (wall, st) = runs
         rows.append({"scene": name, "width": W, "height": H, "method": m, "subdiv": n,
                      "accel": st["settings"].get("accel", "grid"), "wall_s": round(wall, 3),
-                     "render_s": round(st["render_s"], 4), "build_s": round(st["build_s"], 4)})
+                     "render_s": round(st["render_s"], 4), "build_s": round(st["build_s"], 4),
+                     "first_render_s": round(first["render_s"], 4)})
     g = grid_mod.build(s, GRID)
     specs = {(r["method"], r["subdiv"]): harness.spec(f"{r['method']} {r['subdiv']}x{r['subdiv']}", r["method"],
                                                       grid=GRID, subdiv=r["subdiv"],
@@ -569,7 +577,8 @@ def report(results: Path) -> list[str]:
     fr = s.get("fresh") or []
     if fr:
         out += [f"Fresh `beamtracer render` processes at {fr[0]['width']}², beside a warm render of the same image in "
-                f"one process (target: `render_s` within {TARGETS['fresh_minus_warm_s']} s of it):", "",
+                f"one process (target: `render_s` within {TARGETS['fresh_minus_warm_s']} s of it). Each command ran "
+                "twice; the second is shown, the first having filled Dr.Jit's kernel cache:", "",
                 "| scene | render | accel | wall [s] | render_s fresh [s] | render_s warm [s] | fresh − warm [s] |",
                 "| --- | --- | --- | --- | --- | --- | --- |"]
         out += [f"| {r['scene']} | {r['method']} {r['subdiv']}x{r['subdiv']} | {r['accel']} | {r['wall_s']:.2f} | "
