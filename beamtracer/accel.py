@@ -39,7 +39,7 @@ import drjit as dr
 import numpy as np
 
 from . import trace
-from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
+from .backend import MITSUBA_VARIANT, Array3f, Array4f, Bool, Float, UInt32
 from .common import FREEZE, INF, NONE, device, plane_t
 from .errors import one_of
 from .grid import Grid
@@ -49,6 +49,12 @@ from .scene import Scene
 ACCELS = ("embree", "grid")
 #: Most excluded hits an Embree ray steps past (round-off re-hits of the object it leaves).
 MAX_SKIPS = 6
+#: :meth:`EmbreeAccel.blocked`: its ``ray_test`` starts this many ``skip`` past where a segment
+#: leaves the object it leaves (round-off re-hits lie within ``ε / |n · d|`` of it, ``ε`` a few
+#: ulps of the scene's coordinates), and a segment grazes a face when ``|n · d|`` is under
+#: ``GRAZE`` there (those take the nearest-hit loop).
+LEAVE_STEP = 4.0
+GRAZE = 0.1
 
 
 def validate(name) -> str:
@@ -161,27 +167,73 @@ class EmbreeAccel(Accel):
         return _embree_first(self, o, d, tmin, tmax, _exclude(exclude), blocked)[0]
 
     def _any_hit(self, o, d, tmin: Float, tmax: Float, active: Bool) -> Bool:
-        """Whether any triangle lies on the segment ``(tmin, tmax)`` (``ray_test``)."""
+        """Whether any triangle lies on the segment ``(tmin, tmax)`` (``ray_test``; false on
+        inactive lanes, where Mitsuba's answer is not masked: measured true on some)."""
         import mitsuba as mi
         ray = mi.Ray3f(mi.Point3f(o + d * tmin), mi.Vector3f(d))
         ray.maxt = mi.Float(tmax - tmin)
-        return Bool(self.scene.ray_test(ray, mi.Bool(self.coherent), mi.Bool(active)))
+        return Bool(self.scene.ray_test(ray, mi.Bool(self.coherent), mi.Bool(active))) & active
 
     def blocked(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> Bool:
-        """``ray_test``; where it finds a hit and the ray leaves an object, the nearest-hit loop
-        decides (the hit may be the object left, at ``t ≈ 0``)."""
+        """One ``ray_test`` a segment, from just past where it leaves the object it leaves.
+
+        A segment leaving convex ``X`` meets ``X`` again only by round-off, within
+        :data:`LEAVE_STEP` ``× skip`` of where it leaves ``X``'s clip interval, unless it grazes a
+        face of ``X`` (:data:`GRAZE`): so ``ray_test`` from there is the verdict, and only the
+        grazing segments that it finds blocked take the nearest-hit loop of :meth:`occluded`.
+        What it can miss: a blocker whose whole chord lies within that step of the leaving point
+        (``cubes`` and ``town``: 1024² shadow rays of rt, the same verdict as :meth:`occluded`
+        on all but the pixels counted in DESIGN §4).
+
+        Measured (``cubes`` 512², rt 8×8 and bt 8×8, interleaved in one process): 0.73× the
+        render time with :meth:`occluded` (ids are what cost: a blocked ray's nearest hit
+        150-200 ns, its ``ray_test`` 23 ns)."""
         tmin, tmax, active = Float(tmin), Float(tmax), Bool(active)
-        any_hit = self._any_hit(o, d, tmin, tmax, active)
         if exclude is None:
-            return any_hit
+            return self._any_hit(o, d, tmin, tmax, active)
         ex = _exclude(exclude)
-        check = any_hit & (ex != NONE)
+        has_ex = active & (ex != NONE)
+        step = self.skip * LEAVE_STEP
+        t0, graze = _leaving(self.grid, ex, o, d, tmin, step, has_ex)
+        # From where the loop would start (a segment that ends inside the object it leaves is free).
+        any_hit = self._any_hit(o, d, t0, tmax, active & (t0 < tmax))
+        past = has_ex & ~graze & any_hit
+        beyond = self._any_hit(o, d, t0 + step, tmax, past & (t0 + step < tmax))
+        sure = any_hit & (~has_ex | (past & beyond))            # a hit that cannot be the object left
+        check = any_hit & ~sure
         first = _embree_first(self, o, d, tmin, tmax, ex, check)[0]
-        return dr.select(check, first != NONE, any_hit)
+        return sure | (check & (first != NONE))
 
     def stats(self) -> dict:
         return {"kind": self.kind, "triangles": self.triangles, "build_s": self.build_s,
                 "variant": MITSUBA_VARIANT}
+
+
+@dr.syntax
+def _leaving(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, tmin: Float, near: Float, active: Bool):
+    """Where rays leave convex polyhedra ``obj`` (the end of their clip interval, at least
+    ``tmin``) and whether they graze it: run within ``near`` of one of its planes at a slope
+    (``|n · d|``) under :data:`GRAZE`. One pass over the planes (:func:`.trace.clip`'s test)."""
+    j = dr.gather(UInt32, grid.first_plane, obj, active)
+    end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
+    t_in = Float(-INF)
+    t_out = Float(INF)
+    graze = Bool(False)
+    while active & (j < end):
+        plane = dr.gather(Array4f, grid.planes, j)
+        n = Array3f(plane.x, plane.y, plane.z)
+        dist = plane.w - dr.dot(n, o)   # > 0: origin inside this plane
+        dn = dr.dot(n, d)
+        t = dist / dn
+        if dn < 0:
+            t_in = dr.maximum(t_in, t)
+        elif dn > 0:
+            t_out = dr.minimum(t_out, t)
+        elif dist < 0:
+            t_out = Float(-INF)
+        graze |= (dr.abs(dist) <= near) & (dr.abs(dn) < GRAZE)
+        j += 1
+    return dr.select(active & (t_in <= t_out), dr.maximum(tmin, t_out), tmin), graze
 
 
 def _exclude(exclude) -> UInt32:

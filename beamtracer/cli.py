@@ -78,6 +78,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="sphere lights: exact (the irradiance of the visible part of the sphere, each "
                          "direction by its own cosine, the default) or paper (the centre's I cosθ/r² "
                          "times the visible solid-angle fraction, paper §3.2)")
+    rd.add_argument("--record-blockers", action="store_true",
+                    help="find the object that blocks each shadow ray and count them in the statistics' "
+                         "seen.blockers (the detection of small shadows; on Embree a nearest-hit query "
+                         "on every blocked ray where a yes/no query otherwise does)")
     # The options of one method default to None: given explicitly to the other
     # method with a value other than their default, they are refused (METHOD_OPTIONS).
     rd.add_argument("--adaptive", action="store_true", default=None, help="rt: adaptive over-sampling up to N×N")
@@ -192,7 +196,8 @@ def _cmd_render(args) -> int:
         settings = renderer.RTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, adaptive=args.adaptive,
                                        threshold=args.threshold, light_samples=args.light_samples,
                                        seed=args.seed, max_depth=args.max_depth,
-                                       sphere_light=args.sphere_light).validate()
+                                       sphere_light=args.sphere_light,
+                                       record_blockers=args.record_blockers).validate()
     else:
         from . import bt as renderer
         settings = renderer.BTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, tile=args.tile,
@@ -201,7 +206,8 @@ def _cmd_render(args) -> int:
                                        specular_beams=not args.no_specular_beams,
                                        beam_payoff=not args.no_beam_payoff,
                                        light_subdiv=args.light_subdiv, sphere_light=args.sphere_light,
-                                       texture_filter=args.texture_filter).validate()
+                                       texture_filter=args.texture_filter,
+                                       record_blockers=args.record_blockers).validate()
     s = scene_mod.load(args.scene)
     s = s.with_resolution(*_resolution(s, args.width, args.height, args.subdiv))
     if args.method == "bt":

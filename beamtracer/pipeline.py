@@ -65,7 +65,7 @@ def prepare(scene: Scene, settings, method: str, grid: grid_mod.Grid | None = No
     t0 = time.perf_counter()
     g = grid if grid is not None else grid_mod.build(scene, settings.grid)
     acc = accel_mod.build(scene, g, settings.accel)
-    ctx = ShadingContext.build(scene, g, settings.max_depth, settings.sphere_light, acc)
+    ctx = ShadingContext.build(scene, g, settings.max_depth, settings.sphere_light, acc, settings.record_blockers)
     frame = Frame.of(scene.camera)
     dr.sync_thread()
     return Prepared(g, acc, ctx, frame, time.perf_counter() - t0, est, meter)

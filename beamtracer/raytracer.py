@@ -54,6 +54,7 @@ class RTSettings:
     max_depth: int | None = None
     chunk_rays: int = 1 << 21
     sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
+    record_blockers: bool = False  # find every shadow ray's blocker: Render.seen["blockers"] (slower on Embree)
 
     def validate(self) -> "RTSettings":
         validate_common(self)
@@ -107,7 +108,7 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
 
     seen, seen_blk = ctx.seen_ids()
     stats = {
-        "seen": {"objects": len(seen), "blockers": len(seen_blk)},
+        "seen": {"objects": len(seen), "blockers": len(seen_blk) if settings.record_blockers else None},
         "method": "rt", "settings": asdict(settings), "width": W, "height": H, "scene": scene.name,
         "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s,
         "grid": prep.grid.stats, "accel": prep.accel.stats(), "rays": counts,

@@ -192,6 +192,7 @@ class ShadingContext:
     seen: UInt32 = None           # per object: 1 once a camera sample's first hit is on it
     seen_blocker: UInt32 = None   # per object: 1 once it blocked a shadow ray of a sample
     sphere_light: str = "exact"   # the model of sphere lights (SPHERE_LIGHT_MODELS)
+    record_blockers: bool = True  # find and record (seen_blocker) every sample shadow ray's blocker
 
     @property
     def exact(self) -> bool:
@@ -200,8 +201,11 @@ class ShadingContext:
 
     @staticmethod
     def build(scene: Scene, grid: Grid, max_depth: int | None = None,
-              sphere_light: str = "exact", accel: accel_mod.Accel | None = None) -> "ShadingContext":
-        """The context of ``scene``; rays are traced through ``accel`` (default: the grid itself)."""
+              sphere_light: str = "exact", accel: accel_mod.Accel | None = None,
+              record_blockers: bool = True) -> "ShadingContext":
+        """The context of ``scene``; rays are traced through ``accel`` (default: the grid itself);
+        ``record_blockers``: find each sample shadow ray's blocker (the detection of small
+        shadows), else only whether it is blocked (faster on Embree)."""
         tex, tex_ids = texture_mod.build(scene)
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         ctx = ShadingContext(
@@ -219,7 +223,7 @@ class ShadingContext:
             tmin=1e-6 * size,
             camera=_camera_axes(scene),
             seen=dr.zeros(UInt32, len(scene.objects)), seen_blocker=dr.zeros(UInt32, len(scene.objects)),
-            sphere_light=validate_sphere_light(sphere_light))
+            sphere_light=validate_sphere_light(sphere_light), record_blockers=bool(record_blockers))
         return ctx
 
     def mark_seen(self, obj: UInt32, blockers=()) -> None:
@@ -231,11 +235,12 @@ class ShadingContext:
         rt 8×8 on ``cubes`` at 1024² traced the first light's shadow rays twice,
         3.1 of 12.1 s of kernels)."""
         dr.scatter_reduce(dr.ReduceOp.Max, self.seen, UInt32(1), obj, obj != NONE)
-        for b in blockers:
+        for b in blockers if self.record_blockers else ():
             dr.scatter_reduce(dr.ReduceOp.Max, self.seen_blocker, UInt32(1), b, b != NONE)
 
     def seen_ids(self) -> tuple[np.ndarray, np.ndarray]:
-        """Ids of the objects seen by samples, and of those that blocked a shadow ray."""
+        """Ids of the objects seen by samples, and of those that blocked a shadow ray (none when
+        blockers are not recorded: ``record_blockers``)."""
         return np.flatnonzero(np.array(self.seen)), np.flatnonzero(np.array(self.seen_blocker))
 
     # ------------------------------------------------------------ queries
@@ -353,12 +358,21 @@ def shadow_ray_visibility(light_samples: int = 1, seed: int = 0) -> VisibilityFn
         dist = dr.norm(to_c)
         w = to_c / dist
         if light.type == "point" or K == 0:
-            b = ctx.accel.occluded(p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
-            ctx.mark_seen(UInt32(NONE), [dr.select(active, b, NONE)])
-            return dr.select(b == NONE, 1.0, 0.0)
+            return dr.select(_free(ctx, p, w, dist, obj, active), 1.0, 0.0)
         return _sphere_visibility(ctx, k, p, n, obj, sample, active, K, seed)
 
     return visibility
+
+
+def _free(ctx: ShadingContext, p: Array3f, w: Array3f, dist: Float, obj: UInt32, active: Bool) -> Bool:
+    """Whether the shadow segments from ``p`` (leaving ``obj``) along ``w`` over ``dist`` are free;
+    with ``ctx.record_blockers`` their blockers are found (``Accel.occluded``) and recorded in
+    ``ctx.seen_blocker``, else a yes/no is asked (``Accel.blocked``: one ``ray_test`` on Embree)."""
+    if ctx.record_blockers:
+        b = ctx.accel.occluded(p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
+        ctx.mark_seen(UInt32(NONE), [dr.select(active, b, NONE)])
+        return b == NONE
+    return ~ctx.accel.blocked(p, w, dist, tmin=ctx.tmin, exclude=obj, active=active)
 
 
 #: Most shadow rays launched at once for sphere lights (lanes × K²).
@@ -412,15 +426,12 @@ def _sphere_visibility(ctx: ShadingContext, k: int, p: Array3f, nrm: Array3f, ob
             # ---- exact: each sample weighted by its own cosine; none traced below the horizon ----
             cos_n = dr.dot(dr.gather(Array3f, nrm, point, act), dirn)
             act &= cos_n > 0
-            blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
-            ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
-            vis.add(cos_n, point, act & (blk == NONE))
+            free = _free(ctx, pp, dirn, t_s, ob, act)
+            vis.add(cos_n, point, act & free)
             tot.add(cos_n, point, act)
             dr.eval(*vis.parts, *tot.parts)
             continue
-        blk = ctx.accel.occluded(pp, dirn, t_s, tmin=ctx.tmin, exclude=ob, active=act)
-        ctx.mark_seen(UInt32(NONE), [dr.select(act, blk, NONE)])
-        vis.add(Float(1.0), point, act & (blk == NONE))
+        vis.add(Float(1.0), point, act & _free(ctx, pp, dirn, t_s, ob, act))
         vis.eval()
     if exact:
         # The visible share of Σ cos / pdf (the pdf is uniform: it cancels).

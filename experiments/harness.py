@@ -477,6 +477,8 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
     columns = [(f"ground truth ({gt.stats['settings']['spp']} spp)\n{gt_s:.1f} s, {REFERENCE_INTEGRATOR}", gt.image)]
     rows = []
     for sp in specs:
+        if detection and sp["method"] in ("rt", "bt"):   # the rates need every shadow ray's blocker
+            sp = {**sp, "settings": {**sp["settings"], "record_blockers": True}}
         r = cached_render(s, sp, cache, progress=not quick)
         film.write_png(out / f"{slug(sp['label'])}.png", r.image)
         m = metrics_row(r, gt, seen, small)

@@ -158,3 +158,17 @@ def test_triangles_are_the_exports(name, load_scene):
     np.testing.assert_array_equal(a["positions"][a["faces"]], e["positions"][e["faces"]])
     np.testing.assert_array_equal(a["object"], e["object"].astype(np.uint32))
     np.testing.assert_array_equal(a["face"], e["face"].astype(np.uint32))
+
+
+def test_recording_blockers_changes_the_statistics_not_the_image(load_scene):
+    """Sample shadow rays ask ``blocked`` unless ``record_blockers``: the same bytes, and the
+    blockers are listed only when recorded (rt and bt, Embree)."""
+    from beamtracer import bt, raytracer
+    s = load_scene("cubes").with_resolution(48, 48)
+    for render, cls in ((raytracer.render, RTSettings), (bt.render, BTSettings)):
+        a = render(s, cls(grid=16, subdiv=2, record_blockers=True), progress=False)
+        b = render(s, cls(grid=16, subdiv=2), progress=False)
+        assert np.array_equal(a.image, b.image)
+        assert len(a.seen["blockers"]) > 0 and a.stats["seen"]["blockers"] == len(a.seen["blockers"])
+        assert len(b.seen["blockers"]) == 0 and b.stats["seen"]["blockers"] is None
+        assert np.array_equal(a.seen["objects"], b.seen["objects"])

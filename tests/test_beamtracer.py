@@ -74,9 +74,10 @@ def test_small_objects_and_small_shadows_are_detected(load_scene):
 
     def detected(r):
         return len(set(r.seen["objects"].tolist()) & cubes), len(set(r.seen["blockers"].tolist()) & cubes)
-    bt8 = bt.render(s, bt.BTSettings(grid=16, subdiv=8, tile=16), progress=False)
-    rt1 = raytracer.render(s, raytracer.RTSettings(grid=16, subdiv=1), progress=False)
-    ad8 = raytracer.render(s, raytracer.RTSettings(grid=16, subdiv=8, adaptive=True), progress=False)
+    bt8 = bt.render(s, bt.BTSettings(grid=16, subdiv=8, tile=16, record_blockers=True), progress=False)
+    rt1 = raytracer.render(s, raytracer.RTSettings(grid=16, subdiv=1, record_blockers=True), progress=False)
+    ad8 = raytracer.render(s, raytracer.RTSettings(grid=16, subdiv=8, adaptive=True, record_blockers=True),
+                           progress=False)
     assert detected(bt8) == (len(cubes), len(cubes))
     assert detected(rt1)[0] < len(cubes) / 2 and detected(ad8)[0] < len(cubes) / 2
     assert bt8.stats["rays_per_pixel"] < 8  # against 64 for rt 8

@@ -122,7 +122,7 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
                  "leaf_rays_per_side": env.point_beams.J, "light_subdiv": s.light_subdiv},
         "time": st.time,
     }
-    stats["seen"] = {"objects": len(seen), "blockers": len(seen_blk)}
+    stats["seen"] = {"objects": len(seen), "blockers": len(seen_blk) if s.record_blockers else None}
     stats["rays_per_pixel"] = stats["rays"]["camera"] / (W * H)
     stats.update(prep.memory_stats())
     stats["traversals_per_pixel"] = stats["rays"]["traced"] / (W * H)

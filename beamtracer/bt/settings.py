@@ -56,6 +56,7 @@ class BTSettings:
     seed: int = 0
     max_depth: int | None = None
     sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
+    record_blockers: bool = False  # find every shadow ray's blocker: Render.seen["blockers"] (slower on Embree)
 
     def chunk_pixels(self, width: int, height: int) -> int:
         """The chunk side in pixels: ``chunk`` (default: the lattice budget,
