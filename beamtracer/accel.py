@@ -39,7 +39,7 @@ import drjit as dr
 import numpy as np
 
 from . import trace
-from .backend import MITSUBA_VARIANT, Array3f, Array4f, Bool, Float, UInt32
+from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
 from .common import FREEZE, INF, NONE, device, plane_t
 from .errors import one_of
 from .grid import Grid
@@ -175,18 +175,16 @@ class EmbreeAccel(Accel):
         return Bool(self.scene.ray_test(ray, mi.Bool(self.coherent), mi.Bool(active))) & active
 
     def blocked(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> Bool:
-        """One ``ray_test`` a segment, from just past where it leaves the object it leaves.
+        """``ray_test`` from where the nearest-hit loop of :meth:`occluded` would start, and for a
+        blocked segment that does not graze the object ``X`` it leaves (:func:`.trace.grazes`,
+        :data:`GRAZE`), ``ray_test`` again from :data:`LEAVE_STEP` ``× skip`` further on: a hit
+        there cannot be ``X`` (convex, left for good; its round-off re-hits lie nearer), so it is
+        the verdict. Only grazing segments and those hit only within the step take the loop.
+        A verdict can differ from :meth:`occluded`'s only at a tie (a blocker met at a triangle
+        edge from one origin and not from the other): none in the renders of DESIGN §4.
 
-        A segment leaving convex ``X`` meets ``X`` again only by round-off, within
-        :data:`LEAVE_STEP` ``× skip`` of where it leaves ``X``'s clip interval, unless it grazes a
-        face of ``X`` (:data:`GRAZE`): so ``ray_test`` from there is the verdict, and only the
-        grazing segments that it finds blocked take the nearest-hit loop of :meth:`occluded`.
-        What it can miss: a blocker whose whole chord lies within that step of the leaving point
-        (``cubes`` and ``town``: 1024² shadow rays of rt, the same verdict as :meth:`occluded`
-        on all but the pixels counted in DESIGN §4).
-
-        Measured (``cubes`` 512², rt 8×8 and bt 8×8, interleaved in one process): 0.73× the
-        render time with :meth:`occluded` (ids are what cost: a blocked ray's nearest hit
+        Measured (interleaved in one process, against :meth:`occluded`): bt 8×8 0.78× the
+        render time on ``cubes`` 1024², 0.92× on ``town`` (a blocked ray's nearest hit costs
         150-200 ns, its ``ray_test`` 23 ns)."""
         tmin, tmax, active = Float(tmin), Float(tmax), Bool(active)
         if exclude is None:
@@ -194,7 +192,8 @@ class EmbreeAccel(Accel):
         ex = _exclude(exclude)
         has_ex = active & (ex != NONE)
         step = self.skip * LEAVE_STEP
-        t0, graze = _leaving(self.grid, ex, o, d, tmin, step, has_ex)
+        t0 = _start(self.grid, ex, o, d, tmin, has_ex)
+        graze = trace.grazes(self.grid, ex, o, d, step, GRAZE, has_ex)
         # From where the loop would start (a segment that ends inside the object it leaves is free).
         any_hit = self._any_hit(o, d, t0, tmax, active & (t0 < tmax))
         past = has_ex & ~graze & any_hit
@@ -209,31 +208,11 @@ class EmbreeAccel(Accel):
                 "variant": MITSUBA_VARIANT}
 
 
-@dr.syntax
-def _leaving(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, tmin: Float, near: Float, active: Bool):
-    """Where rays leave convex polyhedra ``obj`` (the end of their clip interval, at least
-    ``tmin``) and whether they graze it: run within ``near`` of one of its planes at a slope
-    (``|n · d|``) under :data:`GRAZE`. One pass over the planes (:func:`.trace.clip`'s test)."""
-    j = dr.gather(UInt32, grid.first_plane, obj, active)
-    end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
-    t_in = Float(-INF)
-    t_out = Float(INF)
-    graze = Bool(False)
-    while active & (j < end):
-        plane = dr.gather(Array4f, grid.planes, j)
-        n = Array3f(plane.x, plane.y, plane.z)
-        dist = plane.w - dr.dot(n, o)   # > 0: origin inside this plane
-        dn = dr.dot(n, d)
-        t = dist / dn
-        if dn < 0:
-            t_in = dr.maximum(t_in, t)
-        elif dn > 0:
-            t_out = dr.minimum(t_out, t)
-        elif dist < 0:
-            t_out = Float(-INF)
-        graze |= (dr.abs(dist) <= near) & (dr.abs(dn) < GRAZE)
-        j += 1
-    return dr.select(active & (t_in <= t_out), dr.maximum(tmin, t_out), tmin), graze
+def _start(grid: Grid, exclude: UInt32, o: Array3f, d: Array3f, tmin: Float, has_ex: Bool) -> Float:
+    """Where a query of rays leaving convex ``exclude`` starts: the end of their clip interval
+    (:func:`.trace.clip`; after it the ray is outside for good), at least ``tmin``."""
+    t_in, t_out, _ = trace.clip(grid, exclude, o, d, has_ex)
+    return dr.select(has_ex & (t_in <= t_out), dr.maximum(tmin, t_out), tmin)
 
 
 def _exclude(exclude) -> UInt32:
@@ -269,9 +248,7 @@ def _embree_first(acc: EmbreeAccel, o: Array3f, d: Array3f, tmin: Float, tmax: F
     ray.
     """
     import mitsuba as mi
-    has_ex = active & (exclude != NONE)
-    t_in, t_out, _ = trace.clip(acc.grid, exclude, o, d, has_ex)
-    t0 = dr.select(has_ex & (t_in <= t_out), dr.maximum(tmin, t_out), tmin)  # Where the query starts
+    t0 = _start(acc.grid, exclude, o, d, tmin, active & (exclude != NONE))  # Where the query starts
     obj = UInt32(NONE)              # The hit's polyhedron
     face = UInt32(NONE)             # Its face
     skips = UInt32(0)               # Excluded hits stepped past

@@ -63,6 +63,21 @@ def clip(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, active: Bool = True):
     return t_in, t_out, face
 
 
+@dr.syntax
+def grazes(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, near: Float, slope: float, active: Bool = True) -> Bool:
+    """Whether rays starting on polyhedra ``obj`` run along one of its faces: within ``near`` of
+    one of its planes at ``|n · d| < slope`` (where round-off can make them meet it again)."""
+    j = dr.gather(UInt32, grid.first_plane, obj, active)
+    end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
+    graze = Bool(False)
+    while active & (j < end):
+        plane = dr.gather(Array4f, grid.planes, j)
+        n = Array3f(plane.x, plane.y, plane.z)
+        graze |= (dr.abs(plane.w - dr.dot(n, o)) <= near) & (dr.abs(dr.dot(n, d)) < slope)
+        j += 1
+    return graze
+
+
 class _DDA:
     """Set-up of the 3D-DDA walk shared by :func:`hit` and :func:`occluded`."""
 
