@@ -176,7 +176,7 @@ class EmbreeAccel(Accel):
 
     def blocked(self, o, d, tmax, tmin=0.0, exclude=None, active=True) -> Bool:
         """``ray_test`` from where the nearest-hit loop of :meth:`occluded` would start, and for a
-        blocked segment that does not graze the object ``X`` it leaves (:func:`.trace.grazes`,
+        blocked segment that does not graze the object ``X`` it leaves (:func:`.trace.clip`'s ``graze``,
         :data:`GRAZE`), ``ray_test`` again from :data:`LEAVE_STEP` ``× skip`` further on: a hit
         there cannot be ``X`` (convex, left for good; its round-off re-hits lie nearer), so it is
         the verdict. Only grazing segments and those hit only within the step take the loop.
@@ -192,15 +192,14 @@ class EmbreeAccel(Accel):
         ex = _exclude(exclude)
         has_ex = active & (ex != NONE)
         step = self.skip * LEAVE_STEP
-        t0 = _start(self.grid, ex, o, d, tmin, has_ex)
-        graze = trace.grazes(self.grid, ex, o, d, step, GRAZE, has_ex)
+        t0, graze = _start(self.grid, ex, o, d, tmin, has_ex, graze=(step, GRAZE))
         # From where the loop would start (a segment that ends inside the object it leaves is free).
         any_hit = self._any_hit(o, d, t0, tmax, active & (t0 < tmax))
         past = has_ex & ~graze & any_hit
         beyond = self._any_hit(o, d, t0 + step, tmax, past & (t0 + step < tmax))
         sure = any_hit & (~has_ex | (past & beyond))            # a hit that cannot be the object left
         check = any_hit & ~sure
-        first = _embree_first(self, o, d, tmin, tmax, ex, check)[0]
+        first = _embree_first(self, o, d, tmin, tmax, ex, check, t0)[0]
         return sure | (check & (first != NONE))
 
     def stats(self) -> dict:
@@ -208,11 +207,13 @@ class EmbreeAccel(Accel):
                 "variant": MITSUBA_VARIANT}
 
 
-def _start(grid: Grid, exclude: UInt32, o: Array3f, d: Array3f, tmin: Float, has_ex: Bool) -> Float:
+def _start(grid: Grid, exclude: UInt32, o: Array3f, d: Array3f, tmin: Float, has_ex: Bool, graze=None):
     """Where a query of rays leaving convex ``exclude`` starts: the end of their clip interval
-    (:func:`.trace.clip`; after it the ray is outside for good), at least ``tmin``."""
-    t_in, t_out, _ = trace.clip(grid, exclude, o, d, has_ex)
-    return dr.select(has_ex & (t_in <= t_out), dr.maximum(tmin, t_out), tmin)
+    (:func:`.trace.clip`; after it the ray is outside for good), at least ``tmin``. With
+    ``graze=(near, slope)``: ``(start, grazing)``, the clip's grazing test from the same pass."""
+    t_in, t_out, *rest = trace.clip(grid, exclude, o, d, has_ex, graze)
+    t0 = dr.select(has_ex & (t_in <= t_out), dr.maximum(tmin, t_out), tmin)
+    return t0 if graze is None else (t0, rest[1])
 
 
 def _exclude(exclude) -> UInt32:
@@ -234,7 +235,7 @@ def _embree_nearest(acc: EmbreeAccel, o: Array3f, d: Array3f, tmin: Float, tmax:
 
 @dr.syntax
 def _embree_first(acc: EmbreeAccel, o: Array3f, d: Array3f, tmin: Float, tmax: Float, exclude: UInt32,
-                  active: Bool):
+                  active: Bool, start: Float | None = None):
     """The nearest triangle hit in ``(tmin, tmax)`` that is not on ``exclude``: ``(obj, face)``.
 
     The query starts where the ray leaves the excluded polyhedron (its clip
@@ -242,13 +243,15 @@ def _embree_first(acc: EmbreeAccel, o: Array3f, d: Array3f, tmin: Float, tmax: F
     the polyhedron being convex); a hit still on it (round-off at ``t ≈ 0``, or
     along a face the ray grazes) is stepped past, the ray re-traced from just
     beyond it, at most :data:`MAX_SKIPS` times; a ray still on it after that
-    reports no hit. Measured on ``cubes`` at 1024², shadow rays from every camera
-    hit to the light (back faces included, so that some graze and some pass
-    through their receiver): the same blocked/free verdict as the grid on every
-    ray.
+    reports no hit. ``start``: that start (:func:`_start`), when the caller has it.
+    Measured on ``cubes`` at 1024², shadow rays from every camera hit to the
+    light (back faces included, so that some graze and some pass through their
+    receiver): the same blocked/free verdict as the grid on every ray.
     """
     import mitsuba as mi
-    t0 = _start(acc.grid, exclude, o, d, tmin, active & (exclude != NONE))  # Where the query starts
+    if start is None:
+        start = _start(acc.grid, exclude, o, d, tmin, active & (exclude != NONE))
+    t0 = Float(start)               # Where the query starts
     obj = UInt32(NONE)              # The hit's polyhedron
     face = UInt32(NONE)             # Its face
     skips = UInt32(0)               # Excluded hits stepped past

@@ -444,6 +444,40 @@ def _broadcast(n: int):
     return full
 
 
+def _on_active(fn, args: tuple, active: Bool, fill: tuple) -> tuple:
+    """``fn(*args, active)`` run on the active lanes only, its results scattered back (``fill``
+    on the other lanes; ``args`` are arrays and tuples of arrays, all of ``active``'s width).
+
+    A beam test is a loop that a SIMD packet runs until its slowest lane is done, so a packet
+    with one active lane costs as much as a full one. The callers' masks leave most lanes out
+    (a level's vision beams are its case-3 regions, its shadow beams the lit ones), so the
+    beams are compressed into a wavefront of their own first. The same verdicts lane by lane.
+    Measured: bt 8×8, ``cubes`` 1024², 13-34% of the lanes active (DESIGN §9).
+    A wavefront of one lane would make the frozen function record again (a width of 1 is a
+    scalar to ``dr.freeze``): then, and when every lane is active, ``fn`` runs as it is.
+    """
+    n = dr.width(active)
+    idx = dr.compress(active)
+    m = dr.width(idx)
+    if m == 0:
+        return tuple(dr.full(t, value, n) for t, value in fill)
+    if m == n or m == 1:
+        return fn(*args, active)
+    pick = lambda v: tuple(pick(x) for x in v) if isinstance(v, tuple) else dr.gather(type(v), v, idx)  # noqa: E731
+    res = []
+    for v, (t, value) in zip(fn(*(pick(a) for a in args), dr.gather(Bool, active, idx)), fill):
+        full = dr.full(t, value, n)
+        dr.scatter(full, v, idx)
+        res.append(full)
+    return tuple(res)
+
+
+#: The results of a beam test on a lane it does not test: not blocked, no tests, no blocker;
+#: of a candidate walk: no candidates (two empty slot quads), no tests.
+_NOT_BLOCKED = ((Bool, False), (UInt32, 0), (UInt32, NONE))
+_NO_CANDIDATES = ((UInt32, 0), (Array4u, NONE), (Array4u, NONE), (UInt32, 0))
+
+
 def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float,
             face_normals: bool, active: Bool) -> tuple[Bool, UInt32, UInt32]:
     """:func:`beam_blocked` for the pyramid apex–ABCD, as a frozen function.
@@ -454,8 +488,9 @@ def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, ex
     """
     full = _broadcast(dr.width(active))
     A, B, C, D = (full(c, Array3f) for c in corners)
-    return _blocked_frozen(grid, full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float),
-                           full(exclude, UInt32), float(eps), bool(face_normals), full(active, Bool))
+    return _on_active(lambda *a: _blocked_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
+                      (full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float), full(exclude, UInt32)),
+                      full(active, Bool), _NOT_BLOCKED)
 
 
 def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt32, eps: float,
@@ -471,9 +506,10 @@ def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt3
     full = _broadcast(dr.width(active))
     near = tuple(full(c, Array3f) for c in near)
     far = tuple(full(c, Array3f) for c in far)
-    return _frustum_blocked_frozen(grid, near, far, full(near_plane[0], Array3f), full(near_plane[1], Float),
-                                   full(far_plane[0], Array3f), full(far_plane[1], Float), full(exclude, UInt32),
-                                   full(exclude2, UInt32), float(eps), bool(face_normals), full(active, Bool))
+    return _on_active(lambda *a: _frustum_blocked_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
+                      (near, far, full(near_plane[0], Array3f), full(near_plane[1], Float), full(far_plane[0], Array3f),
+                       full(far_plane[1], Float), full(exclude, UInt32), full(exclude2, UInt32)),
+                      full(active, Bool), _NOT_BLOCKED)
 
 
 @dr.freeze(**FREEZE)
@@ -500,9 +536,10 @@ def frustum_candidates(grid: Grid, near, far, near_plane, far_plane, exclude: UI
     full = _broadcast(dr.width(active))
     near = tuple(full(c, Array3f) for c in near)
     far = tuple(full(c, Array3f) for c in far)
-    return _candidates_frozen(grid, near, far, full(near_plane[0], Array3f), full(near_plane[1], Float),
-                              full(far_plane[0], Array3f), full(far_plane[1], Float), full(exclude, UInt32),
-                              float(eps), bool(face_normals), full(active, Bool))
+    return _on_active(lambda *a: _candidates_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
+                      (near, far, full(near_plane[0], Array3f), full(near_plane[1], Float), full(far_plane[0], Array3f),
+                       full(far_plane[1], Float), full(exclude, UInt32)),
+                      full(active, Bool), _NO_CANDIDATES)
 
 
 def pyramid_candidates(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32,
@@ -512,9 +549,9 @@ def pyramid_candidates(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d
     Returns ``(count, lo4, hi4, tests)``."""
     full = _broadcast(dr.width(active))
     A, B, C, D = (full(c, Array3f) for c in corners)
-    return _pyramid_candidates_frozen(grid, full(apex, Array3f), A, B, C, D, full(cap_n, Array3f),
-                                      full(cap_d, Float), full(exclude, UInt32), float(eps), bool(face_normals),
-                                      full(active, Bool))
+    return _on_active(lambda *a: _pyramid_candidates_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
+                      (full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float), full(exclude, UInt32)),
+                      full(active, Bool), _NO_CANDIDATES)
 
 
 def exact_intersects(apex, corners, poly) -> bool:

@@ -31,26 +31,38 @@ def _vec(v) -> Array3f:
 
 
 @dr.syntax
-def clip(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, active: Bool = True):
+def clip(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, active: Bool = True, graze: tuple | None = None):
     """Clip rays against convex polyhedra ``obj`` (Haines): the entry interval.
+
+    ``graze=(near, slope)``: also whether rays starting on ``obj`` run along one of its faces:
+    within ``near`` of one of its planes at ``|n · d| < slope`` (where round-off can make them
+    meet it again). The loop then visits every plane (an empty interval stays empty: ``t_in``
+    only grows, ``t_out`` only shrinks), one pass for both answers.
 
     Returns:
         ``(t_in, t_out, face)``: the ray is inside the polyhedron for
         ``t ∈ [t_in, t_out]`` (empty when ``t_in > t_out``); ``face`` is the
-        local index of the entering plane (the one that sets ``t_in``).
+        local index of the entering plane (the one that sets ``t_in``; with
+        ``graze``, not valid on an empty interval). With ``graze``, the grazing
+        mask follows as a fourth value.
     """
+    every = graze is not None
+    near, slope = graze if every else (0.0, 0.0)
     j = dr.gather(UInt32, grid.first_plane, obj, active)
     end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
     first = UInt32(j)
     t_in = Float(-INF)     # Latest entry through a front-facing plane
     t_out = Float(INF)     # Earliest exit through a back-facing plane
     face = UInt32(NONE)    # Plane of the entry
-    while active & (j < end) & (t_in <= t_out):
+    grazing = Bool(False)  # Within near of a plane, nearly parallel to it
+    while active & (j < end) & ((t_in <= t_out) | every):
         plane = dr.gather(Array4f, grid.planes, j)
         n = Array3f(plane.x, plane.y, plane.z)
         dist = plane.w - dr.dot(n, o)   # > 0: origin inside this plane
         dn = dr.dot(n, d)
         t = dist / dn
+        if dr.hint(every, mode="scalar"):
+            grazing |= (dr.abs(dist) <= near) & (dr.abs(dn) < slope)
         if dn < 0:
             if t > t_in:
                 t_in = t
@@ -60,22 +72,7 @@ def clip(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, active: Bool = True):
         elif dist < 0:
             t_out = Float(-INF)  # parallel and outside: no intersection
         j += 1
-    return t_in, t_out, face
-
-
-@dr.syntax
-def grazes(grid: Grid, obj: UInt32, o: Array3f, d: Array3f, near: Float, slope: float, active: Bool = True) -> Bool:
-    """Whether rays starting on polyhedra ``obj`` run along one of its faces: within ``near`` of
-    one of its planes at ``|n · d| < slope`` (where round-off can make them meet it again)."""
-    j = dr.gather(UInt32, grid.first_plane, obj, active)
-    end = dr.gather(UInt32, grid.first_plane, obj + 1, active)
-    graze = Bool(False)
-    while active & (j < end):
-        plane = dr.gather(Array4f, grid.planes, j)
-        n = Array3f(plane.x, plane.y, plane.z)
-        graze |= (dr.abs(plane.w - dr.dot(n, o)) <= near) & (dr.abs(dr.dot(n, d)) < slope)
-        j += 1
-    return graze
+    return (t_in, t_out, face, grazing) if every else (t_in, t_out, face)
 
 
 class _DDA:

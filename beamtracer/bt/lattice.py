@@ -39,7 +39,7 @@ class Lattice:
     cy: int                         # Its first pixel row
     obj: UInt32                     # Nearest hit's object (NONE: miss; UNTRACED: not traced yet)
     face: UInt32                    # Its face
-    blockers: list                  # Per point light: the first blocker (NONE: lit)
+    blockers: list                  # Per point light: the first blocker (NONE: lit; undefined untraced)
     spec_row: UInt32 | None         # Row of the point's ray-tree record (first hit specular), else NONE;
                                     # None without reflection and refraction beams
     trees: raytree.Trees            # The ray-tree records of this chunk
@@ -49,8 +49,10 @@ class Lattice:
         """The lattice of the chunk at pixel ``(cx, cy)`` of side ``C`` pixels, nothing traced."""
         side = C * env.N + 1
         n = side * side
+        # A point's blockers are written when it is traced and read only then (uninitialised
+        # until: a memset of the 16.8 M points of a chunk at 8×8 cost 12 ms an array).
         return Lattice(side, cx, cy, dr.full(UInt32, UNTRACED, n), dr.full(UInt32, NONE, n),
-                       [dr.full(UInt32, NONE, n) for _ in env.point_lights],
+                       [dr.empty(UInt32, n) for _ in env.point_lights],
                        dr.full(UInt32, NONE, n) if env.specular_beams else None,
                        raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))
 
