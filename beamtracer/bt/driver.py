@@ -13,7 +13,8 @@ the image into ``T×T``-pixel tiles (``--tile``); a region at level ℓ has side
 ``S = T N / 2^ℓ`` lattice units, the same for the whole level. Corner records
 live in a dense per-chunk lattice (:mod:`.lattice`): a lattice point is traced
 once, the first time a region needs it, and children reuse their parent's
-corners, tracing only the new edge midpoints and centres.
+corners, tracing only the new edge midpoints and centres (a level cut into
+leaves without beams traces none: :class:`Corners`).
 
 Per level: every region is classified at once (:mod:`.classify`); uniform
 regions are done; ambiguous regions larger than the limit split into four
@@ -29,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 
 import drjit as dr
 import numpy as np
@@ -145,7 +146,7 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
     level = Regions((idx - ry * tx) * S, ry * S, S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
                     [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights])
     uniform, leaves = [], []
-    trace_corners(env, lat, level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)), stats)
+    corners = Corners(level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)))   # the tiles'
     previous = None                       # the yield of the level above (payoff.beams_pay)
     while level is not None and level.n:
         row = stats.level(level.level, level.S / N)
@@ -155,7 +156,9 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
             # Too small for beams to pay (measured: a beam test costs about
             # as much as ten traced samples), or the level above found so few
             # regions uniform that this level's tests would cost more than
-            # they save: go straight to the limit.
+            # they save: go straight to the limit. Its corners are not traced:
+            # sub-pixel cells get a ray at their centre, pixel cells (N = 1)
+            # trace their own corners (_cut).
             leaves.extend(_limit_leaves(env, lat, level, stats))
             row["regions"] += level.n
             row["unclassified"] += level.n
@@ -166,22 +169,40 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
             # region (N = 1) is the mean of its four traced corners, a
             # sub-pixel region gets one fully traced ray either way. The
             # beam tests would only cost time. (Children keep their parent's class.)
+            if N == 1:
+                corners.trace(env, lat, stats)
             row["regions"] += level.n
             row["unclassified"] += level.n
             leaves.append(level)
             break
+        corners.trace(env, lat, stats)
         before, n = Tally.of(stats, row), level.n
-        level = _classify_level(env, lat, table, level, row, uniform, leaves, stats, regions)
+        level, corners = _classify_level(env, lat, table, level, row, uniform, leaves, stats, regions)
         previous = LevelYield.since(before, n, stats, row)
     t0 = time.perf_counter()
     Developer(env, lat, table.tables(), stats).develop(uniform, leaves, film)
     stats.time["render"] += time.perf_counter() - t0
 
 
+@dataclass
+class Corners:
+    """The lattice points a level's regions add, traced only if the level is classified (a level
+    cut straight into leaves needs none: measured 60% of the corner rays of bt 8×8 on ``cubes``
+    1024², 0.5 px regions under the beams' minimum): ``(X0 + dx, Y0 + dy)`` per offset."""
+
+    X0: UInt32          # Per region of the level above (or per tile): its corner A
+    Y0: UInt32
+    offsets: tuple      # The ``(dx, dy)`` of the new points (lattice units)
+
+    def trace(self, env: BeamEnv, lat: Lattice, stats: Stats) -> None:
+        trace_corners(env, lat, self.X0, self.Y0, self.offsets, stats)
+
+
 def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Regions, row: dict,
-                    uniform: list, leaves: list, stats: Stats, regions: list) -> Regions | None:
+                    uniform: list, leaves: list, stats: Stats, regions: list) -> tuple:
     """Classify one level: keep its uniform regions, and return the children of the ambiguous ones
-    (``None`` when none is left, or at the limit, where they become leaves)."""
+    and their new :class:`Corners` (``(None, None)`` when none is left, or at the limit, where
+    they become leaves)."""
     t0 = time.perf_counter()
     c = classify(env, lat, table, level.X0, level.Y0, level.S, stats, level.hit)
     # A region without a list of its own keeps its parent's (its base lies in the parent's).
@@ -201,7 +222,7 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
             regions.append(_region_record(env, lat, uniform[-1], c, sel))
     sel = dr.compress(~is_u)
     if dr.width(sel) == 0:
-        return None
+        return None, None
     g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
     amb = Regions(g(level.X0), g(level.Y0), level.S, level.level, g(c.cls), [g(rw) for rw in rows],
                   hit=None if c.hit is None else c.hit.gather(sel))
@@ -210,20 +231,20 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
     del c, rows     # the level's beam intermediates: not held while the children's corners are traced
     if level.S == 1:
         leaves.append(amb)
-        return None
-    return _children(env, lat, amb, stats)
+        return None, None
+    return _children(amb)
 
 
-def _children(env: BeamEnv, lat: Lattice, amb: Regions, stats: Stats) -> Regions:
-    """The four children (0,0), (1,0), (0,1), (1,1) of ambiguous regions, their new corners traced."""
+def _children(amb: Regions) -> tuple:
+    """The four children (0,0), (1,0), (0,1), (1,1) of ambiguous regions, and their new corners
+    (edge midpoints and centres; the others are their parents')."""
     h = amb.S // 2
     lanes = expand(amb.n, 4)
     r, q = lanes.r, lanes.q
     children = Regions(dr.gather(UInt32, amb.X0, r) + (q & 1) * h, dr.gather(UInt32, amb.Y0, r) + (q >> 1) * h,
                        h, amb.level + 1, dr.gather(UInt32, amb.cls, r), [dr.gather(UInt32, rw, r) for rw in amb.rows],
                        hit=None if amb.hit is None else amb.hit.gather(r))
-    trace_corners(env, lat, amb.X0, amb.Y0, ((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)), stats)
-    return children
+    return children, Corners(amb.X0, amb.Y0, ((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)))
 
 
 def _limit_leaves(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> list:
