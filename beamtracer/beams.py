@@ -218,6 +218,11 @@ def _full_box(vabc, edges, s0: Float, s1: Float):
     return b_lo, b_hi, c_lo, c_hi
 
 
+def _put4(a: Array4u, i: UInt32, v: UInt32) -> Array4u:
+    """``a`` with slot ``i`` (per lane) set to ``v``."""
+    return Array4u(*(dr.select(i == q, v, a[q]) for q in range(4)))
+
+
 class _SlabWalk:
     """The voxels of one slab's box and the objects they list (loop constants held here)."""
 
@@ -238,28 +243,31 @@ class _SlabWalk:
 
     @dr.syntax
     def slab(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, blocked: Bool, tests: UInt32,
-             blocker: UInt32):
+             blocker: UInt32, seen: Array4u, slot: UInt32):
+        """One slab of :func:`beam_blocked`. ``seen``: the last four objects proved outside the
+        beam (its separating planes hold for the whole beam, not the slab), skipped when met
+        again in a later voxel or slab; ``slot``: the next one to replace."""
         grid, beam, exclude, exclude2 = self.grid, self.beam, self.exclude, self.exclude2
         u0, u1, w0, w1 = self.cells(b_lo, b_hi, c_lo, c_hi)
         u = Int32(u0)
         while (u <= u1) & ~blocked & (b_lo <= b_hi):
             w = Int32(w0)
-            last = UInt32(NONE)
             while (w <= w1) & ~blocked:
                 vox = UInt32(k * self.st_a + u * self.st_b + w * self.st_c)
                 rng = dr.gather(Array2u, grid.ranges, vox)
                 i, end = UInt32(rng.x), UInt32(rng.y)
                 while (i < end) & ~blocked:
                     obj = dr.gather(UInt32, grid.indices, i)
-                    if (obj != exclude) & (obj != exclude2) & (obj != last):
+                    if (obj != exclude) & (obj != exclude2) & ~dr.any(seen == obj):
                         tests += 1
                         blocked = ~separated(grid, beam, obj, self.eps, self.face_normals, Bool(True))
                         blocker = dr.select(blocked, obj, blocker)
-                        last = obj
+                        seen = _put4(seen, slot, obj)
+                        slot = (slot + 1) & 3
                     i += 1
                 w += 1
             u += 1
-        return blocked, tests, blocker
+        return blocked, tests, blocker, seen, slot
 
 
 def _permuted(beam: Beam, a: Int32, b: Int32, c: Int32):
@@ -343,10 +351,13 @@ def beam_blocked(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_norma
     blocked = Bool(False)
     tests = UInt32(0)
     blocker = UInt32(NONE)
+    seen = Array4u(NONE)       # Objects proved outside (the last four)
+    slot = UInt32(0)           # The next slot of seen to replace
     k = Int32(wk.k0)
     while active & (k <= wk.k1) & ~blocked:
         b_lo, b_hi, c_lo, c_hi = wk.box(k)
-        blocked, tests, blocker = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests, blocker)
+        blocked, tests, blocker, seen, slot = walk.slab(k, b_lo, b_hi, c_lo, c_hi, blocked, tests, blocker, seen,
+                                                        slot)
         k += 1
     return blocked, tests, blocker
 
@@ -360,32 +371,34 @@ class _CollectWalk(_SlabWalk):
 
     @dr.syntax
     def collect(self, k: Int32, b_lo: Float, b_hi: Float, c_lo: Float, c_hi: Float, count: UInt32,
-                lo4: Array4u, hi4: Array4u, tests: UInt32):
+                lo4: Array4u, hi4: Array4u, tests: UInt32, seen: Array4u, slot: UInt32):
+        """One slab of :func:`beam_candidates` (``seen``, ``slot``: as :meth:`_SlabWalk.slab`)."""
         grid, beam, exclude, exclude2 = self.grid, self.beam, self.exclude, self.exclude2
         u0, u1, w0, w1 = self.cells(b_lo, b_hi, c_lo, c_hi)
         u = Int32(u0)
         while (u <= u1) & (count <= MAX_CANDIDATES) & (b_lo <= b_hi):
             w = Int32(w0)
-            last = UInt32(NONE)
             while (w <= w1) & (count <= MAX_CANDIDATES):
                 vox = UInt32(k * self.st_a + u * self.st_b + w * self.st_c)
                 rng = dr.gather(Array2u, grid.ranges, vox)
                 i, end = UInt32(rng.x), UInt32(rng.y)
                 while (i < end) & (count <= MAX_CANDIDATES):
                     obj = dr.gather(UInt32, grid.indices, i)
-                    known = dr.any(lo4 == obj) | dr.any(hi4 == obj)
-                    if (obj != exclude) & (obj != exclude2) & (obj != last) & ~known:
+                    known = dr.any(lo4 == obj) | dr.any(hi4 == obj) | dr.any(seen == obj)
+                    if (obj != exclude) & (obj != exclude2) & ~known:
                         tests += 1
                         if ~separated(grid, beam, obj, self.eps, self.face_normals, Bool(True), self.edge_planes):
                             for q in range(4):
                                 lo4[q] = dr.select(count == q, obj, lo4[q])
                                 hi4[q] = dr.select(count == q + 4, obj, hi4[q])
                             count += 1
-                        last = obj
+                        else:
+                            seen = _put4(seen, slot, obj)
+                            slot = (slot + 1) & 3
                     i += 1
                 w += 1
             u += 1
-        return count, lo4, hi4, tests
+        return count, lo4, hi4, tests, seen, slot
 
 
 @dr.syntax
@@ -413,10 +426,13 @@ def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     lo4 = Array4u(NONE)                # Slots 0-3
     hi4 = Array4u(NONE)                # Slots 4-7
     tests = UInt32(0)                  # Object tests
+    seen = Array4u(NONE)               # Objects proved outside (the last four)
+    slot = UInt32(0)                   # The next slot of seen to replace
     k = Int32(wk.k0)
     while active & (k <= wk.k1) & (count <= MAX_CANDIDATES):
         b_lo, b_hi, c_lo, c_hi = wk.box(k)
-        count, lo4, hi4, tests = walk.collect(k, b_lo, b_hi, c_lo, c_hi, count, lo4, hi4, tests)
+        count, lo4, hi4, tests, seen, slot = walk.collect(k, b_lo, b_hi, c_lo, c_hi, count, lo4, hi4, tests,
+                                                          seen, slot)
         k += 1
     return count, (lo4, hi4), tests
 
