@@ -344,20 +344,29 @@ def build(scene: Scene, grid: Grid, kind: str = "grid") -> Accel:
     return GridAccel(grid) if kind == "grid" else build_embree(scene, grid)
 
 
-def light_blockers(acc: Accel, p: Array3f, n: Array3f, obj: UInt32, lights, tmin, active) -> list:
+#: :func:`light_blockers` ``(ids=False)``: the segment is blocked, by an object not looked for.
+SOME_BLOCKER = NONE - 2
+
+
+def light_blockers(acc: Accel, p: Array3f, n: Array3f, obj: UInt32, lights, tmin, active, ids: bool = True) -> list:
     """Per point light (a position), the first blocker of the segment from each hit ``p`` to it.
 
     Hits whose face (normal ``n``) turns away from a light get no shadow ray
     and report :data:`NONE`: attached shadow is decided from the face plane,
     not from a blocker. The receiver ``obj`` is excluded (a convex object
-    cannot shadow its own front face).
+    cannot shadow its own front face). ``ids=False``: only whether each segment
+    is blocked (:meth:`Accel.blocked`), :data:`SOME_BLOCKER` where it is.
     """
     out = []
     for pos in lights:
         to_l = Array3f(*pos) - p
         dist = dr.norm(to_l)
         front = active & (dr.dot(n, to_l) > 0)
-        out.append(acc.occluded(p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
+        if ids:
+            out.append(acc.occluded(p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front))
+        else:
+            hit = acc.blocked(p, to_l / dist, dist, tmin=tmin, exclude=obj, active=front)
+            out.append(dr.select(hit, UInt32(SOME_BLOCKER), UInt32(NONE)))
     return out
 
 

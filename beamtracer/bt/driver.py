@@ -170,7 +170,7 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
             # sub-pixel region gets one fully traced ray either way. The
             # beam tests would only cost time. (Children keep their parent's class.)
             if N == 1:
-                corners.trace(env, lat, stats)
+                corners.trace(env, lat, stats, ids=False)   # pixel leaves: their corners only shade
             row["regions"] += level.n
             row["unclassified"] += level.n
             leaves.append(level)
@@ -194,8 +194,8 @@ class Corners:
     Y0: UInt32
     offsets: tuple      # The ``(dx, dy)`` of the new points (lattice units)
 
-    def trace(self, env: BeamEnv, lat: Lattice, stats: Stats) -> None:
-        trace_corners(env, lat, self.X0, self.Y0, self.offsets, stats)
+    def trace(self, env: BeamEnv, lat: Lattice, stats: Stats, ids: bool = True) -> None:
+        trace_corners(env, lat, self.X0, self.Y0, self.offsets, stats, ids)
 
 
 def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Regions, row: dict,
@@ -273,7 +273,7 @@ def _cut(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> Regions:
         g = expand(level.n, (f + 1) * (f + 1))
         gy = g.q // (f + 1)
         trace_points(env, lat, dr.gather(UInt32, level.X0, g.r) + (g.q - gy * (f + 1)),
-                     dr.gather(UInt32, level.Y0, g.r) + gy, stats)
+                     dr.gather(UInt32, level.Y0, g.r) + gy, stats, ids=False)
     return Regions(X, Y, 1, level.level + int(math.log2(f)), dr.gather(UInt32, level.cls, r),
                    [dr.gather(UInt32, pr, r) for pr in level.rows],
                    hit=None if level.hit is None else level.hit.gather(r))

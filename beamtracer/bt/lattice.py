@@ -66,22 +66,25 @@ class Lattice:
 
 
 @accel_mod.frozen
-def _corner_records(acc: accel_mod.Accel, o: Array3f, d: Array3f, lights: tuple, tmin: float):
-    """Corner records of rays: nearest hit, and per point light the first blocker.
+def _corner_records(acc: accel_mod.Accel, o: Array3f, d: Array3f, lights: tuple, tmin: float, ids: bool):
+    """Corner records of rays: nearest hit, and per point light the first blocker
+    (``ids=False``: :data:`.accel.SOME_BLOCKER` for a blocked segment, its blocker not looked for).
 
     Faces turned away from a light get no shadow ray (``NONE``: attached shadow
-    is decided from the face plane, not from the blocker). Frozen on the grid:
-    recorded once, replayed for every level and chunk.
+    is decided from the face plane, not from the blocker). Frozen: recorded
+    once (per ``ids``), replayed for every level and chunk.
     """
     t, obj, face = acc.hit(o, d, tmin=tmin)
     found = obj != NONE
     p = o + d * t
     n_f, _ = plane_of(acc.grid, obj, face, found)
-    return obj, face, accel_mod.light_blockers(acc, p, n_f, obj, lights, tmin, found)
+    return obj, face, accel_mod.light_blockers(acc, p, n_f, obj, lights, tmin, found, ids=ids)
 
 
-def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, stats: Stats) -> None:
-    """Trace the lattice points ``(X0 + dx, Y0 + dy)`` (``(dx, dy)`` in ``offsets``) not traced yet."""
+def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, stats: Stats,
+                  ids: bool = True) -> None:
+    """Trace the lattice points ``(X0 + dx, Y0 + dy)`` (``(dx, dy)`` in ``offsets``) not traced yet
+    (``ids``: as :func:`trace_points`; the corners of regions to classify need their blockers)."""
     lanes = expand(dr.width(X0), len(offsets))
     r, q = lanes.r, lanes.q
     dx = UInt32(0)
@@ -89,11 +92,16 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     for j, (ox, oy) in enumerate(offsets):
         dx = dr.select(q == j, ox, dx)
         dy = dr.select(q == j, oy, dy)
-    trace_points(env, lat, dr.gather(UInt32, X0, r) + dx, dr.gather(UInt32, Y0, r) + dy, stats)
+    trace_points(env, lat, dr.gather(UInt32, X0, r) + dx, dr.gather(UInt32, Y0, r) + dy, stats, ids)
 
 
-def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats) -> None:
-    """Trace the lattice points ``(X, Y)`` not traced yet (a point may be asked for more than once)."""
+def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats, ids: bool = True) -> None:
+    """Trace the lattice points ``(X, Y)`` not traced yet (a point may be asked for more than once).
+
+    ``ids=False``: the points' shadow rays ask only whether they are blocked
+    (:data:`.accel.SOME_BLOCKER`), for points that only shade (the corners of pixel leaves,
+    never of a region classified after them); unless the render records blockers.
+    """
     t0 = time.perf_counter()
     idx = lat.index(X, Y)
     # Each untraced point once: the first lane that asks for it claims it (deterministic), in the
@@ -111,7 +119,8 @@ def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats)
         Yt = todo // lat.side
         Xt = todo - Yt * lat.side
         o, d = generate_rays(env.frame, lat.raster(env.N, Xt, Yt))
-        obj, face, blockers = _corner_records(env.ctx.accel, o, d, env.point_positions, float(env.ctx.tmin))
+        obj, face, blockers = _corner_records(env.ctx.accel, o, d, env.point_positions, float(env.ctx.tmin),
+                                              ids or env.ctx.record_blockers)
         dr.scatter(lat.obj, obj, todo)
         dr.scatter(lat.face, face, todo)
         for k_l, b in enumerate(blockers):
