@@ -302,6 +302,17 @@ def triangles(scene: Scene) -> dict[str, np.ndarray]:
             "object": obj[tri_face].astype(np.uint32), "face": local[tri_face].astype(np.uint32)}
 
 
+@dr.freeze(**FREEZE)
+def _settle(acc: "EmbreeAccel", x: Float) -> Bool:
+    """One frozen query on a new accelerator. A frozen function's first call makes the literals
+    of a new Mitsuba scene's objects opaque (Dr.Jit's registry traversal), so the layout it
+    records is one that no later call has: the first frozen function of a render recorded
+    twice (once a render, a single call of it) and the second render recorded it again."""
+    import mitsuba as mi
+    ray = mi.Ray3f(mi.Point3f(x, x, x), mi.Vector3f(x, x, x + 1.0))
+    return Bool(acc.scene.ray_test(ray, mi.Bool(acc.coherent), mi.Bool(x > 0.0)))
+
+
 #: The last scene's accelerator: ``(scene, EmbreeAccel)``; see :class:`EmbreeAccel`.
 _last_embree: list = []
 
@@ -332,6 +343,7 @@ def build_embree(scene: Scene, grid: Grid) -> EmbreeAccel:
     acc = EmbreeAccel(grid, ms, device(UInt32, soup["object"]), device(UInt32, soup["face"]),
                       dr.opaque(Float, 1e-6 * max(size, 1e-6)))
     dr.eval(acc.tri_obj, acc.tri_face)
+    _settle(acc, dr.zeros(Float, 2))
     acc.triangles = len(soup["faces"])
     acc.build_s = time.perf_counter() - t0
     _last_embree[:] = [(scene, acc)]
