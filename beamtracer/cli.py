@@ -165,7 +165,7 @@ def _check_lattice(settings, width: int, height: int) -> None:
     if settings.tile > root:
         raise SettingsError(f"--tile {settings.tile} is larger than the image ({width}x{height}): at most {root}")
     C = settings.chunk_pixels(width, height)
-    points = (C * settings.subdiv + 1) ** 2
+    points = settings.lattice_points(C)
     if points > limits.MAX_LATTICE_POINTS:
         raise SettingsError(f"--tile {settings.tile} with --subdiv {settings.subdiv} at {width}x{height}: chunks of "
                             f"{C}x{C} pixels need {points:,} corner records, more than the limit of "

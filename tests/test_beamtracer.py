@@ -129,3 +129,14 @@ def test_a_face_edge_on_a_lattice_line_is_shaded_from_each_side(load_scene):
     b = bt.render(s, bt.BTSettings(subdiv=8), progress=False)
     r = raytracer.render(s, raytracer.RTSettings(subdiv=8), progress=False)
     assert np.abs(b.image - r.image).max() < 1e-3
+
+
+def test_the_lattice_stores_only_the_corners_of_classified_regions():
+    """DESIGN §5.1: corners are traced for classified regions only (a level cut into leaves
+    traces none, except the pixel leaves of ``--subdiv 1``), so a chunk stores the lattice at
+    the side of the smallest classified region; the same image as every finest-level point."""
+    assert bt.BTSettings(subdiv=8).lattice_step() == 8          # 1 px: 0.5 px regions are under min_beam_cells
+    assert bt.BTSettings(subdiv=8, min_beam_cells=2).lattice_step() == 2
+    assert bt.BTSettings(subdiv=8, classify_limit=True).lattice_step() == 1
+    assert bt.BTSettings(subdiv=1).lattice_step() == 1
+    assert bt.BTSettings(subdiv=16, tile=1024).lattice_points(1024) == (1024 * 16 // 8 + 1) ** 2

@@ -136,7 +136,6 @@ def test_render_records_its_accelerator(scenes_dir, tmp_path):
     (("--light-samples", "100000"), "--light-samples 100000 is more than the limit of 64"),
     (("--max-depth", "1000000"), "--max-depth 1000000 is more than the limit of 64"),
     (("--method", "bt", "--tile", "4096"), "--tile 4096 is larger than the image (64x64): at most 64"),
-    (("--method", "bt", "--tile", "1024", "--subdiv", "16", "--width", "1024"), "corner records, more than the limit"),
     # Options of the other method, given with a value other than their default.
     (("--method", "bt", "--light-samples", "4"), "--light-samples is an option of --method rt, not of --method bt"),
     (("--method", "bt", "--adaptive"), "--adaptive is an option of --method rt"),

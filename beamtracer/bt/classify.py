@@ -147,8 +147,8 @@ def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: S
             hit: KnownHit | None = None) -> Vision:
     """The four cases of Fig. 2 and the vision beam of every region (§2.1.1); a case-3 region on
     the face its parent's uniform vision beam proved (``hit``) inherits the verdict."""
-    ctx, side = env.ctx, lat.side
-    ids = [X0 + side * Y0, X0 + S + side * Y0, X0 + S + side * (Y0 + S), X0 + side * (Y0 + S)]  # A B C D
+    ctx = env.ctx
+    ids = [lat.index(X0, Y0), lat.index(X0 + S, Y0), lat.index(X0 + S, Y0 + S), lat.index(X0, Y0 + S)]  # A B C D
     objs = [dr.gather(UInt32, lat.obj, i) for i in ids]
     faces = [dr.gather(UInt32, lat.face, i) for i in ids]
     same_obj = (objs[0] == objs[1]) & (objs[0] == objs[2]) & (objs[0] == objs[3])

@@ -112,7 +112,7 @@ class Developer:
     def corner_table(self, uniform: list, leaves: list) -> tuple:
         """The records of the pixel corners of regions of a pixel or more, and those regions."""
         env, lat, N = self.env, self.lat, self.env.N
-        C = (lat.side - 1) // N
+        C = (lat.side - 1) * lat.step // N
         cside = C + 1
         n = cside * cside
         t = CornerTable(cside, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
@@ -263,7 +263,7 @@ class Developer:
         if reg.known:
             ids = dr.gather(UInt32, reg.obj, r)
         else:  # the traced record of the pixel's top-left corner
-            ids = dr.gather(UInt32, self.lat.obj, px * N + self.lat.side * (py * N))
+            ids = dr.gather(UInt32, self.lat.obj, self.lat.index(px * N, py * N))
         dr.scatter(film.obj, ids, pix, valid)
 
     def own_corners(self, reg: Regions, r: UInt32, px: UInt32, py: UInt32, quad: tuple, t: CornerTable,

@@ -34,7 +34,8 @@ UNTRACED = NONE - 1
 class Lattice:
     """Corner records of one chunk, dense over its lattice points (``side × side``)."""
 
-    side: int                       # Lattice points per row (C N + 1)
+    side: int                       # Stored points per row (C N / step + 1)
+    step: int                       # Lattice units between stored points (BTSettings.lattice_step)
     cx: int                         # The chunk's first pixel column
     cy: int                         # Its first pixel row
     obj: UInt32                     # Nearest hit's object (NONE: miss; UNTRACED: not traced yet)
@@ -47,11 +48,12 @@ class Lattice:
     @staticmethod
     def empty(env: BeamEnv, cx: int, cy: int, C: int) -> "Lattice":
         """The lattice of the chunk at pixel ``(cx, cy)`` of side ``C`` pixels, nothing traced."""
-        side = C * env.N + 1
+        step = env.s.lattice_step()
+        side = C * env.N // step + 1
         n = side * side
         # A point's blockers are written when it is traced and read only then (uninitialised
         # until: a memset of the 16.8 M points of a chunk at 8×8 cost 12 ms an array).
-        return Lattice(side, cx, cy, dr.full(UInt32, UNTRACED, n), dr.full(UInt32, NONE, n),
+        return Lattice(side, step, cx, cy, dr.full(UInt32, UNTRACED, n), dr.full(UInt32, NONE, n),
                        [dr.empty(UInt32, n) for _ in env.point_lights],
                        dr.full(UInt32, NONE, n) if env.specular_beams else None,
                        raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))
@@ -62,7 +64,16 @@ class Lattice:
                        Float(Y) * (1.0 / N) + dr.opaque(Float, float(self.cy)))
 
     def index(self, X: UInt32, Y: UInt32) -> UInt32:
-        return X + self.side * Y
+        """The record of lattice point ``(X, Y)`` (multiples of ``step``)."""
+        if self.step == 1:
+            return X + self.side * Y
+        return X // self.step + self.side * (Y // self.step)
+
+    def point(self, i: UInt32) -> tuple:
+        """The lattice point ``(X, Y)`` of record ``i``."""
+        Y = i // self.side
+        X = i - Y * self.side
+        return (X, Y) if self.step == 1 else (X * self.step, Y * self.step)
 
 
 @accel_mod.frozen
@@ -116,8 +127,7 @@ def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats,
     del fresh   # an unevaluated gather of lat.obj: the scatter below would copy the whole lattice
     n = dr.width(todo)
     if n:
-        Yt = todo // lat.side
-        Xt = todo - Yt * lat.side
+        Xt, Yt = lat.point(todo)
         o, d = generate_rays(env.frame, lat.raster(env.N, Xt, Yt))
         obj, face, blockers = _corner_records(env.ctx.accel, o, d, env.point_positions, float(env.ctx.tmin),
                                               ids or env.ctx.record_blockers)

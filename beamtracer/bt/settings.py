@@ -65,6 +65,22 @@ class BTSettings:
         c = self.chunk if self.chunk is not None else math.isqrt(LATTICE_POINTS) // self.subdiv
         return min(ceil_to(max(c, 1), self.tile), ceil_to(max(width, height), self.tile))
 
+    def lattice_step(self) -> int:
+        """Lattice units between the corner records a chunk stores: the side of the smallest
+        region the quadtree classifies (every traced corner lies on its lattice; DESIGN §5.1).
+        Levels below it are cut into leaves with rays at their cells' centres, except at
+        ``--subdiv 1``, whose pixel leaves trace their corners (step 1)."""
+        if self.subdiv == 1 or self.classify_limit:
+            return 1
+        step = self.tile * self.subdiv
+        while step // 2 >= max(self.min_beam_cells, 2):
+            step //= 2
+        return step
+
+    def lattice_points(self, C: int) -> int:
+        """The corner records of a chunk of ``C`` pixels a side."""
+        return (C * self.subdiv // self.lattice_step() + 1) ** 2
+
     def validate(self) -> "BTSettings":
         validate_common(self)
         if self.tile < 1 or self.tile & (self.tile - 1):
