@@ -460,9 +460,10 @@ def _broadcast(n: int):
     return full
 
 
-def _on_active(fn, args: tuple, active: Bool, fill: tuple) -> tuple:
-    """``fn(*args, active)`` run on the active lanes only, its results scattered back (``fill``
-    on the other lanes; ``args`` are arrays and tuples of arrays, all of ``active``'s width).
+def _on_active(fn, grid: Grid, args: tuple, consts: tuple, active: Bool, fill: tuple) -> tuple:
+    """``fn(grid, *args, *consts, active)`` run on the active lanes only, its results scattered
+    back (``fill`` on the other lanes; ``args`` are arrays and tuples of arrays, all of
+    ``active``'s width; ``consts`` Python values).
 
     A beam test is a loop that a SIMD packet runs until its slowest lane is done, so a packet
     with one active lane costs as much as a full one. The callers' masks leave most lanes out
@@ -478,10 +479,10 @@ def _on_active(fn, args: tuple, active: Bool, fill: tuple) -> tuple:
     if m == 0:
         return tuple(dr.full(t, value, n) for t, value in fill)
     if m == n or m == 1:
-        return fn(*args, active)
+        return fn(grid, *args, *consts, active)
     pick = lambda v: tuple(pick(x) for x in v) if isinstance(v, tuple) else dr.gather(type(v), v, idx)  # noqa: E731
     res = []
-    for v, (t, value) in zip(fn(*(pick(a) for a in args), dr.gather(Bool, active, idx)), fill):
+    for v, (t, value) in zip(fn(grid, *(pick(a) for a in args), *consts, dr.gather(Bool, active, idx)), fill):
         full = dr.full(t, value, n)
         dr.scatter(full, v, idx)
         res.append(full)
@@ -504,9 +505,10 @@ def blocked(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, ex
     """
     full = _broadcast(dr.width(active))
     A, B, C, D = (full(c, Array3f) for c in corners)
-    return _on_active(lambda *a: _blocked_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
-                      (full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float), full(exclude, UInt32)),
-                      full(active, Bool), _NOT_BLOCKED)
+    return _on_active(_blocked_frozen, grid,
+                      (full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float),
+                       full(exclude, UInt32)),
+                      (float(eps), bool(face_normals)), full(active, Bool), _NOT_BLOCKED)
 
 
 def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt32, eps: float,
@@ -522,10 +524,10 @@ def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt3
     full = _broadcast(dr.width(active))
     near = tuple(full(c, Array3f) for c in near)
     far = tuple(full(c, Array3f) for c in far)
-    return _on_active(lambda *a: _frustum_blocked_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
+    return _on_active(_frustum_blocked_frozen, grid,
                       (near, far, full(near_plane[0], Array3f), full(near_plane[1], Float), full(far_plane[0], Array3f),
                        full(far_plane[1], Float), full(exclude, UInt32), full(exclude2, UInt32)),
-                      full(active, Bool), _NOT_BLOCKED)
+                      (float(eps), bool(face_normals)), full(active, Bool), _NOT_BLOCKED)
 
 
 @dr.freeze(**FREEZE)
@@ -552,10 +554,10 @@ def frustum_candidates(grid: Grid, near, far, near_plane, far_plane, exclude: UI
     full = _broadcast(dr.width(active))
     near = tuple(full(c, Array3f) for c in near)
     far = tuple(full(c, Array3f) for c in far)
-    return _on_active(lambda *a: _candidates_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
+    return _on_active(_candidates_frozen, grid,
                       (near, far, full(near_plane[0], Array3f), full(near_plane[1], Float), full(far_plane[0], Array3f),
                        full(far_plane[1], Float), full(exclude, UInt32)),
-                      full(active, Bool), _NO_CANDIDATES)
+                      (float(eps), bool(face_normals)), full(active, Bool), _NO_CANDIDATES)
 
 
 def pyramid_candidates(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d: Float, exclude: UInt32,
@@ -565,9 +567,10 @@ def pyramid_candidates(grid: Grid, apex: Array3f, corners, cap_n: Array3f, cap_d
     Returns ``(count, lo4, hi4, tests)``."""
     full = _broadcast(dr.width(active))
     A, B, C, D = (full(c, Array3f) for c in corners)
-    return _on_active(lambda *a: _pyramid_candidates_frozen(grid, *a[:-1], float(eps), bool(face_normals), a[-1]),
-                      (full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float), full(exclude, UInt32)),
-                      full(active, Bool), _NO_CANDIDATES)
+    return _on_active(_pyramid_candidates_frozen, grid,
+                      (full(apex, Array3f), A, B, C, D, full(cap_n, Array3f), full(cap_d, Float),
+                       full(exclude, UInt32)),
+                      (float(eps), bool(face_normals)), full(active, Bool), _NO_CANDIDATES)
 
 
 def exact_intersects(apex, corners, poly) -> bool:

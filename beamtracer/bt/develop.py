@@ -112,8 +112,7 @@ class Developer:
     def corner_table(self, uniform: list, leaves: list) -> tuple:
         """The records of the pixel corners of regions of a pixel or more, and those regions."""
         env, lat, N = self.env, self.lat, self.env.N
-        C = (lat.side - 1) * lat.step // N
-        cside = C + 1
+        cside = lat.C + 1
         n = cside * cside
         t = CornerTable(cside, dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
                         [dr.full(UInt32, SHADOW, n) for _ in env.state_lights], dr.zeros(UInt32, n),

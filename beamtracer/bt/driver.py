@@ -135,7 +135,7 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
     """The quadtree of one chunk, level by level, then its pixels."""
     s, N, T = env.s, env.N, env.s.tile
     W, H = env.frame.width, env.frame.height
-    C = (lat.side - 1) * lat.step // N
+    C = lat.C
     table = CandidateTable.empty(len(env.sphere_lights))
     # Level 0: the tiles of this chunk that overlap the image.
     tx = (min(C, W - lat.cx) + T - 1) // T

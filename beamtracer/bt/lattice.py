@@ -36,6 +36,7 @@ class Lattice:
 
     side: int                       # Stored points per row (C N / step + 1)
     step: int                       # Lattice units between stored points (BTSettings.lattice_step)
+    C: int                          # The chunk's side in pixels
     cx: int                         # The chunk's first pixel column
     cy: int                         # Its first pixel row
     obj: UInt32                     # Nearest hit's object (NONE: miss; UNTRACED: not traced yet)
@@ -48,12 +49,11 @@ class Lattice:
     @staticmethod
     def empty(env: BeamEnv, cx: int, cy: int, C: int) -> "Lattice":
         """The lattice of the chunk at pixel ``(cx, cy)`` of side ``C`` pixels, nothing traced."""
-        step = env.s.lattice_step()
-        side = C * env.N // step + 1
+        side = env.s.lattice_side(C)
         n = side * side
         # A point's blockers are written when it is traced and read only then (uninitialised
         # until: a memset of the 16.8 M points of a chunk at 8×8 cost 12 ms an array).
-        return Lattice(side, step, cx, cy, dr.full(UInt32, UNTRACED, n), dr.full(UInt32, NONE, n),
+        return Lattice(side, env.s.lattice_step(), C, cx, cy, dr.full(UInt32, UNTRACED, n), dr.full(UInt32, NONE, n),
                        [dr.empty(UInt32, n) for _ in env.point_lights],
                        dr.full(UInt32, NONE, n) if env.specular_beams else None,
                        raytree.Trees.empty(raytree.tree_nodes(env.ctx.max_depth), len(env.point_lights)))

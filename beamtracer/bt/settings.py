@@ -14,8 +14,9 @@ from ..pipeline import validate_common
 #: How a uniform pixel's texture is filtered: over the pixel's quad ABCD, or the paper's mean of
 #: the four corner rays' own lookups (each over a pixel-sized quad around its corner; §2.2.1).
 TEXTURE_FILTERS = ("pixel", "corners")
-#: Corner records of one chunk by default: chunks of ``C`` pixels with ``(C N)² ≤ LATTICE_POINTS``
-#: (``C`` = 512 at 8×8, 4096 at 1×1). The lattice and what a chunk's levels allocate grow with it,
+#: Finest lattice points of one chunk by default: chunks of ``C`` pixels with ``(C N)² ≤ LATTICE_POINTS``
+#: (``C`` = 512 at 8×8, 4096 at 1×1). What a chunk's levels allocate grows with it (its corner
+#: records only with ``(C N / lattice_step)²``),
 #: so it bounds the beam tracer's memory whatever the image (DESIGN §5.1). Measured (`cubes`
 #: 1024², bt 8×8): chunks of 256 pixels took 39% less memory and 18–30% more time than 512.
 LATTICE_POINTS = 1 << 24
@@ -77,9 +78,13 @@ class BTSettings:
             step //= 2
         return step
 
+    def lattice_side(self, C: int) -> int:
+        """The corner records per row of a chunk of ``C`` pixels a side."""
+        return C * self.subdiv // self.lattice_step() + 1
+
     def lattice_points(self, C: int) -> int:
         """The corner records of a chunk of ``C`` pixels a side."""
-        return (C * self.subdiv // self.lattice_step() + 1) ** 2
+        return self.lattice_side(C) ** 2
 
     def validate(self) -> "BTSettings":
         validate_common(self)
