@@ -174,6 +174,12 @@ class Scene:
 
     def content_hash(self) -> str:
         """SHA-256 of the canonical text (and texture images): a cache key."""
+        return self._content_hash
+
+    @cached_property
+    def _content_hash(self) -> str:
+        # Once a scene: every render's statistics name it, and writing the text of ``crowd``'s
+        # 20,000 objects took 2.3 s (0.27 s for ``cubes``' 2,060), after each render.
         h = hashlib.sha256(self.to_json_text().encode())
         for m in self.materials:
             if m.texture is not None and m.texture.image is not None:
