@@ -6,7 +6,7 @@ both renderers can use it. What the two *drivers* share above the substrate
 (settings validation, ``prepare``) is in :mod:`.pipeline`.
 
 - Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`; the options of
-  ``dr.freeze`` (:data:`FREEZE`); the mode of wide scatter-reductions (:data:`WIDE`).
+  ``dr.freeze`` (:data:`FREEZE`); the mode of a wide scatter-reduction (:func:`reduce_mode`).
 - Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
@@ -44,18 +44,23 @@ INF = float("inf")
 #: tested (tests/test_accel.py).
 FREEZE = {"auto_opaque": False, "warn_after": 10_000}
 
-#: The ``mode`` of scatter-reductions into arrays of an image's or a lattice's size (the film, the
-#: lattice's and the corner table's claims, every :class:`ExactSum`): atomics, pre-reduced within
-#: a SIMD packet (``Local``; a sub-pixel wavefront's leaves come in runs of one pixel each).
-#: Left to ``Auto``, Dr.Jit's LLVM backend expands a target of up to
-#: :func:`drjit.expand_threshold` entries (2^20: the film of a 1024² image) into one copy per
-#: thread on every call, then adds the copies up: a memset, a copy and a reduction of the whole
-#: target per call. Measured (this machine, 3 integer adds into a 2^20 film, median of 5): 2 M
-#: terms in runs of 16 a pixel took 10.2 ms ``Auto``, 13.7 ms ``Direct``, 5.7 ms ``Local``;
-#: 2 M scattered terms 36.6, 22.0 and 22.1 ms; 64 k terms 6.2, 2.5 and 2.0 ms. The same bytes
-#: in any mode (integer sums; min and max do not depend on order). Small targets (the seen ids,
-#: per-region flags), where many terms meet, keep ``Auto``.
-WIDE = dr.ReduceMode.Local
+
+def reduce_mode(terms, target) -> dr.ReduceMode:
+    """The ``mode`` of a scatter-reduction of ``terms`` (an index array or its width) into
+    ``target`` (an array or its size) that is as large as an image or a lattice: Dr.Jit's
+    ``Auto`` where the terms are at least as many as the target's entries, else atomics
+    pre-reduced within a SIMD packet (``Local``).
+
+    ``Auto`` on the LLVM backend *expands* a target of up to :func:`drjit.expand_threshold`
+    entries (2^20: the film of a 1024² image) into one copy per thread on every call, then
+    adds the copies up: a memset, a copy and a reduction of the whole target, which pays for
+    itself over many terms (a 2 M-leaf wavefront into the film) and not over few (a level's
+    corner claims in the lattice, DESIGN §9). The same bytes in any mode: integer sums, min
+    and max do not depend on order. Small targets where many terms meet (the seen ids,
+    per-region flags) keep ``Auto`` (no call here)."""
+    n = target if isinstance(target, int) else dr.width(target)
+    k = terms if isinstance(terms, int) else dr.width(terms)
+    return dr.ReduceMode.Auto if k >= n else dr.ReduceMode.Local
 
 
 # ---------------------------------------------------------------- lanes
@@ -171,7 +176,7 @@ class ExactSum:
     def add(self, value, index: UInt32, active=True) -> None:
         """``sum[index[k]] += value[k]`` where ``active[k]``."""
         for part, v in zip(self.parts, self._terms(value)):
-            dr.scatter_reduce(dr.ReduceOp.Add, part, v, index, active, mode=WIDE)
+            dr.scatter_reduce(dr.ReduceOp.Add, part, v, index, active, mode=reduce_mode(index, part))
 
     def put(self, value, index: UInt32, active=True) -> None:
         """``sum[index[k]] = value[k]`` where ``active[k]``: the only term of indices that get no

@@ -30,7 +30,7 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, WIDE, ExactSum, cat, expand, n_true, plane_t
+from ..common import NONE, ExactSum, cat, expand, n_true, plane_t, reduce_mode
 from ..shading import DIFFUSE, Rays, radiance
 from ..trace import plane_of
 from . import raytree
@@ -134,7 +134,7 @@ class Developer:
             ci = (dr.gather(UInt32, reg.X0, r) // N + qx) + cside * (dr.gather(UInt32, reg.Y0, r) // N + qy)
             key = dr.arange(UInt32, dr.width(ci)) + dr.opaque(UInt32, first)
             first += dr.width(ci)
-            dr.scatter_reduce(dr.ReduceOp.Min, claim, key, ci, mode=WIDE)
+            dr.scatter_reduce(dr.ReduceOp.Min, claim, key, ci, mode=reduce_mode(ci, n))
             writes.append((reg, r, ci, key))
             pixel_regions.append(reg)
         dr.eval(claim)
@@ -146,7 +146,7 @@ class Developer:
                 dr.scatter(t.states[k_l], dr.gather(UInt32, reg.states[k_l], r), ci, win)
             for k_s, rw in enumerate(reg.rows):
                 # Any such row holds the corner's blockers; the smallest wins, so a list beats none.
-                dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], dr.gather(UInt32, rw, r), ci, mode=WIDE)
+                dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], dr.gather(UInt32, rw, r), ci, mode=reduce_mode(ci, n))
             dr.scatter(t.known, 1, ci, win)
         # Then the leaves' corners, evaluated apart so that they override: their own traced records
         # (every leaf writes the same record at a shared corner).
@@ -162,7 +162,7 @@ class Developer:
                 for dx, dy in ((0, 0), (reg.S, 0), (0, reg.S), (reg.S, reg.S)):
                     ci = (reg.X0 + dx) + cside * (reg.Y0 + dy)
                     for k_s, rw in enumerate(reg.rows):
-                        dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci, mode=WIDE)
+                        dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci, mode=reduce_mode(ci, n))
                     dr.scatter(t.known, 2, ci)
                 pixel_regions.append(reg)
             dr.eval(t.known, *t.rows)
@@ -345,8 +345,9 @@ class Developer:
         pix = px + W * py
         w = (S / N) ** 2
         film.image.add(L * w, pix, valid)
-        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid, mode=WIDE)
-        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, UInt32(reg.cls), pix, valid, mode=WIDE)
+        mode = reduce_mode(pix, film.depth)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid, mode=mode)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, UInt32(reg.cls), pix, valid, mode=mode)
         # The object AOV: the cell holding the pixel's centre (one writer a pixel, as in the ray tracer).
         half = N // 2
         mid = (X0 % N <= half) & (half < X0 % N + S) & (Y0 % N <= half) & (half < Y0 % N + S)

@@ -19,7 +19,7 @@ import numpy as np
 from .. import accel as accel_mod
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, WIDE, expand
+from ..common import NONE, expand, reduce_mode
 from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
@@ -122,7 +122,7 @@ def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats,
     # in a 5.5 s render, cubes 1024², bt 8×8).
     lane = dr.arange(UInt32, dr.width(idx))
     fresh = dr.gather(UInt32, lat.obj, idx) == UNTRACED
-    dr.scatter_reduce(dr.ReduceOp.Min, lat.face, lane, idx, fresh, mode=WIDE)
+    dr.scatter_reduce(dr.ReduceOp.Min, lat.face, lane, idx, fresh, mode=reduce_mode(idx, lat.face))
     todo = dr.gather(UInt32, idx, dr.compress(fresh & (dr.gather(UInt32, lat.face, idx, fresh) == lane)))
     del fresh   # an unevaluated gather of lat.obj: the scatter below would copy the whole lattice
     n = dr.width(todo)
