@@ -32,6 +32,7 @@ ray lands bit-identically where either accelerator's traced ray lands.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -40,7 +41,7 @@ import numpy as np
 
 from . import trace
 from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
-from .common import FREEZE, INF, NONE, device, plane_t
+from .common import FREEZE, INF, NONE, device, freeze, plane_t
 from .errors import one_of
 from .grid import Grid
 from .scene import Scene
@@ -382,19 +383,22 @@ def light_blockers(acc: Accel, p: Array3f, n: Array3f, obj: UInt32, lights, tmin
     return out
 
 
-def frozen(fn):
-    """``fn(acc, ...)`` frozen (``dr.freeze``) when ``acc`` may be frozen, else called as it is.
+def frozen(fn=None, *, wavefront: tuple[int, ...] = ()):
+    """``fn(acc, ...)`` frozen (:func:`.common.freeze`) when ``acc`` may be frozen, else called as it is.
 
     Tracing the grid's nested loops in Python costs more than running them, so
     their functions are recorded once and replayed (DESIGN §9); so did tracing
     the Embree calls of the corner records (cubes 1024², bt 1×1: 0.8 s against
-    0.4 s for the grid's frozen ones). Options: :data:`.common.FREEZE`.
+    0.4 s for the grid's frozen ones). ``wavefront``: the positions of the
+    per-ray arguments after ``acc``, padded as :func:`.common.freeze` says.
     """
-    rec = dr.freeze(fn, **FREEZE)
+    if fn is None:
+        return functools.partial(frozen, wavefront=wavefront)
+    rec = freeze(fn, wavefront=tuple(i + 1 for i in wavefront))
 
     def call(acc: Accel, *args, **kwargs):
         return (rec if acc.freezable else fn)(acc, *args, **kwargs)
     call.__doc__ = fn.__doc__
     call.__name__ = fn.__name__
-    call.recording = rec
+    call.recording = rec.recording
     return call

@@ -34,7 +34,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .backend import Array2u, Array3f, Array3i, Array4f, Array4u, Bool, Float, Int32, UInt32
-from .common import FREEZE, NONE
+from .common import FREEZE, NONE, distinct, free_width, widths
 from .grid import Grid
 
 INF = float("inf")
@@ -470,21 +470,30 @@ def _on_active(fn, grid: Grid, args: tuple, consts: tuple, active: Bool, fill: t
     (a level's vision beams are its case-3 regions, its shadow beams the lit ones), so the
     beams are compressed into a wavefront of their own first. The same verdicts lane by lane.
     Measured: bt 8×8, ``cubes`` 1024², 13-34% of the lanes active (DESIGN §9).
-    A wavefront of one lane would make the frozen function record again (a width of 1 is a
-    scalar to ``dr.freeze``): then, and when every lane is active, ``fn`` runs as it is.
+
+    One recording serves every call (DESIGN §9): no variable reaches ``fn`` twice
+    (:func:`.common.distinct`), and the wavefront is padded with inactive lanes past a width
+    that would make ``dr.freeze`` record again (:func:`.common.free_width`: 1, and the widths of
+    the grid's tables).
     """
     n = dr.width(active)
     idx = dr.compress(active)
     m = dr.width(idx)
     if m == 0:
         return tuple(dr.full(t, value, n) for t, value in fill)
-    if m == n or m == 1:
-        return fn(grid, *args, *consts, active)
+    w = free_width(m, widths(grid) | {1})
+    if m == n and w == n:
+        return fn(grid, *distinct(args), *consts, active)
+    lane = dr.arange(UInt32, w)
+    real = lane < m
+    if w > m:   # padding lanes repeat the first active lane, inactive
+        idx = dr.gather(UInt32, idx, dr.select(real, lane, 0))
     pick = lambda v: tuple(pick(x) for x in v) if isinstance(v, tuple) else dr.gather(type(v), v, idx)  # noqa: E731
     res = []
-    for v, (t, value) in zip(fn(grid, *(pick(a) for a in args), *consts, dr.gather(Bool, active, idx)), fill):
+    for v, (t, value) in zip(fn(grid, *distinct(tuple(pick(a) for a in args)), *consts,
+                                dr.gather(Bool, active, idx) & real), fill):
         full = dr.full(t, value, n)
-        dr.scatter(full, v, idx)
+        dr.scatter(full, v, idx, real)
         res.append(full)
     return tuple(res)
 

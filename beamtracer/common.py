@@ -6,7 +6,7 @@ both renderers can use it. What the two *drivers* share above the substrate
 (settings validation, ``prepare``) is in :mod:`.pipeline`.
 
 - Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`; the options of
-  ``dr.freeze`` (:data:`FREEZE`); the mode of a wide scatter-reduction (:func:`reduce_mode`).
+  ``dr.freeze`` (:data:`FREEZE`), called so that it replays (:func:`freeze`); the mode of a wide scatter-reduction (:func:`reduce_mode`).
 - Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
@@ -21,6 +21,8 @@ both renderers can use it. What the two *drivers* share above the substrate
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import os
 import tempfile
 from dataclasses import dataclass
@@ -43,6 +45,122 @@ INF = float("inf")
 #: fire there without a fault. What matters, that a second render of a scene records nothing, is
 #: tested (tests/test_accel.py).
 FREEZE = {"auto_opaque": False, "warn_after": 10_000}
+
+
+def map_arrays(tree, f):
+    """``tree`` with every flat Dr.Jit array ``x`` in it replaced by ``f(x)``, in traversal order
+    (arrays nested in tuples, lists, dicts, Dr.Jit static arrays such as ``Array3f`` and
+    dataclasses; anything else as it is)."""
+    if isinstance(tree, (tuple, list)):
+        return type(tree)(map_arrays(y, f) for y in tree)
+    if isinstance(tree, dict):
+        return {k: map_arrays(v, f) for k, v in tree.items()}
+    if dataclasses.is_dataclass(tree) and not isinstance(tree, type):
+        new = {fl.name: map_arrays(getattr(tree, fl.name), f) for fl in dataclasses.fields(tree) if fl.init}
+        if all(v is getattr(tree, k) for k, v in new.items()):
+            return tree     # the same object, with what is set on it beside its fields
+        return dataclasses.replace(tree, **new)
+    if not dr.is_array_v(tree):
+        return tree
+    if dr.depth_v(tree) > 1:
+        return type(tree)(*(map_arrays(tree[i], f) for i in range(len(tree))))
+    return f(tree)
+
+
+def _copy(x):
+    """``x`` in memory of its own (a scatter: a gather by ``arange`` is elided as an identity)."""
+    y = dr.empty(type(x), dr.width(x))
+    dr.scatter(y, x, dr.arange(UInt32, dr.width(x)))
+    return y
+
+
+def distinct(tree):
+    """``tree`` (nested as for :func:`map_arrays`) with no variable in it twice: a repeated one is
+    replaced by a copy in memory of its own. The values are the same.
+
+    ``dr.freeze`` keys a recording on how many distinct variables its inputs hold (drjit 1.5), and
+    equal literals are one variable: the eye ``(0, y, 0)`` broadcast gives its x and z one index. A
+    vision beam (apex the eye) and a shadow beam (apex a light) of the same frozen beam test then
+    had two layouts, and the first render of a process recorded the test twice (DESIGN §9)."""
+    seen: set[int] = set()
+
+    def one(x):
+        if x.index in seen:
+            x = _copy(x)
+        seen.add(x.index)
+        return x
+
+    return map_arrays(tree, one)
+
+
+def widths(tree) -> set[int]:
+    """The widths of the arrays in ``tree`` (nested as for :func:`map_arrays`)."""
+    out: set[int] = set()
+
+    def one(x):
+        out.add(dr.width(x))
+        return x
+
+    map_arrays(tree, one)
+    return out
+
+
+def free_width(w: int, taken: set[int]) -> int:
+    """The least width ``≥ w`` not in ``taken``.
+
+    ``dr.freeze`` also keys a recording on which of its inputs share a width (drjit 1.5: "size
+    equivalence classes") and on width 1 (a scalar to it): a wavefront whose width happens to
+    equal that of one of the grid's tables recorded anew (measured: ``room`` 256², bt 8×8, the
+    beam test twice and a ray-tree depth five times in a first render). Frozen callers pad their
+    wavefront to this width (:func:`pad`) with ``taken`` the widths of their other inputs."""
+    while w in taken:
+        w += 1
+    return w
+
+
+def pad(tree, w: int, w2: int):
+    """The arrays of width ``w`` in ``tree`` padded to ``w2`` with copies of their first lane."""
+    if w2 == w:
+        return tree
+    lane = dr.arange(UInt32, w2)
+    src = dr.select(lane < w, lane, 0)
+    return map_arrays(tree, lambda x: dr.gather(type(x), x, src) if dr.width(x) == w else x)
+
+
+def unpad(tree, w2: int, w: int):
+    """The arrays of width ``w2`` in ``tree`` cut to their first ``w`` lanes (undoes :func:`pad`)."""
+    if w2 == w:
+        return tree
+    lane = dr.arange(UInt32, w)
+    return map_arrays(tree, lambda x: dr.gather(type(x), x, lane) if dr.width(x) == w2 else x)
+
+
+def freeze(fn=None, *, wavefront: tuple[int, ...] = ()):
+    """``fn`` frozen (``dr.freeze`` with :data:`FREEZE`), called so that one recording serves
+    every call of the same scene and settings (DESIGN §9).
+
+    No variable reaches ``fn`` twice (:func:`distinct`), and the positional arguments at
+    ``wavefront`` (one lane a ray or a beam) are padded past a width that would make
+    ``dr.freeze`` record again (:func:`free_width`, against the widths of the other arguments),
+    the results cut back (:func:`unpad`). ``fn`` must not write to its inputs: a padding lane
+    repeats the first lane. ``.recording`` is the frozen function (``n_recordings``, ``clear``)."""
+    if fn is None:
+        return functools.partial(freeze, wavefront=wavefront)
+    rec = dr.freeze(fn, **FREEZE)
+
+    def call(*args, **kwargs):
+        args, kwargs = distinct((args, kwargs))
+        if not wavefront:
+            return rec(*args, **kwargs)
+        w = max(widths(args[wavefront[0]]))   # the lanes' width (a field may be a width-1 scalar)
+        rest = [a for i, a in enumerate(args) if i not in wavefront]
+        w2 = free_width(w, widths((rest, kwargs)) | {1})
+        args = tuple(pad(a, w, w2) if i in wavefront else a for i, a in enumerate(args))
+        return unpad(rec(*args, **kwargs), w2, w)
+
+    functools.update_wrapper(call, fn)
+    call.recording = rec
+    return call
 
 
 def reduce_mode(terms, target) -> dr.ReduceMode:
@@ -88,9 +206,7 @@ def device(t, a):
     every frozen beam test (measured). A scatter copies it into Dr.Jit's own,
     aligned memory (a gather by ``arange`` would be elided as an identity).
     """
-    x = t(a)
-    y = dr.empty(t, dr.width(x))
-    dr.scatter(y, x, dr.arange(UInt32, dr.width(x)))
+    y = _copy(t(a))
     dr.eval(y)
     return y
 

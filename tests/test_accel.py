@@ -121,17 +121,22 @@ def test_accel_setting_is_validated():
         assert cls().accel == "embree"
 
 
-def _recordings() -> dict:
-    """How many times each frozen function of the project has recorded."""
+def _frozen() -> dict:
+    """Every frozen function of the project."""
     from beamtracer import beams
     from beamtracer.bt import lattice, raytree, reflection
-    return {"blocked": beams._blocked_frozen.n_recordings,
-            "frustum_blocked": beams._frustum_blocked_frozen.n_recordings,
-            "candidates": beams._candidates_frozen.n_recordings,
-            "pyramid_candidates": beams._pyramid_candidates_frozen.n_recordings,
-            "corner_records": lattice._corner_records.recording.n_recordings,
-            "tree_step": raytree._tree_step.recording.n_recordings,
-            "node_beam": reflection._node_beam.n_recordings}
+    return {"blocked": beams._blocked_frozen,
+            "frustum_blocked": beams._frustum_blocked_frozen,
+            "candidates": beams._candidates_frozen,
+            "pyramid_candidates": beams._pyramid_candidates_frozen,
+            "corner_records": lattice._corner_records.recording,
+            "tree_step": raytree._tree_step.recording,
+            "node_beam": reflection._node_beam.recording}
+
+
+def _recordings() -> dict:
+    """How many times each frozen function of the project has recorded."""
+    return {k: f.n_recordings for k, f in _frozen().items()}
 
 
 @pytest.mark.parametrize("kind", accel.ACCELS)
@@ -147,6 +152,37 @@ def test_a_second_render_replays_every_frozen_function(kind, load_scene):
     assert _recordings() == before
     assert before["corner_records"] > 0 and before["tree_step"] > 0 and before["blocked"] > 0
     np.testing.assert_array_equal(first.image, second.image)
+
+
+@pytest.mark.parametrize("kind", accel.ACCELS)
+@pytest.mark.parametrize("name, trees", [("town", 0), ("room", 2)])
+def test_a_first_render_records_each_frozen_function_once(name, trees, kind, load_scene):
+    """DESIGN §9: the first render of a scene records each beam test and the corner records once
+    (the vision beams' apex, the eye, has equal x and z in both scenes), and a ray-tree depth twice
+    (the first depth's hits are known); ``room``'s wavefronts meet the widths of its tables."""
+    from beamtracer import bt
+    for f in _frozen().values():
+        f.clear()   # as in a fresh process
+    bt.render(load_scene(name).with_resolution(256, 256), BTSettings(subdiv=8, accel=kind), progress=False)
+    assert _recordings() == {"blocked": 1, "frustum_blocked": 0, "candidates": 0, "pyramid_candidates": 0,
+                    "corner_records": 1, "tree_step": trees, "node_beam": 1 if trees else 0}
+
+
+def test_frozen_inputs_are_distinct_and_padded():
+    """The helpers that keep ``dr.freeze``'s key the same from one call to the next (DESIGN §9)."""
+    import drjit as dr
+    from beamtracer.common import distinct, free_width, pad, unpad
+    eye = dr.zeros(Array3f, 5) + Array3f(0.0, 2.0, 0.0)
+    assert eye.x.index == eye.z.index                      # what made the beam test record twice
+    x = UInt32([4, 5, 6, 7, 8])
+    a, (b, c) = distinct((eye, (x, x)))
+    assert len({a.x.index, a.y.index, a.z.index, b.index, c.index}) == 5
+    assert np.array_equal(_np3(a), _np3(eye)) and np.array_equal(np.array(c), np.array(x))
+    assert free_width(5, {1, 5, 6}) == 7 and free_width(4, {1, 5}) == 4
+    table = UInt32([1, 2, 3])
+    p, t = pad((x, table), 5, 7)
+    assert np.array_equal(np.array(p), [4, 5, 6, 7, 8, 4, 4]) and t is table
+    assert np.array_equal(np.array(unpad(p, 7, 5)), np.array(x))
 
 
 @pytest.mark.parametrize("name", ["room", "town"])

@@ -76,7 +76,7 @@ class Lattice:
         return (X, Y) if self.step == 1 else (X * self.step, Y * self.step)
 
 
-@accel_mod.frozen
+@accel_mod.frozen(wavefront=(0, 1))
 def _corner_records(acc: accel_mod.Accel, o: Array3f, d: Array3f, lights: tuple, tmin: float, ids: bool):
     """Corner records of rays: nearest hit, and per point light the first blocker
     (``ids=False``: :data:`.accel.SOME_BLOCKER` for a blocked segment, its blocker not looked for).

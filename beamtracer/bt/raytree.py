@@ -177,7 +177,7 @@ class TreeStep:
     refracts: Bool          # A refracted ray exists (glass, no total internal reflection)
 
 
-@accel_mod.frozen
+@accel_mod.frozen(wavefront=(1,))
 def _tree_step(acc: accel_mod.Accel, mats: Materials, rays: TreeRays, lights, tmin, first) -> TreeStep:
     """One depth of :func:`trace_tree` (frozen on the grid: recorded once, replayed for every depth and level)."""
     grid = acc.grid

@@ -55,7 +55,7 @@ import drjit as dr
 
 from .. import beams
 from ..backend import Array3f, Bool, Float, UInt32
-from ..common import FREEZE, NONE, cat, n_true, plane_t, total
+from ..common import NONE, cat, freeze, n_true, plane_t, total
 from ..grid import Grid
 from ..shading import DIELECTRIC, DIFFUSE, interface, reflect, refracted
 from ..trace import plane_of
@@ -152,7 +152,7 @@ class NodeBeam:
     in_glass: Bool      # The rays travel inside a glass block
 
 
-@dr.freeze(**FREEZE)
+@freeze(wavefront=(2,))
 def _node_beam(grid, beam_grid, nb: NodeBeam, c: BeamTolerances):
     """The beam of one ray-tree node per lane, and whether it is uniform (frozen).
 
