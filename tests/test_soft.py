@@ -108,6 +108,27 @@ def test_soft_shadow_beam_holds_every_segment_from_the_quad_to_the_sphere():
     assert checked > 20
 
 
+def test_weight_tables_are_kept_on_disk(tmp_path, monkeypatch):
+    """DESIGN §9: a table computed once is loaded by a later process, bit for bit; a file that
+    cannot be read is computed again."""
+    from beamtracer.bt import weights
+    monkeypatch.setenv("BEAMTRACER_CACHE", str(tmp_path))
+    calls = []
+
+    def compute(K, fine):
+        calls.append((K, fine))
+        return weights._cell_moments(K, fine)
+
+    first = weights._kept("moments", 4, 32, compute)
+    (path,) = tmp_path.glob("moments-K4-fine32-*.npz")
+    again = weights._kept("moments", 4, 32, compute)
+    assert calls == [(4, 32)] and len(again) == len(first) == 3
+    assert all(a.dtype == b.dtype and a.tobytes() == b.tobytes() for a, b in zip(first, again))
+    path.write_bytes(b"not a table")
+    assert weights._kept("moments", 4, 32, compute)[2].tobytes() == first[2].tobytes()
+    assert calls == [(4, 32), (4, 32)]
+
+
 def test_cell_weights_are_solid_angle_fractions():
     """Weights sum to 1; against Monte Carlo in the cone (uniform in solid angle), per level."""
     K = 8

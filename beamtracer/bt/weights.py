@@ -31,18 +31,25 @@ The irradiance of the whole sphere, horizon clipped, is
 the split.
 
 Tables are per level, over ``sin α`` in :data:`WEIGHT_ROWS` rows; lookups
-(:func:`weight`, :func:`cosine_weight`) interpolate linearly between rows.
+(:func:`weight`, :func:`cosine_weight`) interpolate linearly between rows. They are
+kept on disk between processes (:func:`cache_dir`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import math
+import os
+import zipfile
 from functools import lru_cache
+from pathlib import Path
 
 import drjit as dr
 import numpy as np
 
 from ..backend import Array3f, Bool, Float, UInt32
+from ..common import atomic_write_bytes
 from ..shading import cap_projected_solid_angle
 
 #: Rows of the cell tables, uniform in ``sin α`` over [0, SIN_MAX].
@@ -81,6 +88,49 @@ def _levels(finest: np.ndarray, K: int, comps: int) -> list[np.ndarray]:
     return out
 
 
+def cache_dir() -> Path:
+    """Where the tables are kept between processes: ``$BEAMTRACER_CACHE``, else
+    ``$XDG_CACHE_HOME/beamtracer`` (``~/.cache/beamtracer``)."""
+    if os.environ.get("BEAMTRACER_CACHE"):
+        return Path(os.environ["BEAMTRACER_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "beamtracer"
+
+
+@lru_cache(maxsize=1)
+def _source_key() -> str:
+    """What the tables depend on: this module's text and numpy's version."""
+    return hashlib.sha256(Path(__file__).read_bytes() + np.__version__.encode()).hexdigest()[:16]
+
+
+def _kept(name: str, K: int, fine: int, compute) -> list[np.ndarray]:
+    """``compute(K, fine)``, kept on disk (:func:`cache_dir`) so that a new process loads it.
+
+    The quadratures take 0.2–1 s a table in numpy (their powers, 129 rows of ``fine²`` points),
+    and every process with a sphere light paid for them in its first render (DESIGN §9). The
+    file's name holds :func:`_source_key`, so a changed module computes anew; the same bytes as
+    computing them. A file that cannot be read is computed again; a folder that cannot be
+    written is not an error."""
+    path = cache_dir() / f"{name}-K{K}-fine{fine}-{_source_key()}.npz"
+    try:
+        with np.load(path) as z:
+            return [z[f"level{i}"] for i in range(len(z.files))]
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        pass
+    tables = compute(K, fine)
+    buf = io.BytesIO()
+    np.savez(buf, **{f"level{i}": t for i, t in enumerate(tables)})
+    try:
+        atomic_write_bytes(path, buf.getvalue())
+    except OSError:
+        pass
+    return tables
+
+
+def _fine(K: int, fine: int) -> int:
+    """The quadrature's points a side: a whole number per finest cell (default 16, at least 256)."""
+    return -(-(fine or max(16 * K, 256)) // K) * K
+
+
 @lru_cache(maxsize=8)
 def cell_weights(K: int, fine: int = 0) -> list[np.ndarray]:
     """Solid-angle weights of the cells of ``P′`` split into ``2^ℓ × 2^ℓ``, for every level ℓ ≤ log2 K.
@@ -97,7 +147,10 @@ def cell_weights(K: int, fine: int = 0) -> list[np.ndarray]:
         ``sin α = i / (WEIGHT_ROWS − 1) · SIN_MAX``; cell ``(i, j)`` (column ``i``
         along the frame's first axis) at index ``i + 2^ℓ j``.
     """
-    fine = -(-(fine or max(16 * K, 256)) // K) * K      # a whole number of fine points per cell
+    return _kept("weights", K, _fine(K, fine), _cell_weights)
+
+
+def _cell_weights(K: int, fine: int) -> list[np.ndarray]:
     _, _, r2, inside, tan2, cell = _fine_grid(K, fine)
     finest = np.zeros((WEIGHT_ROWS, K * K))
     for row, t2 in enumerate(tan2):
@@ -121,7 +174,10 @@ def cell_moments(K: int, fine: int = 0) -> list[np.ndarray]:
         Per level ℓ, an array ``(WEIGHT_ROWS, 4^ℓ · 3)`` float32: cell ``c``'s
         components ``(m_u, m_s, m_t)`` at ``3 c … 3 c + 2``.
     """
-    fine = -(-(fine or max(16 * K, 256)) // K) * K      # a whole number of fine points per cell
+    return _kept("moments", K, _fine(K, fine), _cell_moments)
+
+
+def _cell_moments(K: int, fine: int) -> list[np.ndarray]:
     a, b, r2, inside, tan2, cell = _fine_grid(K, fine)
     finest = np.zeros((WEIGHT_ROWS, K * K, 3))
     for row, t2 in enumerate(tan2):
