@@ -8,6 +8,7 @@ both renderers can use it. What the two *drivers* share above the substrate
 - Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`; the options of
   ``dr.freeze`` (:data:`FREEZE`), called so that it replays (:func:`freeze`); the mode of a wide scatter-reduction (:func:`reduce_mode`).
 - Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
+- Python's ``round`` of a numpy array, bit for bit (:func:`exact_round`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
   and :func:`total` (a Python int from a mask or an array), :func:`concat`,
   :func:`plane_t` (the ray–plane distance, the one expression every
@@ -219,6 +220,29 @@ def n_true(mask) -> int:
 def total(x) -> int:
     """Sum of an integer array (a Python int; synchronises)."""
     return int(np.array(dr.sum(x)).ravel()[0]) if dr.width(x) else 0
+
+
+def exact_round(a, digits: int) -> np.ndarray:
+    """Python's ``round(x, digits)`` of every entry of ``a`` (float64), bit for bit, and ``-0.0``
+    as ``0.0``: the scene files' rounding (:mod:`.scene`), vectorised.
+
+    ``rint(x · 10^d) / 10^d`` is that value wherever the scaled ``x`` is not within 10^-3 of a
+    half (its product rounds by at most ``|x 10^d| 2^-53 < 2^-10`` below ``2^43``, and the
+    quotient is the double nearest the decimal, as ``round``'s); the other entries (near a tie,
+    huge, or not finite) take ``round`` itself. Writing ``crowd``'s 480,000 coordinates took
+    1.1 s with ``round`` alone, in every process that hashes the scene (DESIGN §3)."""
+    a = np.asarray(a, dtype=np.float64)
+    scale = 10.0 ** digits
+    with np.errstate(over="ignore", invalid="ignore"):
+        p = a * scale
+        out = np.rint(p) / scale
+        doubt = ~((np.abs(p) < 2.0 ** 43) & (np.abs(np.abs(p - np.trunc(p)) - 0.5) > 1e-3))
+    if doubt.any():
+        flat, src = out.reshape(-1), a.reshape(-1)
+        idx = np.flatnonzero(doubt.reshape(-1))
+        flat[idx] = [round(float(x), digits) for x in src[idx]]
+    out[out == 0] = 0.0
+    return out
 
 
 def ceil_to(x: int, m: int) -> int:

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from . import limits
-from .common import atomic_write_text
+from .common import atomic_write_text, exact_round
 from .errors import SceneError
 from .polyhedra import (Polyhedron, PolyhedronError, PolyhedronSet, box_pairs, penetrations, segment_reduce,
                         segments)
@@ -232,8 +232,11 @@ def scene_to_dict(scene: Scene) -> dict:
             lights.append({"type": "sphere", "center": _vec(l.position), "radius": _rnd(l.radius),
                            "intensity": _vec(l.intensity)})
     objects = []
-    for o in scene.objects:
-        d = {"material": scene.materials[o.material].name, **o.polyhedron.to_json()}
+    ps = scene.polyhedra        # every vertex rounded at once (as Polyhedron.to_json, bit for bit)
+    verts, fv = exact_round(ps.vertices, 9).tolist(), ps.first_vertex.tolist()
+    for k, o in enumerate(scene.objects):
+        d = {"material": scene.materials[o.material].name, "vertices": verts[fv[k]:fv[k + 1]],
+             "faces": [list(f) for f in o.polyhedron.faces]}
         if o.uv is not None:
             d["uv"] = [_vec(f) for f in o.uv]
         objects.append(d)

@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from hypothesis import given, settings, strategies as st
+
 from beamtracer import catalog, scene
 from beamtracer.errors import SceneError
 
@@ -297,3 +299,18 @@ def test_placement_agrees_with_pair_by_pair(tmp_path):
                 scene.validate_placement(s)
             assert e.value.field == f"objects[{expected[1]}]" and f"overlaps objects[{expected[0]}]" in str(e.value)
     assert outcomes == {True, False}
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=True, width=64), min_size=1, max_size=50),
+       st.integers(-10**12, 10**12), st.sampled_from([-1, 0, 1]))
+def test_exact_round_is_pythons_round(xs, k, nudge):
+    """common.exact_round is ``round(x, 9)`` bit for bit (the scene files' text and content hash
+    depend on it): on any doubles, and on the doubles next to a tie ``(k + 1/2) 10^-9``."""
+    from beamtracer.common import exact_round
+    tie = (k + 0.5) * 1e-9
+    near = [tie, np.nextafter(tie, np.inf), np.nextafter(tie, -np.inf), tie + nudge * 1e-13, -tie]
+    for values in (xs, near):
+        a = np.array(values, dtype=np.float64)
+        want = np.array([(lambda y: 0.0 if y == 0 else y)(round(float(x), 9)) for x in a])
+        assert exact_round(a, 9).view(np.int64).tolist() == want.view(np.int64).tolist()
