@@ -6,7 +6,8 @@ both renderers can use it. What the two *drivers* share above the substrate
 (settings validation, ``prepare``) is in :mod:`.pipeline`.
 
 - Sentinels: :data:`NONE` ("no object", "no face", "no row"), :data:`INF`; the options of
-  ``dr.freeze`` (:data:`FREEZE`), called so that it replays (:func:`freeze`); the mode of a wide scatter-reduction (:func:`reduce_mode`).
+  ``dr.freeze`` (:data:`FREEZE`), and frozen calls that replay (:func:`freeze`); the mode of
+  a wide scatter-reduction (:func:`reduce_mode`).
 - Device arrays from numpy in Dr.Jit's own memory (:func:`device`).
 - Python's ``round`` of a numpy array, bit for bit (:func:`exact_round`).
 - Lane idioms: :func:`expand` (``n`` items × ``m`` lanes each), :func:`n_true`
@@ -75,15 +76,17 @@ def _copy(x):
     return y
 
 
-def distinct(tree):
-    """``tree`` (nested as for :func:`map_arrays`) with no variable in it twice: a repeated one is
-    replaced by a copy in memory of its own. The values are the same.
+def distinct(tree, others=()):
+    """``tree`` (nested as for :func:`map_arrays`) with no variable in it twice, nor one that
+    ``others`` holds: a repeated one is replaced by a copy in memory of its own. The values are
+    the same.
 
     ``dr.freeze`` keys a recording on how many distinct variables its inputs hold (drjit 1.5), and
     equal literals are one variable: the eye ``(0, y, 0)`` broadcast gives its x and z one index. A
     vision beam (apex the eye) and a shadow beam (apex a light) of the same frozen beam test then
     had two layouts, and the first render of a process recorded the test twice (DESIGN §9)."""
     seen: set[int] = set()
+    map_arrays(others, lambda x: seen.add(x.index) or x)
 
     def one(x):
         if x.index in seen:
@@ -140,23 +143,26 @@ def freeze(fn=None, *, wavefront: tuple[int, ...] = ()):
     """``fn`` frozen (``dr.freeze`` with :data:`FREEZE`), called so that one recording serves
     every call of the same scene and settings (DESIGN §9).
 
-    No variable reaches ``fn`` twice (:func:`distinct`), and the positional arguments at
-    ``wavefront`` (one lane a ray or a beam) are padded past a width that would make
-    ``dr.freeze`` record again (:func:`free_width`, against the widths of the other arguments),
-    the results cut back (:func:`unpad`). ``fn`` must not write to its inputs: a padding lane
-    repeats the first lane. ``.recording`` is the frozen function (``n_recordings``, ``clear``)."""
+    The positional arguments at ``wavefront`` (one lane a ray or a beam: what changes from call
+    to call) hold no variable twice, nor one of the other arguments (:func:`distinct`; those are
+    the same objects at every call, the grid passed twice included), and are padded past a width
+    that would make ``dr.freeze`` record again (:func:`free_width`, against the widths of the
+    other arguments), the results cut back (:func:`unpad`). ``fn`` must not write to its inputs:
+    a padding lane repeats the first lane. ``.recording`` is the frozen function
+    (``n_recordings``, ``clear``)."""
     if fn is None:
         return functools.partial(freeze, wavefront=wavefront)
     rec = dr.freeze(fn, **FREEZE)
 
     def call(*args, **kwargs):
-        args, kwargs = distinct((args, kwargs))
         if not wavefront:
             return rec(*args, **kwargs)
-        w = max(widths(args[wavefront[0]]))   # the lanes' width (a field may be a width-1 scalar)
-        rest = [a for i, a in enumerate(args) if i not in wavefront]
-        w2 = free_width(w, widths((rest, kwargs)) | {1})
-        args = tuple(pad(a, w, w2) if i in wavefront else a for i, a in enumerate(args))
+        rest = ([a for i, a in enumerate(args) if i not in wavefront], kwargs)
+        lanes = distinct([args[i] for i in wavefront], others=rest)
+        w = max(widths(lanes[0]))       # the lanes' width (a field may be a width-1 scalar)
+        w2 = free_width(w, widths(rest) | {1})
+        padded = dict(zip(wavefront, pad(lanes, w, w2)))
+        args = tuple(padded.get(i, a) for i, a in enumerate(args))
         return unpad(rec(*args, **kwargs), w2, w)
 
     functools.update_wrapper(call, fn)

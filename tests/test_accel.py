@@ -178,8 +178,12 @@ def test_frozen_inputs_are_distinct_and_padded():
     a, (b, c) = distinct((eye, (x, x)))
     assert len({a.x.index, a.y.index, a.z.index, b.index, c.index}) == 5
     assert np.array_equal(_np3(a), _np3(eye)) and np.array_equal(np.array(c), np.array(x))
-    assert free_width(5, {1, 5, 6}) == 7 and free_width(4, {1, 5}) == 4
     table = UInt32([1, 2, 3])
+    # The others (the grid, passed twice) stay as they are; a lane array that is one of them is copied.
+    kept, copied = distinct([x, table], others=(table, table))
+    assert kept.index == x.index and copied.index != table.index
+    assert np.array_equal(np.array(copied), np.array(table))
+    assert free_width(5, {1, 5, 6}) == 7 and free_width(4, {1, 5}) == 4
     p, t = pad((x, table), 5, 7)
     assert np.array_equal(np.array(p), [4, 5, 6, 7, 8, 4, 4]) and t is table
     assert np.array_equal(np.array(unpad(p, 7, 5)), np.array(x))
