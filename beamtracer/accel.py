@@ -398,7 +398,6 @@ def frozen(fn=None, *, wavefront: tuple[int, ...] = ()):
 
     def call(acc: Accel, *args, **kwargs):
         return (rec if acc.freezable else fn)(acc, *args, **kwargs)
-    call.__doc__ = fn.__doc__
-    call.__name__ = fn.__name__
+    functools.update_wrapper(call, fn)
     call.recording = rec.recording
     return call

@@ -230,7 +230,9 @@ def total(x) -> int:
 
 def exact_round(a, digits: int) -> np.ndarray:
     """Python's ``round(x, digits)`` of every entry of ``a`` (float64), bit for bit, and ``-0.0``
-    as ``0.0``: the scene files' rounding (:mod:`.scene`), vectorised.
+    as ``0.0``: the scene files' rounding (:mod:`.scene`, ``digits`` 9: 1e-9 m, enough for
+    sub-pixel objects, and it hides last-bit differences of libm between machines, so that
+    generated scene files are byte-identical), vectorised.
 
     ``rint(x · 10^d) / 10^d`` is that value wherever the scaled ``x`` is not within 10^-3 of a
     half (its product rounds by at most ``|x 10^d| 2^-53 < 2^-10`` below ``2^43``, and the
@@ -238,17 +240,17 @@ def exact_round(a, digits: int) -> np.ndarray:
     huge, or not finite) take ``round`` itself. Writing ``crowd``'s 480,000 coordinates took
     1.1 s with ``round`` alone, in every process that hashes the scene (DESIGN §3)."""
     a = np.asarray(a, dtype=np.float64)
+    src = a.reshape(-1)
     scale = 10.0 ** digits
     with np.errstate(over="ignore", invalid="ignore"):
-        p = a * scale
+        p = src * scale
         out = np.rint(p) / scale
         doubt = ~((np.abs(p) < 2.0 ** 43) & (np.abs(np.abs(p - np.trunc(p)) - 0.5) > 1e-3))
-    if doubt.any():
-        flat, src = out.reshape(-1), a.reshape(-1)
-        idx = np.flatnonzero(doubt.reshape(-1))
-        flat[idx] = [round(float(x), digits) for x in src[idx]]
+    idx = np.flatnonzero(doubt)
+    if len(idx):
+        out[idx] = [round(float(x), digits) for x in src[idx]]
     out[out == 0] = 0.0
-    return out
+    return out.reshape(a.shape)
 
 
 def ceil_to(x: int, m: int) -> int:

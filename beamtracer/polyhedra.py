@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .common import exact_round
+
 #: Relative tolerance of the validity checks, of each face's own extent (its
 #: longest edge): a face is degenerate when twice its area is at most
 #: ``REL_TOL`` times its extent squared, not planar when a corner lies off its
@@ -132,18 +134,8 @@ class Polyhedron:
         return float(vol)
 
     def to_json(self) -> dict:
-        return {"vertices": [[_r(x) for x in p] for p in self.vertices],
+        return {"vertices": exact_round(self.vertices, 9).tolist(),
                 "faces": [list(f) for f in self.faces]}
-
-
-def _r(x: float) -> float:
-    """Round a coordinate for storage: 1e-9 absolute (scenes are in metres).
-
-    Enough for sub-pixel objects, and it hides last-bit differences of libm
-    between machines, so generated scene files are byte-identical.
-    """
-    y = round(float(x), 9)
-    return 0.0 if y == 0 else y
 
 
 def _point_polygon_distance(p, poly, n) -> float:

@@ -198,12 +198,11 @@ class Scene:
 
 # ----------------------------------------------------------------- writing
 def _rnd(x: float) -> float:
-    y = round(float(x), 9)
-    return 0.0 if y == 0 else y
+    return float(exact_round(x, 9))
 
 
 def _vec(v) -> list[float]:
-    return [_rnd(x) for x in v]
+    return exact_round(v, 9).tolist()
 
 
 def scene_to_dict(scene: Scene) -> dict:
@@ -232,7 +231,7 @@ def scene_to_dict(scene: Scene) -> dict:
             lights.append({"type": "sphere", "center": _vec(l.position), "radius": _rnd(l.radius),
                            "intensity": _vec(l.intensity)})
     objects = []
-    ps = scene.polyhedra        # every vertex rounded at once (as Polyhedron.to_json, bit for bit)
+    ps = scene.polyhedra        # Polyhedron.to_json's fields, every vertex rounded at once
     verts, fv = exact_round(ps.vertices, 9).tolist(), ps.first_vertex.tolist()
     for k, o in enumerate(scene.objects):
         d = {"material": scene.materials[o.material].name, "vertices": verts[fv[k]:fv[k + 1]],
