@@ -1,14 +1,17 @@
 """The ``beamtracer`` command line.
 
-Subcommands::
+The core's subcommands::
 
     beamtracer scenes generate [NAME ...] [--dir scenes] [--count N] [--seed S]
-    beamtracer scenes info FILE
-    beamtracer export-mitsuba SCENE OUT.xml
+    beamtracer scenes info SCENE
     beamtracer render SCENE --method rt|bt [--accel embree|grid] [--grid N] [--subdiv N] [--sphere-light exact|paper] ... -o OUT.exr
-    beamtracer reproduce [NAME ...] [--quick] [--force] [--scheduler tcp://HOST:PORT | --workers N]
-    beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8 [--width W] [-o DIR]
-                     [--scheduler tcp://HOST:PORT | --workers N]
+
+The layers above add theirs through the entry-point group ``beamtracer.commands``
+(``pyproject.toml``; DESIGN §10), so the core imports neither: the references
+``reference`` and ``export-mitsuba`` (:mod:`reference.command`,
+:mod:`reference.export_command`), the experiments ``reproduce``, ``sweep`` and
+``compare`` (:mod:`experiments.commands`). ``SCENE`` is a scene file or the
+name of a catalog scene (``cubes``: ``scenes/cubes.json``).
 
 Bad input (a malformed scene, an impossible or absurd setting, an option of
 the other rendering method, a missing or too old libLLVM) is reported as one
@@ -19,24 +22,32 @@ closed pipe (``beamtracer scenes info X | head -1``) ends quietly.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import os
 import sys
-from pathlib import Path
+from functools import lru_cache
+from importlib.metadata import entry_points
 
-from . import limits
+from . import limits, paths
 from .errors import BeamtracerError, SettingsError
 
-SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+#: The entry-point group of the commands that the layers above the core add: each names a
+#: module with ``NAME``, ``add_parser(subparsers)`` and ``run(args) -> int`` that imports
+#: nothing heavy at module level (every invocation builds every command's parser).
+COMMAND_GROUP = "beamtracer.commands"
 
-#: Modules that add a subcommand: each has ``NAME``, ``add_parser(subparsers)``
-#: and ``run(args) -> int``, and imports nothing heavy at module level.
-EXTENSIONS: tuple[str, ...] = (
-    "experiments.compare_command",
-    "experiments.sweep",
-    "reference.command",
-)
+
+@lru_cache(maxsize=1)
+def extensions() -> dict:
+    """The registered commands, ``name → module``, in name order."""
+    found = {}
+    for ep in sorted(entry_points(group=COMMAND_GROUP), key=lambda ep: ep.name):
+        module = ep.load()
+        if module.NAME != ep.name:
+            raise RuntimeError(f"entry point {ep.name!r} of {COMMAND_GROUP} loads {module.__name__}, "
+                               f"whose NAME is {module.NAME!r}")
+        found.setdefault(ep.name, module)
+    return found
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -52,27 +63,24 @@ def _parser() -> argparse.ArgumentParser:
     g = scs.add_parser("generate", help="(re)write the generated scenes, byte-identically")
     g.add_argument("names", nargs="*", help="scene names (default: all committed ones; "
                                             "crowd only when named)")
-    g.add_argument("--dir", default=str(SCENES_DIR), help="output folder (default: %(default)s)")
+    g.add_argument("--dir", default=str(paths.SCENES), help="output folder (default: %(default)s)")
     g.add_argument("--count", type=int, default=None,
                    help="crowd: the number of cubes (default 2000); writes crowd_<count>.json")
     g.add_argument("--seed", type=int, default=None, help="crowd: the random seed (default 1998)")
     i = scs.add_parser("info", help="print counts of a scene file (polyhedra, faces, lights, materials, bounds)")
-    i.add_argument("file")
+    i.add_argument("file", metavar="SCENE", help="scene file, or the name of a scene in scenes/")
     i.add_argument("--json", action="store_true", help="print JSON")
 
-    e = sub.add_parser("export-mitsuba", help="write the scene as Mitsuba 3 XML (+ PLY meshes)")
-    e.add_argument("scene")
-    e.add_argument("out")
-    e.add_argument("--spp", type=int, default=64, help="sampler sample count written to the XML")
     rd = sub.add_parser("render", help="render a scene with the ray tracer (rt) or the beam tracer (bt)")
-    rd.add_argument("scene")
+    rd.add_argument("scene", help="scene file, or the name of a scene in scenes/")
     rd.add_argument("--method", default="rt", help="rt (ray tracing) or bt (beam tracing)")
     rd.add_argument("--accel", default="embree",
                     help="what rays are traced through: embree (Mitsuba's Embree, the default) or grid "
                          "(the paper's regular grid, 3D-DDA)")
     rd.add_argument("--grid", default="70", help="grid resolution N (N³ voxels) or Nx,Ny,Nz (default 70; "
                     "the beams always walk it)")
-    rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per pixel: 1, 2, 4, 8")
+    rd.add_argument("--subdiv", type=int, default=1, help="N×N samples (rt) or at most N×N sub-beams (bt) per "
+                    f"pixel: {', '.join(map(str, limits.SUBDIVS))} (default 1)")
     # Both methods read --sphere-light (its value is checked with the settings both share).
     rd.add_argument("--sphere-light", default="exact",
                     help="sphere lights: exact (the irradiance of the visible part of the sphere, each "
@@ -107,17 +115,8 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--max-depth", type=int, default=None, help="ray-tree depth (default: the scene's)")
     rd.add_argument("--no-progress", action="store_true")
     rd.add_argument("-o", "--output", required=True, help="OUT.exr (also writes OUT.png and OUT.json)")
-
-    r = sub.add_parser("reproduce", help="run the experiments into results/ (by default all but the long "
-                                         "benchmarks, which run when named)")
-    r.add_argument("names", nargs="*", help="experiments to run (default: every experiment marked by_default: "
-                                            "all but those run only when named, e.g. bench_vs_mitsuba)")
-    r.add_argument("--quick", action="store_true", help="reduced resolution and repeats (a few minutes)")
-    r.add_argument("--force", action="store_true", help="recompute results already on disk")
-    from experiments import cluster
-    cluster.add_arguments(r)
-    for module in EXTENSIONS:
-        importlib.import_module(module).add_parser(sub)
+    for module in extensions().values():
+        module.add_parser(sub)
     return p
 
 
@@ -144,34 +143,6 @@ def _method_options(args) -> None:
                 setattr(args, attr, default)
 
 
-def _resolution(scene, width, height, subdiv: int = 1):
-    w = scene.camera.width if width is None else width
-    h = scene.camera.height if height is None else height
-    if width is not None and height is None:
-        h = max(1, round(width * scene.camera.height / scene.camera.width))
-    if height is not None and width is None:
-        w = max(1, round(height * scene.camera.width / scene.camera.height))
-    limits.check_image(w, h, subdiv)
-    return w, h
-
-
-def _check_lattice(settings, width: int, height: int) -> None:
-    """``--tile`` at most one tile over the image (or the default), and the beam tracer's
-    per-chunk corner lattice, ``(C N + 1)²`` records for chunks of ``C`` pixels
-    (its chunk size rounded up to whole tiles, at most the image rounded up to
-    a tile) and ``--subdiv N``, within bounds."""
-    # One tile over the whole image (the paper's single root), or the default.
-    root = max(1 << (max(width, height) - 1).bit_length(), METHOD_OPTIONS["bt"]["tile"][1])
-    if settings.tile > root:
-        raise SettingsError(f"--tile {settings.tile} is larger than the image ({width}x{height}): at most {root}")
-    C = settings.chunk_pixels(width, height)
-    points = settings.lattice_points(C)
-    if points > limits.MAX_LATTICE_POINTS:
-        raise SettingsError(f"--tile {settings.tile} with --subdiv {settings.subdiv} at {width}x{height}: chunks of "
-                            f"{C}x{C} pixels need {points:,} corner records, more than the limit of "
-                            f"{limits.MAX_LATTICE_POINTS:,}")
-
-
 def _cmd_render(args) -> int:
     from . import backend, film, provenance, scene as scene_mod
     if args.method not in ("rt", "bt"):
@@ -179,15 +150,11 @@ def _cmd_render(args) -> int:
     _method_options(args)
     if not args.output.lower().endswith(".exr"):
         raise SettingsError(f"-o/--output must end in .exr, got {args.output!r}")
-    # Absurd sizes fail here, before the scene is read or anything allocated.
+    # Absurd sizes fail here, before the scene is read or anything allocated; the settings check
+    # themselves when made, and at the image when the render starts.
     for name, v in (("--width", args.width), ("--height", args.height)):
         if v is not None:
-            if v < 1:
-                raise SettingsError(f"--width/--height must be positive, got {v}")
-            limits.check_at_most(name, v, limits.MAX_IMAGE_SIDE, " pixels per side")
-    limits.check_at_most("--light-samples", args.light_samples, limits.MAX_LIGHT_SAMPLES)
-    if args.max_depth is not None:
-        limits.check_at_most("--max-depth", args.max_depth, limits.MAX_DEPTH)
+            limits.check_side(name, v)
     backend.check()
     from . import grid as grid_mod
     grid_res = grid_mod.parse_resolution(args.grid)
@@ -197,7 +164,7 @@ def _cmd_render(args) -> int:
                                        threshold=args.threshold, light_samples=args.light_samples,
                                        seed=args.seed, max_depth=args.max_depth,
                                        sphere_light=args.sphere_light,
-                                       record_blockers=args.record_blockers).validate()
+                                       record_blockers=args.record_blockers)
     else:
         from . import bt as renderer
         settings = renderer.BTSettings(grid=grid_res, subdiv=args.subdiv, accel=args.accel, tile=args.tile,
@@ -207,31 +174,15 @@ def _cmd_render(args) -> int:
                                        beam_payoff=not args.no_beam_payoff,
                                        light_subdiv=args.light_subdiv, sphere_light=args.sphere_light,
                                        texture_filter=args.texture_filter,
-                                       record_blockers=args.record_blockers).validate()
-    s = scene_mod.load(args.scene)
-    s = s.with_resolution(*_resolution(s, args.width, args.height, args.subdiv))
-    if args.method == "bt":
-        _check_lattice(settings, s.camera.width, s.camera.height)
+                                       record_blockers=args.record_blockers)
+    s = scene_mod.load(paths.scene_path(args.scene)).with_width(args.width, args.height)
     r = renderer.render(s, settings, progress=not args.no_progress)
     stats = {**r.stats, "scene_file": args.scene, "provenance": provenance.meta()}
-    paths = film.write_render(args.output, r.image, stats, r.layers)
+    paths_out = film.write_render(args.output, r.image, stats, r.layers)
     film.write_aov_pngs(args.output, r.layers)
     print(f"{args.method} {s.camera.width}x{s.camera.height}: build {r.stats['build_s']:.2f} s, "
           f"render {r.stats['render_s']:.2f} s, {r.stats['rays']['traced']} rays traced -> "
-          f"{paths['exr']}, {paths['png'].name}, {paths['json'].name}")
-    return 0
-
-
-def _cmd_reproduce(args) -> int:
-    from experiments import cluster, runner
-
-    from . import backend
-    cluster.check(args.scheduler, args.workers)
-    backend.check()
-    with cluster.engine(args.scheduler, args.workers) as engine:
-        took = runner.run(args.names, quick=args.quick, force=args.force,
-                          engine=None if isinstance(engine, cluster.Serial) else engine)
-    print("done: " + ", ".join(f"{k} {v:.1f} s" for k, v in took.items()))
+          f"{paths_out['exr']}, {paths_out['png'].name}, {paths_out['json'].name}")
     return 0
 
 
@@ -260,7 +211,7 @@ def _cmd_scenes(args) -> int:
             print(f"  {path}: {count + 1} polyhedra")
         return 0
     from . import scene as scene_mod
-    s = scene_mod.load(args.file)
+    s = scene_mod.load(paths.scene_path(args.file))
     info = s.counts()
     if args.json:
         print(json.dumps(info, indent=2))
@@ -278,31 +229,13 @@ def _cmd_scenes(args) -> int:
     return 0
 
 
-def _cmd_export(args) -> int:
-    from . import backend, scene as scene_mod
-    backend.check()
-    from reference import export
-    if args.spp < 1:
-        raise SettingsError(f"--spp must be >= 1, got {args.spp}")
-    limits.check_at_most("--spp", args.spp, limits.MAX_SPP, " samples per pixel")
-    s = scene_mod.load(args.scene)
-    path = export.write_xml(s, args.out, spp=args.spp)
-    print(f"wrote {path} and {path.parent / (path.stem + '_meshes')}/")
-    return 0
-
-
-COMMANDS = {"scenes": _cmd_scenes, "export-mitsuba": _cmd_export, "render": _cmd_render,
-            "reproduce": _cmd_reproduce}
+COMMANDS = {"scenes": _cmd_scenes, "render": _cmd_render}
 
 
 def _run(args) -> int:
     if args.command in COMMANDS:
         return COMMANDS[args.command](args)
-    for module in EXTENSIONS:
-        ext = importlib.import_module(module)
-        if ext.NAME == args.command:
-            return ext.run(args)
-    raise AssertionError(f"no handler for {args.command}")
+    return extensions()[args.command].run(args)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from .errors import SettingsError
 
+#: The pixel subdivisions ``N`` (``--subdiv N``: N×N samples or at most N×N sub-beams per pixel).
+SUBDIVS = (1, 2, 4, 8, 16)
 #: Image side, in pixels (``--width``, ``--height``, ``camera.width``/``height``).
 MAX_IMAGE_SIDE = 16384
 #: Pixels per image (8192²): the film, its AOV layers and the beam tracer's
@@ -40,6 +42,21 @@ def check_at_most(option: str, value: int, limit: int, unit: str = "") -> int:
     return value
 
 
+def check_side(option: str, value: int) -> int:
+    """An image side given on its own (``--width``, ``--height``): positive and at most
+    :data:`MAX_IMAGE_SIDE`."""
+    if value < 1:
+        raise SettingsError(f"{option} must be positive, got {value}")
+    return check_at_most(option, value, MAX_IMAGE_SIDE, " pixels per side")
+
+
+def check_subdiv(subdiv) -> int:
+    """``--subdiv``: one of :data:`SUBDIVS`."""
+    if isinstance(subdiv, bool) or subdiv not in SUBDIVS:
+        raise SettingsError(f"--subdiv must be {', '.join(map(str, SUBDIVS[:-1]))} or {SUBDIVS[-1]}, got {subdiv}")
+    return int(subdiv)
+
+
 def check_image(width: int, height: int, subdiv: int = 1, what: str = "--width/--height") -> None:
     """Image side, pixel count and sample count (``subdiv²`` per pixel) within bounds."""
     if width < 1 or height < 1:
@@ -52,7 +69,9 @@ def check_image(width: int, height: int, subdiv: int = 1, what: str = "--width/-
     if width * height * subdiv * subdiv > MAX_IMAGE_SAMPLES:
         raise SettingsError(f"--subdiv {subdiv} at {width}x{height} is {width * height * subdiv * subdiv:,} "
                             f"samples, more than the limit of {MAX_IMAGE_SAMPLES:,}")
+
+
 #: Cubes of the generated ``crowd`` scene (its file grows by 400 bytes a cube).
 MAX_CROWD_COUNT = 2_000_000
-#: Corner records of one chunk of the beam tracer, ``(C N + 1)²``.
-MAX_LATTICE_POINTS = 1 << 28
+#: Corner records of one chunk of the beam tracer (:meth:`beamtracer.bt.BTSettings.lattice_points`).
+MAX_CORNER_RECORDS = 1 << 28

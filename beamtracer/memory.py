@@ -91,7 +91,8 @@ class Estimate:
 
 
 def estimate(scene, settings, method: str) -> Estimate:
-    """The memory estimate of rendering ``scene`` (its camera sets the size) with ``settings``."""
+    """The memory estimate of rendering ``scene`` (its camera sets the size) with ``settings``:
+    what every render holds here, and the renderer's own parts from ``settings.memory_parts``."""
     W, H = scene.camera.width, scene.camera.height
     res = grid_mod.parse_resolution(settings.grid)
     parts = {"base": BASE,
@@ -101,16 +102,8 @@ def estimate(scene, settings, method: str) -> Estimate:
         # Faces are fans: a face of k vertices is k − 2 triangles.
         parts["embree"] = EMBREE_PER_TRIANGLE * (len(ps.index) - 2 * (len(ps.first_index) - 1))
     parts["film"] = FILM_PER_PIXEL[method] * W * H
-    N = settings.subdiv
-    if method == "bt":
-        C = settings.chunk_pixels(W, H)
-        points = (min(C, W) * N + 1) * (min(C, H) * N + 1)
-        point_lights = sum(light.type == "point" for light in scene.lights)
-        parts["lattice"] = (LATTICE_PER_POINT + LATTICE_PER_POINT_LIGHT * point_lights) * points
-    else:
-        # Each camera ray of a chunk, times its K×K shadow rays under a sphere light.
-        shadow = settings.light_samples ** 2 if any(light.type == "sphere" for light in scene.lights) else 1
-        parts["wavefront"] = WAVEFRONT_PER_RAY * min(settings.chunk_rays, W * H * N * N) * shadow
+    # The renderer's own structures, from the settings that size them (RTSettings, BTSettings).
+    parts.update(settings.memory_parts(scene))
     return Estimate(parts)
 
 

@@ -20,7 +20,7 @@ import drjit as dr
 
 from . import accel as accel_mod
 from . import grid as grid_mod
-from . import memory
+from . import limits, memory
 from .camera import Frame
 from .errors import SettingsError
 from .scene import Scene
@@ -28,15 +28,16 @@ from .shading import ShadingContext, validate_sphere_light
 
 
 def validate_common(settings) -> None:
-    """The settings both renderers share: grid, accelerator, subdivision limit, ray-tree depth,
-    sphere-light model."""
+    """The settings both renderers share: grid, accelerator, subdivision (:data:`.limits.SUBDIVS`),
+    ray-tree depth (at most :data:`.limits.MAX_DEPTH`), sphere-light model."""
     grid_mod.parse_resolution(settings.grid)
     accel_mod.validate(settings.accel)
     validate_sphere_light(settings.sphere_light)
-    if settings.subdiv not in (1, 2, 4, 8, 16):
-        raise SettingsError(f"--subdiv must be 1, 2, 4, 8 or 16, got {settings.subdiv}")
+    limits.check_subdiv(settings.subdiv)
     if settings.max_depth is not None and settings.max_depth < 1:
         raise SettingsError(f"--max-depth must be >= 1, got {settings.max_depth}")
+    if settings.max_depth is not None:
+        limits.check_at_most("--max-depth", settings.max_depth, limits.MAX_DEPTH)
 
 
 @dataclass(eq=False)
@@ -66,6 +67,8 @@ def prepare(scene: Scene, settings, method: str, grid: grid_mod.Grid | None = No
     g = grid if grid is not None else grid_mod.build(scene, settings.grid)
     acc = accel_mod.build(scene, g, settings.accel)
     ctx = ShadingContext.build(scene, g, settings.max_depth, settings.sphere_light, acc, settings.record_blockers)
+    if not settings.texture_footprint and ctx.textures is not None:
+        ctx.textures.point_sampled = True
     frame = Frame.of(scene.camera)
     dr.sync_thread()
     return Prepared(g, acc, ctx, frame, time.perf_counter() - t0, est, meter)

@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass
 import drjit as dr
 
 from . import grid as grid_mod
+from . import limits, memory
 from .backend import Array2f, Array3f, Float, UInt32
 from .camera import Frame, generate_rays, tile_order
 from .common import NONE, ExactSum, Render, concat, expand, ids_to_numpy, image_to_numpy, progress_bar
@@ -42,7 +43,11 @@ TILE = 4  # pixels per packet side: 4×4 = 16 rays, one AVX-512 vector (measured
 
 @dataclass(frozen=True)
 class RTSettings:
-    """Settings of a ray-traced render (saved beside every result)."""
+    """Settings of a ray-traced render (saved beside every result).
+
+    They check themselves (:meth:`validate`) when made, wherever a render starts; what depends on
+    the image when the render starts (:meth:`check_image`).
+    """
 
     grid: int | tuple = 70
     subdiv: int = 1
@@ -55,14 +60,32 @@ class RTSettings:
     chunk_rays: int = 1 << 21
     sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
     record_blockers: bool = False  # find every shadow ray's blocker: Render.seen["blockers"] (slower on Embree)
+    texture_footprint: bool = True  # False: texture lookups at level 0, nearest texel (a diagnostic; texture.Textures)
+
+    def __post_init__(self):
+        self.validate()
 
     def validate(self) -> "RTSettings":
+        """Every setting on its own (raises :class:`SettingsError`, naming the option)."""
         validate_common(self)
         if self.light_samples < 1:
             raise SettingsError(f"--light-samples must be >= 1, got {self.light_samples}")
         if not (self.threshold >= 0 and math.isfinite(self.threshold)):
             raise SettingsError(f"--threshold must be a finite number >= 0, got {self.threshold}")
+        limits.check_at_most("--light-samples", self.light_samples, limits.MAX_LIGHT_SAMPLES)
         return self
+
+    def check_image(self, width: int, height: int) -> None:
+        """The settings at an image of ``width × height``: its size and samples within
+        :mod:`beamtracer.limits`."""
+        limits.check_image(width, height, self.subdiv)
+
+    def memory_parts(self, scene) -> dict:
+        """What this render's own structures take, in bytes, for :func:`beamtracer.memory.estimate`:
+        a chunk of camera rays (``wavefront``), each times its K×K shadow rays under a sphere light."""
+        W, H, N = scene.camera.width, scene.camera.height, self.subdiv
+        shadow = self.light_samples ** 2 if any(light.type == "sphere" for light in scene.lights) else 1
+        return {"wavefront": memory.WAVEFRONT_PER_RAY * min(self.chunk_rays, W * H * N * N) * shadow}
 
 
 def trace_points(ctx: ShadingContext, frame: Frame, raster: Array2f, spread: float, visibility,
@@ -91,8 +114,8 @@ def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = T
         progress: show a progress bar (tqdm) over chunks.
         grid: a prebuilt grid of the right resolution (else built here).
     """
-    settings.validate()
     W, H = scene.camera.width, scene.camera.height
+    settings.check_image(W, H)
     prep = prepare(scene, settings, "rt", grid)
     ctx, frame = prep.ctx, prep.frame
     visibility = shadow_ray_visibility(settings.light_samples, settings.seed)

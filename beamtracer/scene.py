@@ -195,6 +195,18 @@ class Scene:
                 out.__dict__[k] = self.__dict__[k]
         return out
 
+    def with_width(self, width: int | None, height: int | None = None) -> "Scene":
+        """The scene at ``width × height``; a side not given follows the camera's aspect ratio
+        (``round``, at least 1 pixel); neither given: the scene itself."""
+        c = self.camera
+        if width is None and height is None:
+            return self
+        if height is None:
+            height = max(1, round(width * c.height / c.width))
+        elif width is None:
+            width = max(1, round(height * c.width / c.height))
+        return self.with_resolution(width, height)
+
 
 # ----------------------------------------------------------------- writing
 def _rnd(x: float) -> float:

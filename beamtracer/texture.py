@@ -47,6 +47,9 @@ class Textures:
         levels: number of levels per texture (``L``, the maximum; unused slots repeat the last).
         texels_per_unit: per texture, texels of level 0 per uv unit (``(su, sv)``).
         count: number of textures.
+        point_sampled: every lookup at level 0, nearest texel, whatever its footprint (the
+            settings' ``texture_footprint=False``: a diagnostic, Mitsuba's point-sampled
+            ``checkerboard``).
     """
 
     texels: Float
@@ -59,6 +62,7 @@ class Textures:
     max_levels: int
     count: int
     nearest_level0: Bool
+    point_sampled: bool = False
 
 
 def pyramid(tile: np.ndarray) -> list[np.ndarray]:
@@ -176,6 +180,8 @@ def lookup(tex: Textures, t: UInt32, uv: Array2f, area_uv: Float, active: Bool) 
             or sample; 0 for an infinitesimal sample).
         active: lanes that look up.
     """
+    if tex.point_sampled:
+        area_uv = area_uv * 0.0
     su = dr.gather(Float, tex.texels_per_unit_u, t, active)
     sv = dr.gather(Float, tex.texels_per_unit_v, t, active)
     uv_texels = Array2f(uv.x * su, uv.y * sv)

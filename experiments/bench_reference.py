@@ -3,7 +3,7 @@
 Per scene (``town`` and ``cubes`` at 1024²), in one process, runs alternating
 after a warm-up of each:
 
-- **ours**: ``reference.render.render(scene, "ss8x8", cache=False)``, one pass
+- **ours**: ``reference.render.render(scene, Request("ss8x8"), cache=False)``, one pass
   of 64 regular samples per pixel with the image, its standard error and the
   AOVs; the time from the loaded Mitsuba scene to the result
   (``total_s − scene_load_s`` of its JSON);
@@ -71,7 +71,7 @@ def _worker_times(scene_files: list[str], width: int, repeats: int) -> list[dict
         last = {}
 
         def ours():
-            last["ours"] = render.render(s, "ss8x8", cache=False, progress=False)
+            last["ours"] = render.render(s, render.Request("ss8x8"), cache=False, progress=False)
             t = last["ours"].stats["time"]
             return t["total_s"] - t["scene_load_s"]
 
@@ -101,7 +101,7 @@ def _worker_images(scene_dir: str, out: str, width: int) -> list[dict]:
     done = []
     for name, mode, spp in IMAGE_SET:
         s = scene.load(Path(scene_dir) / f"{name}.json")
-        ref = render.render(s, mode, spp, width, width, cache=True, cache_root=Path(out), force=True,
+        ref = render.render(s, render.Request(mode, spp, width, width), cache=True, cache_root=Path(out), force=True,
                             progress=False)
         done.append({"scene": name, "mode": mode, "spp": spp, "folder": str(ref.path)})
     return done
@@ -142,8 +142,8 @@ def compare(a: Path, b: Path) -> dict:
 # --------------------------------------------------------------------- main
 def main(quick: bool = False, before: str | None = None, width: int | None = None, repeats: int | None = None,
          image_width: int | None = None) -> list[dict]:
-    from .paths import SCENES as scene_dir
-    from .paths import result_dir
+    from beamtracer.paths import SCENES as scene_dir
+    from beamtracer.paths import result_dir
     from .tables import write_rows
     width = width or (256 if quick else 1024)
     repeats = repeats or (2 if quick else 3)

@@ -47,9 +47,9 @@ from pathlib import Path
 
 from beamtracer import memory
 from beamtracer.common import atomic_write_text
+from beamtracer.paths import ROOT, result_dir
 
 from . import harness
-from .paths import ROOT, result_dir
 from .tables import write_rows
 
 NAME = "bench_scale"

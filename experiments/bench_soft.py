@@ -32,9 +32,9 @@ import time
 
 from beamtracer import grid as grid_mod
 from beamtracer import scene
+from beamtracer.paths import result_dir, scene_file
 
 from . import harness, metrics
-from .paths import result_dir, scene_file
 from .tables import write_rows
 from .timing import interleaved
 

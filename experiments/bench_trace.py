@@ -26,9 +26,9 @@ from beamtracer import grid as grid_mod
 from beamtracer import scene, trace
 from beamtracer.backend import Array3f
 from beamtracer.camera import Frame, generate_rays, raster_tiles
+from beamtracer.paths import result_dir, scene_file
 
 from . import harness
-from .paths import result_dir, scene_file
 from .tables import write_rows
 
 GRIDS = (10, 30, 50, 70, 90)

@@ -75,11 +75,11 @@ import numpy as np
 
 from beamtracer import scene as scene_mod
 from beamtracer.errors import BeamtracerError
+from beamtracer.paths import ROOT, result_dir, scene_file
 from beamtracer.scene import Scene
 from reference.stock import CAVEAT
 
 from . import harness, metrics
-from .paths import ROOT, result_dir, scene_file
 from .tables import write_rows
 from .timing import interleaved
 

@@ -27,10 +27,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from beamtracer.paths import result_dir
 from reference.stock import CAVEAT
 
 from . import harness, sweep
-from .paths import result_dir
 from .tables import write_rows
 
 NAME = "fig13"

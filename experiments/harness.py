@@ -36,7 +36,6 @@ samples, blockers of shadow rays).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
 import json
 import os
@@ -50,10 +49,10 @@ import numpy as np
 
 from beamtracer import film, scene as scene_mod
 from beamtracer.common import atomic_write_bytes, atomic_write_text  # noqa: F401 - shared by experiments/
+from beamtracer.paths import REFERENCES, ROOT, scene_file
 from beamtracer.scene import Scene
 
 from . import metrics
-from .paths import REFERENCES, ROOT, scene_file
 
 #: Spp of the ground truths in ``--quick`` runs (two passes of 64).
 QUICK_GT_SPP = 128
@@ -81,15 +80,9 @@ def load(name: str, width: int) -> Scene:
     return s.with_resolution(width, max(1, round(width * c.height / c.width)))
 
 
-def spec(label: str, method: str, *, textures: str | None = None, **settings) -> dict:
-    """A spec (see the module's docstring); ``textures="unfiltered"``: our texture lookups at
-    level 0 (:func:`unfiltered_textures`, a diagnostic)."""
-    sp = {"label": label, "method": method, "settings": settings}
-    if textures is not None:
-        if textures != "unfiltered":
-            raise ValueError(f"spec {label!r}: textures must be 'unfiltered' or None, got {textures!r}")
-        sp["textures"] = textures
-    return sp
+def spec(label: str, method: str, **settings) -> dict:
+    """A spec (see the module's docstring): a label, a method and its settings."""
+    return {"label": label, "method": method, "settings": settings}
 
 
 def slug(label: str) -> str:
@@ -123,23 +116,6 @@ class Result:
         return float(s["render_s"] if "render_s" in s else s["time"]["render_s"])
 
 
-@contextlib.contextmanager
-def unfiltered_textures():
-    """Within the block, our texture lookups ignore the footprint: level 0, nearest texel.
-
-    That is a point-sampled checkerboard, as Mitsuba's ``checkerboard``
-    texture is; a diagnostic only (``beamtracer.texture.lookup`` is wrapped,
-    and restored on exit).
-    """
-    from beamtracer import texture
-    lookup = texture.lookup
-    texture.lookup = lambda tex, t, uv, area_uv, active: lookup(tex, t, uv, area_uv * 0.0, active)
-    try:
-        yield
-    finally:
-        texture.lookup = lookup
-
-
 def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: bool = False,
            force: bool = False) -> Result:
     """Render ``scene`` by spec ``sp`` (uncached; ``grid``: a prebuilt grid of the right resolution).
@@ -151,7 +127,7 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
         return warm_renderer(scene, sp)()
     if m == "mitsuba":
         from reference import render as ref
-        q = ref.render(scene, st.get("mode", "ss8x8"), spp=st.get("spp"), seed=st.get("seed", 0),
+        q = ref.render(scene, ref.Request(st.get("mode", "ss8x8"), spp=st.get("spp"), seed=st.get("seed", 0)),
                        cache=cache, force=force, progress=progress)
         TALLY["references reused" if q.cached else "references rendered"] += 1
         layers = {("object" if k == "object_id" else k): v for k, v in q.aovs.items()}
@@ -164,8 +140,7 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
         run = lambda: bt.render(scene, bt.BTSettings(**st), progress=progress, grid=grid)  # noqa: E731
     else:
         raise ValueError(f"unknown method {m!r}")
-    with unfiltered_textures() if sp.get("textures") == "unfiltered" else contextlib.nullcontext():
-        r = run()
+    r = run()
     return Result(sp["label"], r.image, r.layers, r.stats,
                   {int(i) for i in r.seen["objects"]}, {int(i) for i in r.seen["blockers"]})
 
@@ -298,7 +273,8 @@ def ground_truth(scene: Scene, quick: bool, force: bool = False):
     """The Mitsuba ground truth: passes until its mean relative standard error is below
     :data:`reference.render.GROUND_TRUTH_TARGET` (capped), or :data:`QUICK_GT_SPP` samples with ``quick``."""
     from reference import render as ref
-    q = ref.render(scene, "ground-truth", spp=QUICK_GT_SPP if quick else None, force=force, progress=not quick)
+    q = ref.render(scene, ref.Request("ground-truth", spp=QUICK_GT_SPP if quick else None), force=force,
+                   progress=not quick)
     TALLY["ground truths reused" if q.cached else "ground truths rendered"] += 1
     return q
 
@@ -313,7 +289,8 @@ def reference_seen(scene: Scene, force: bool = False) -> dict:
     if path.exists() and not force:
         return {k: {int(i): tuple(p) for i, p in v.items()} for k, v in json.loads(path.read_text()).items()}
     from reference import render as ref
-    q = ref.render(scene, "stochastic", spp=SEEN_SPP, seed=1, cache=False, keep_samples=True, progress=False)
+    q = ref.render(scene, ref.Request("stochastic", spp=SEEN_SPP, seed=1), cache=False, keep_samples=True,
+                   progress=False)
 
     def where(ids: np.ndarray) -> dict[int, tuple[int, int]]:
         flat = ids.reshape(ids.shape[0], ids.shape[1], -1)
@@ -463,7 +440,7 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
     Returns:
         ``{"rows": [...], "ground_truth": {...}, "settings": {...}}``.
     """
-    from .paths import result_dir
+    from beamtracer.paths import result_dir
     from .tables import write_rows
     width = 48 if tiny() else 128 if quick else full_width
     s = load(scene_name, width)

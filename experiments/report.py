@@ -21,9 +21,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from beamtracer import provenance
+from beamtracer.paths import RESULTS
 
 from . import harness
-from .paths import RESULTS
 
 NAME = "report"
 

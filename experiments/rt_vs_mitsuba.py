@@ -34,7 +34,7 @@ reference estimates, ≈ 1 when a bias dominates).
 Diagnostics (``room``, in ``diagnostics`` of the JSON and extra CSV rows):
 
 - ``room_rt_unfiltered``: our texture lookups at level 0
-  (:func:`experiments.harness.unfiltered_textures`). Our ray tracer filters each lookup over the
+  (the diagnostic setting ``texture_footprint=False``, :class:`beamtracer.texture.Textures`). Our ray tracer filters each lookup over the
   footprint of its sub-pixel ray cone (trilinear mip-mapping), Mitsuba's
   ``checkerboard`` is point-sampled; on the far floor and in the mirror the
   footprint of a 1/8-pixel ray exceeds a texel at 512², so the two differ
@@ -76,11 +76,11 @@ from pathlib import Path
 import numpy as np
 
 from beamtracer import provenance, scene as scene_mod
+from beamtracer.paths import result_dir, scene_file
 from beamtracer.scene import Scene
 from reference.stock import CAVEAT
 
 from . import harness
-from .paths import result_dir, scene_file
 
 NAME = "rt_vs_mitsuba"
 SCENES = ("cubes", "town", "room")
@@ -103,17 +103,17 @@ REPEATS = 3
 def render_rt(scene: Scene, cache: harness.Cache, unfiltered: bool = False) -> harness.Result:
     """Our ray tracer at 8×8 on grid 70, reused from ``cache`` when rendered before.
 
-    ``unfiltered``: texture lookups at level 0 (:func:`experiments.harness.unfiltered_textures`).
+    ``unfiltered``: texture lookups at level 0 (the diagnostic setting ``texture_footprint=False``).
     """
-    sp = harness.spec(f"rt {SUBDIV}x{SUBDIV}", "rt", grid=GRID, subdiv=SUBDIV,
-                      textures="unfiltered" if unfiltered else None)
+    extra = {"texture_footprint": False} if unfiltered else {}
+    sp = harness.spec(f"rt {SUBDIV}x{SUBDIV}", "rt", grid=GRID, subdiv=SUBDIV, **extra)
     return harness.cached_render(scene, sp, cache)
 
 
 def render_ref(scene: Scene, seed: int = 0, force: bool = False):
     from reference import render
-    return render.render(scene, "ss8x8", width=scene.camera.width, height=scene.camera.height, seed=seed,
-                         force=force, progress=False)
+    request = render.Request("ss8x8", width=scene.camera.width, height=scene.camera.height, seed=seed)
+    return render.render(scene, request, force=force, progress=False)
 
 
 def time_against_direct(scene: Scene, repeats: int) -> dict:
@@ -142,7 +142,7 @@ def check_sample_positions(scene: Scene, n: int = 8) -> dict:
     """
     from reference import render
     s = scene.with_resolution(n, n)
-    ref = render.render(s, "ss8x8", cache=False, keep_samples=True, progress=False)
+    ref = render.render(s, render.Request("ss8x8"), cache=False, keep_samples=True, progress=False)
     pos = ref.samples.position.astype(np.float64)                    # (n, n, 64, 2)
     a = (np.arange(SUBDIV) + 0.5) / SUBDIV
     j, i, aa, bb = np.meshgrid(np.arange(n), np.arange(n), a, a, indexing="ij")

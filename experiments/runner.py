@@ -45,7 +45,7 @@ def experiment(name: str):
 
 
 def _times_file():
-    from .paths import RESULTS
+    from beamtracer.paths import RESULTS
     return RESULTS / "reproduce_times.json"
 
 
@@ -71,7 +71,7 @@ class PlanRow:
 
 def plan(names: list, quick: bool) -> list[PlanRow]:
     """The run's experiments, whether their results are on disk, and an estimate of their time."""
-    from .paths import RESULTS
+    from beamtracer.paths import RESULTS
     last = _last_times().get("quick" if quick else "full", {})
     folder = RESULTS / "quick" if quick else RESULTS
     return [PlanRow(n, experiment(n).title or n, (folder / n / "meta.json").exists(), last.get(n)) for n in names]
@@ -82,7 +82,7 @@ def yardstick() -> float:
     render phase), printed with the summary so that times are quoted with it."""
     from beamtracer import raytracer, scene as scene_mod
 
-    from .paths import scene_file
+    from beamtracer.paths import scene_file
     s = scene_mod.load(scene_file("cubes")).with_resolution(256, 256)
     st = raytracer.RTSettings(grid=70, subdiv=8)
     raytracer.render(s, st, progress=False)

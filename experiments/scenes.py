@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 from beamtracer import catalog, scene
+from beamtracer.paths import SCENES, result_dir
 
 from . import harness
-from .paths import SCENES, result_dir
 from .tables import write_rows
 
 NAME = "scenes"

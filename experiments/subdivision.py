@@ -22,9 +22,9 @@ from __future__ import annotations
 import json
 
 from beamtracer import film, provenance, scene
+from beamtracer.paths import result_dir, scene_file
 
 from . import harness
-from .paths import result_dir, scene_file
 
 NAME = "subdivision"
 SCENES = ("room", "cubes")

@@ -53,7 +53,7 @@ def main(quick: bool = False, force: bool = False) -> dict:
     res = harness.run_images(NAME, SCENE, SPECS, quick, force, full_width=512, crops=_zooms, detection=False,
                              title="Textures: checkerboard at a grazing angle — prefiltering vs over-sampling")
     v = verdict(res["rows"])
-    from .paths import result_dir
+    from beamtracer.paths import result_dir
     harness.write_json(result_dir(NAME, quick) / "summary.json", {**res, "verdict": v})
     print(f"  bt 1x1 beats rt 8x8: PSNR {v['bt1_beats_rt8_psnr']}, CIEDE2000 {v['bt1_beats_rt8_ciede2000']}")
     return {**res, "verdict": v}

@@ -46,15 +46,9 @@ def add_parser(subparsers) -> None:
 
 
 def resolve_scene(arg: str):
-    """Load a scene file, or ``scenes/<arg>.json`` when ``arg`` is a bare name."""
-    from pathlib import Path
-
-    from beamtracer import scene as scene_mod
-    from beamtracer.cli import SCENES_DIR
-    path = Path(arg)
-    if not path.exists() and path.suffix == "" and (SCENES_DIR / f"{arg}.json").exists():
-        path = SCENES_DIR / f"{arg}.json"
-    return scene_mod.load(path)
+    """Load a scene file, or the catalog's scene ``arg`` (:func:`beamtracer.paths.scene_path`)."""
+    from beamtracer import paths, scene as scene_mod
+    return scene_mod.load(paths.scene_path(arg))
 
 
 def run(args) -> int:
@@ -65,12 +59,10 @@ def run(args) -> int:
     from . import render
     if args.output is not None and Path(args.output).suffix.lower() != ".exr":
         raise SettingsError(f"-o {args.output}: the output must end in .exr")
+    request = render.Request(args.mode, args.spp, args.width, args.height, args.seed, target=args.target,
+                             max_spp=args.max_spp)
     scene = resolve_scene(args.scene)
-    # Fail before rendering.
-    render.make_settings(scene, args.mode, args.spp, args.width, args.height, args.seed, target=args.target,
-                         max_spp=args.max_spp)
-    ref = render.render(scene, args.mode, args.spp, args.width, args.height, args.seed, target=args.target,
-                        max_spp=args.max_spp, force=args.force)
+    ref = render.render(scene, request.settings(scene), force=args.force)
     st, se = ref.stats["settings"], ref.stats["standard_error"]
     gt = ref.stats.get("ground_truth")
     passes = (f" ({gt['passes']} passes, stopped by the {gt['stopped_by']}"

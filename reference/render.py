@@ -134,78 +134,109 @@ def _is_square(n: int) -> bool:
     return n >= 1 and math.isqrt(n) ** 2 == n
 
 
-def make_settings(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int | None = None,
-                  height: int | None = None, seed: int = 0, pass_spp: int | None = None,
-                  target: float | None = None, max_spp: int | None = None) -> Settings:
-    """Validate the settings of a reference render (DESIGN §7).
+def _positive_int(name: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise SettingsError(f"--{name} must be a positive integer, got {v!r}")
+    return int(v)
 
-    Args:
-        scene: the scene (its camera gives the default resolution; with only
-            ``width`` or ``height`` given, the other keeps the aspect ratio).
+
+@dataclass(frozen=True)
+class Request:
+    """What a reference render is asked for (DESIGN §7): checked when made, resolved against the
+    scene by :meth:`settings` (its size, the ground truth's defaults).
+
+    Attributes:
         mode: ``ss8x8``, ``stochastic`` or ``ground-truth``.
-        spp: samples per pixel (default :data:`DEFAULT_SPP`); a perfect square
-            for ``ss8x8`` and ``stochastic`` (Mitsuba's stratified sampler);
-            for ``ground-truth``, a fixed count: a multiple of ``pass_spp``
-            giving at least two passes (default: run to ``target``).
+        spp: samples per pixel (default :data:`DEFAULT_SPP`); a perfect square for ``ss8x8``
+            and ``stochastic`` (Mitsuba's stratified sampler); for ``ground-truth``, a fixed
+            count: a multiple of ``pass_spp`` giving at least two passes (default: run to
+            ``target``).
+        width, height: the image (default: the scene's; with one given, the other keeps the
+            aspect ratio, :meth:`beamtracer.scene.Scene.with_width`).
         seed: sampler seed, 0 ≤ seed < 65536.
-        pass_spp: ``ground-truth`` samples per pass (a perfect square;
-            default :data:`GROUND_TRUTH_PASS_SPP`).
-        target: ``ground-truth`` without ``spp``: the relative error to stop
-            at (default :data:`GROUND_TRUTH_TARGET`).
-        max_spp: ``ground-truth`` without ``spp``: the cap (default
-            :data:`GROUND_TRUTH_MAX_SPP`; a multiple of ``pass_spp``, at least
-            two passes).
+        pass_spp: ``ground-truth`` samples per pass (a perfect square; default
+            :data:`GROUND_TRUTH_PASS_SPP`).
+        target: ``ground-truth`` without ``spp``: the relative error to stop at (default
+            :data:`GROUND_TRUTH_TARGET`).
+        max_spp: ``ground-truth`` without ``spp``: the cap (default :data:`GROUND_TRUTH_MAX_SPP`;
+            a multiple of ``pass_spp``, at least two passes).
 
     Raises:
         SettingsError: one line naming the bad setting.
     """
-    if mode not in MODES:
-        raise SettingsError(f"unknown reference mode {mode!r} (expected one of: {', '.join(MODES)})")
-    if mode != "ground-truth" and (target is not None or max_spp is not None):
-        raise SettingsError(f"--target and --max-spp are for ground-truth only, not {mode}")
-    if spp is not None and (target is not None or max_spp is not None):
-        raise SettingsError("--spp (a fixed count) excludes --target and --max-spp")
-    to_target = mode == "ground-truth" and spp is None
-    if to_target:
-        target = GROUND_TRUTH_TARGET if target is None else target
-        if isinstance(target, bool) or not isinstance(target, (int, float)) or not 0 < target < math.inf:
+
+    mode: str = "ss8x8"
+    spp: int | None = None
+    width: int | None = None
+    height: int | None = None
+    seed: int = 0
+    pass_spp: int | None = None
+    target: float | None = None
+    max_spp: int | None = None
+
+    def __post_init__(self):
+        mode, target, max_spp = self.mode, self.target, self.max_spp
+        if mode not in MODES:
+            raise SettingsError(f"unknown reference mode {mode!r} (expected one of: {', '.join(MODES)})")
+        if mode != "ground-truth" and (target is not None or max_spp is not None):
+            raise SettingsError(f"--target and --max-spp are for ground-truth only, not {mode}")
+        if self.spp is not None and (target is not None or max_spp is not None):
+            raise SettingsError("--spp (a fixed count) excludes --target and --max-spp")
+        if self.to_target and target is not None and (
+                isinstance(target, bool) or not isinstance(target, (int, float)) or not 0 < target < math.inf):
             raise SettingsError(f"--target must be a positive number, got {target!r}")
-        spp = GROUND_TRUTH_MAX_SPP if max_spp is None else max_spp
-    spp = DEFAULT_SPP[mode] if spp is None else spp
-    W0, H0 = scene.camera.width, scene.camera.height
-    if width is None and height is None:
-        width, height = W0, H0
-    elif height is None:
-        height = max(1, round(width * H0 / W0)) if width > 0 else width
-    elif width is None:
-        width = max(1, round(height * W0 / H0)) if height > 0 else height
-    for name, v in (("width", width), ("height", height), ("max-spp" if to_target else "spp", spp)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise SettingsError(f"--{name} must be a positive integer, got {v!r}")
-    for name, v in (("--width", width), ("--height", height)):
-        limits.check_at_most(name, int(v), limits.MAX_IMAGE_SIDE, " pixels per side")
-    limits.check_at_most("--spp", int(spp), limits.MAX_SPP, " samples per pixel")
-    if width * height > limits.MAX_IMAGE_PIXELS:
-        raise SettingsError(f"--width/--height {width}x{height} is {width * height:,} pixels, more than the "
-                            f"limit of {limits.MAX_IMAGE_PIXELS:,}")
-    if not 0 <= seed < _MAX_SEED:
-        raise SettingsError(f"--seed must be in [0, {_MAX_SEED}), got {seed}")
-    if mode == "ground-truth":
-        pass_spp = GROUND_TRUTH_PASS_SPP if pass_spp is None else pass_spp
-        if not _is_square(pass_spp):
-            raise SettingsError(f"ground-truth pass_spp must be a perfect square, got {pass_spp}")
-        if spp % pass_spp or spp // pass_spp < 2 or spp // pass_spp > _MAX_PASSES:
-            raise SettingsError(f"--{'max-spp' if to_target else 'spp'} for ground-truth must be a multiple of "
-                                f"{pass_spp} (samples per pass) "
-                                f"with 2 to {_MAX_PASSES} passes, got {spp}")
-    else:
-        if not _is_square(spp):
-            raise SettingsError(f"--spp for {mode} must be a perfect square (N×N stratified samples), got {spp}")
-        pass_spp = spp
-    if width * height * pass_spp >= 1 << 32:
-        raise SettingsError(f"{width}x{height} at {pass_spp} spp per pass exceeds 2^32 samples per launch")
-    return Settings(mode, int(spp), int(width), int(height), int(seed), int(pass_spp),
-                    float(target) if to_target else 0.0)
+        for name, v in (("width", self.width), ("height", self.height)):
+            if v is not None:
+                limits.check_side(f"--{name}", _positive_int(name, v))
+        spp = _positive_int("max-spp" if self.to_target else "spp", self.total_spp)
+        limits.check_at_most("--spp", spp, limits.MAX_SPP, " samples per pixel")
+        if not 0 <= self.seed < _MAX_SEED:
+            raise SettingsError(f"--seed must be in [0, {_MAX_SEED}), got {self.seed}")
+        self._check_passes(spp)
+
+    @property
+    def to_target(self) -> bool:
+        """A ground truth run until its error is below the target (no fixed ``spp``)."""
+        return self.mode == "ground-truth" and self.spp is None
+
+    @property
+    def total_spp(self):
+        """The samples per pixel (the cap, for a ground truth run to a target)."""
+        if self.to_target:
+            return GROUND_TRUTH_MAX_SPP if self.max_spp is None else self.max_spp
+        return DEFAULT_SPP[self.mode] if self.spp is None else self.spp
+
+    @property
+    def samples_per_pass(self) -> int:
+        if self.mode != "ground-truth":
+            return self.total_spp
+        return GROUND_TRUTH_PASS_SPP if self.pass_spp is None else self.pass_spp
+
+    def _check_passes(self, spp: int) -> None:
+        pass_spp = self.samples_per_pass
+        if self.mode == "ground-truth":
+            if not _is_square(pass_spp):
+                raise SettingsError(f"ground-truth pass_spp must be a perfect square, got {pass_spp}")
+            if spp % pass_spp or spp // pass_spp < 2 or spp // pass_spp > _MAX_PASSES:
+                raise SettingsError(f"--{'max-spp' if self.to_target else 'spp'} for ground-truth must be a "
+                                    f"multiple of {pass_spp} (samples per pass) "
+                                    f"with 2 to {_MAX_PASSES} passes, got {spp}")
+        elif not _is_square(spp):
+            raise SettingsError(f"--spp for {self.mode} must be a perfect square (N×N stratified samples), "
+                                f"got {spp}")
+
+    def settings(self, scene: Scene) -> "Settings":
+        """The settings of rendering ``scene`` so (its size resolved and checked at the image)."""
+        c = scene.with_width(self.width, self.height).camera
+        width, height, pass_spp = c.width, c.height, self.samples_per_pass
+        if width * height > limits.MAX_IMAGE_PIXELS:
+            raise SettingsError(f"--width/--height {width}x{height} is {width * height:,} pixels, more than the "
+                                f"limit of {limits.MAX_IMAGE_PIXELS:,}")
+        if width * height * pass_spp >= 1 << 32:
+            raise SettingsError(f"{width}x{height} at {pass_spp} spp per pass exceeds 2^32 samples per launch")
+        target = (GROUND_TRUTH_TARGET if self.target is None else self.target) if self.to_target else 0.0
+        return Settings(self.mode, int(self.total_spp), int(width), int(height), int(self.seed), int(pass_spp),
+                        float(target))
 
 
 # ------------------------------------------------------------------ results
@@ -435,7 +466,7 @@ def pixel_aovs(samples: Samples) -> dict[str, np.ndarray]:
 # ------------------------------------------------------------------- cache
 def cache_dir(scene: Scene, s: Settings, root: Path | None = None) -> Path:
     if root is None:
-        from experiments.paths import REFERENCES as root
+        from beamtracer.paths import REFERENCES as root
     return Path(root) / s.key(scene.with_resolution(s.width, s.height).content_hash(), scene.name)
 
 
@@ -470,18 +501,15 @@ def read(path: str | Path) -> Reference | None:
 
 
 # ------------------------------------------------------------------ render
-def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int | None = None,
-           height: int | None = None, seed: int = 0, *, pass_spp: int | None = None,
-           target: float | None = None, max_spp: int | None = None, force: bool = False,
-           cache: bool = True, cache_root: Path | None = None, keep_samples: bool = False,
-           progress: bool = True) -> Reference:
+def render(scene: Scene, request: Request | Settings = Request(), *, force: bool = False, cache: bool = True,
+           cache_root: Path | None = None, keep_samples: bool = False, progress: bool = True) -> Reference:
     """Render (or reuse) a Mitsuba reference of ``scene`` (DESIGN §7).
 
     Args:
         scene: the project's scene.
-        mode: ``ss8x8``, ``stochastic`` or ``ground-truth``.
-        spp, width, height, seed, pass_spp, target, max_spp: see :func:`make_settings`; a
-            ground truth without ``spp`` runs until its relative error is below ``target``.
+        request: what to render (:class:`Request`, resolved against the scene), or resolved
+            :class:`Settings`; a ground truth without ``spp`` runs until its relative error is
+            below its target.
         force: render even if the cache holds the result.
         cache: read and write the cache (off: render and return only).
         cache_root: cache folder (default ``results/references/``).
@@ -496,18 +524,62 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
     Raises:
         SettingsError: impossible settings.
     """
-    s = make_settings(scene, mode, spp, width, height, seed, pass_spp, target, max_spp)
+    s = request.settings(scene) if isinstance(request, Request) else request
     folder = cache_dir(scene, s, cache_root) if cache else None
     if folder is not None and not force and not keep_samples:
         hit = read(folder)
         if hit is not None:
             return hit
-
-    # ------------------------------ Prepare the scene -----------------------------
     t_start = time.perf_counter()
-    from beamtracer import backend, provenance
+    loaded = _load(scene, s)
+    t_loaded = time.perf_counter()
+    run = _run_passes(loaded, s, f"{scene.name} {s.mode}", keep_samples, progress)
+    t_done = time.perf_counter()
+    image, se, estimator = run.develop(s)
+    settings = {**asdict(s), "spp": run.passes * s.pass_spp, "sampler": "stratified", "jitter": s.jitter,
+                "passes": run.passes, "filter": "box", "integrator": "beamtracer_shading",
+                "max_depth": scene.max_depth}
+    pass_times = run.pass_times
+    stats = {
+        "renderer": "mitsuba-reference", "cache_version": CACHE_VERSION,
+        "scene": {"name": scene.name, "source": scene.source,
+                  "content_hash": loaded.scene.content_hash()},
+        "settings": settings,
+        "time": {"scene_load_s": t_loaded - t_start, "render_s": t_done - t_loaded,
+                 "first_pass_s": pass_times[0],
+                 "median_pass_s": float(np.median(pass_times)), "total_s": time.perf_counter() - t_start},
+        "standard_error": {"estimator": estimator, **se_summary(image, se)},
+        "aovs": {"names": list(run.aovs), "per_pixel": "value of the sample nearest the pixel centre"},
+        **loaded.versions(settings),
+    }
+    if s.mode == "ground-truth":
+        stats["ground_truth"] = _stopping_record(s, run.passes, run.errors)
+    ref = Reference(image, se, run.aovs, stats, folder, run.samples if keep_samples else None)
+    if folder is not None:
+        write(ref, folder / "image.exr")
+    return ref
+
+
+@dataclass
+class _Loaded:
+    """The scene loaded into Mitsuba with the reference integrator (the prepare phase)."""
+
+    mi: object              # The mitsuba module, its variant set
+    mscene: object          # The Mitsuba scene
+    integrator: object      # Its ShadingModelIntegrator
+    scene: Scene            # The project's scene at the rendered resolution
+
+    def versions(self, settings: dict) -> dict:
+        """The JSON's versions and provenance."""
+        import drjit as dr
+
+        from beamtracer import provenance
+        return {"mitsuba": self.mi.__version__, "drjit": dr.__version__, "meta": provenance.meta(settings)}
+
+
+def _load(scene: Scene, s: Settings) -> _Loaded:
+    from beamtracer import backend
     backend.check()
-    import drjit as dr
 
     from . import export
     from .integrator import ShadingModelIntegrator
@@ -516,73 +588,67 @@ def render(scene: Scene, mode: str = "ss8x8", spp: int | None = None, width: int
     integrator = ShadingModelIntegrator.for_scene(scene_r)
     mscene = mi.load_dict(export.to_mitsuba_dict(scene_r, spp=s.pass_spp, sampler="stratified",
                                                  jitter=s.jitter, seed=s.seed, integrator=integrator))
-    t_loaded = time.perf_counter()
+    return _Loaded(mi, mscene, integrator, scene_r)
 
-    # ---------------------------------- Passes ------------------------------------
+
+@dataclass
+class _Passes:
+    """The passes of a reference render, as they accumulate (Welford's running mean of the pass
+    means and its sum of squared deviations)."""
+
+    mean: np.ndarray                     # (H, W, 3) running mean of the pass means
+    m2: np.ndarray                       # (H, W, 3) sum of squared deviations of the pass means
+    within: np.ndarray                   # (H, W, 3) per-sample variance (single-pass modes)
+    errors: list = field(default_factory=list)      # relative error after each pass (from the second)
+    pass_times: list = field(default_factory=list)  # seconds of each pass
+    samples: Samples | None = None       # the first pass's per-sample records (keep_samples)
+    aovs: dict | None = None             # the first pass's per-pixel AOVs
+
+    @property
+    def passes(self) -> int:
+        return len(self.pass_times)
+
+    def develop(self, s: Settings) -> tuple[np.ndarray, np.ndarray, str]:
+        """The image, its standard error (float32) and how the error was estimated."""
+        if self.passes > 1:
+            se = _pass_se(self.m2, self.passes)
+            estimator = "spread of the pass means (independent stratified passes)"
+        else:
+            se = np.sqrt(self.within / s.pass_spp)
+            estimator = "per-sample standard deviation / sqrt(spp) (upper bound under stratification)"
+        return self.mean.astype(np.float32), se.astype(np.float32), estimator
+
+
+def _run_passes(loaded: _Loaded, s: Settings, desc: str, keep_samples: bool, progress: bool) -> _Passes:
+    """The passes of ``s``, until the count or (a ground truth run to a target) the error stops them."""
     from tqdm import tqdm
     H, W = s.height, s.width
-    mean = np.zeros((H, W, 3))                    # Running mean of the pass means
-    m2 = np.zeros((H, W, 3))                      # Sum of squared deviations of pass means
-    within = np.zeros((H, W, 3))                  # Per-sample variance (single-pass modes)
-    errors = []                                   # Relative error after each pass (from the second)
-    samples = aovs = None
-    pass_times = []
-    bar = tqdm(total=s.passes, desc=f"{scene.name} {s.mode}", unit="pass",
-               disable=not progress or s.passes == 1, leave=False)
+    run = _Passes(np.zeros((H, W, 3)), np.zeros((H, W, 3)), np.zeros((H, W, 3)))
+    bar = tqdm(total=s.passes, desc=desc, unit="pass", disable=not progress or s.passes == 1, leave=False)
     for p in range(s.passes):
         t0 = time.perf_counter()
-        s1, s2, px, rec = _trace_pass(mi, mscene, integrator, s.pass_spp, s.pass_seed(p), jitter=s.jitter,
-                                      moments=s.passes == 1, aovs=p == 0, keep=keep_samples and p == 0)
-        pass_times.append(time.perf_counter() - t0)
+        s1, s2, px, rec = _trace_pass(loaded.mi, loaded.mscene, loaded.integrator, s.pass_spp, s.pass_seed(p),
+                                      jitter=s.jitter, moments=s.passes == 1, aovs=p == 0,
+                                      keep=keep_samples and p == 0)
+        run.pass_times.append(time.perf_counter() - t0)
         if p == 0:
-            samples, aovs = rec, px
+            run.samples, run.aovs = rec, px
         m = s1 / s.pass_spp
-        delta = m - mean
-        mean += delta / (p + 1)
-        m2 += delta * (m - mean)
+        delta = m - run.mean
+        run.mean += delta / (p + 1)
+        run.m2 += delta * (m - run.mean)
         if s.passes == 1 and s.pass_spp > 1:
-            within = np.maximum(s2 - s.pass_spp * m * m, 0.0) / (s.pass_spp - 1)
+            run.within = np.maximum(s2 - s.pass_spp * m * m, 0.0) / (s.pass_spp - 1)
         bar.update()
         if p >= 1:
             # The error of the image as it would be written (float32).
-            errors.append(relative_error(mean.astype(np.float32), _pass_se(m2, p + 1).astype(np.float32))[0])
-            bar.set_postfix_str(f"rel. SE {100 * errors[-1]:.3f}%")
-            if s.target > 0 and p + 1 >= s.min_passes and errors[-1] < s.target:
+            run.errors.append(relative_error(run.mean.astype(np.float32),
+                                             _pass_se(run.m2, p + 1).astype(np.float32))[0])
+            bar.set_postfix_str(f"rel. SE {100 * run.errors[-1]:.3f}%")
+            if s.target > 0 and p + 1 >= s.min_passes and run.errors[-1] < s.target:
                 break
     bar.close()
-    passes = len(pass_times)
-    t_done = time.perf_counter()
-
-    # ---------------------------------- Develop -----------------------------------
-    if passes > 1:
-        se = _pass_se(m2, passes)
-        estimator = "spread of the pass means (independent stratified passes)"
-    else:
-        se = np.sqrt(within / s.pass_spp)
-        estimator = "per-sample standard deviation / sqrt(spp) (upper bound under stratification)"
-    image = mean.astype(np.float32)
-    se = se.astype(np.float32)
-    settings = {**asdict(s), "spp": passes * s.pass_spp, "sampler": "stratified", "jitter": s.jitter,
-                "passes": passes, "filter": "box", "integrator": "beamtracer_shading", "max_depth": scene.max_depth}
-    stats = {
-        "renderer": "mitsuba-reference", "cache_version": CACHE_VERSION,
-        "scene": {"name": scene.name, "source": scene.source,
-                  "content_hash": scene_r.content_hash()},
-        "settings": settings,
-        "time": {"scene_load_s": t_loaded - t_start, "render_s": t_done - t_loaded,
-                 "first_pass_s": pass_times[0],
-                 "median_pass_s": float(np.median(pass_times)), "total_s": time.perf_counter() - t_start},
-        "standard_error": {"estimator": estimator, **se_summary(image, se)},
-        "aovs": {"names": list(aovs), "per_pixel": "value of the sample nearest the pixel centre"},
-        "mitsuba": mi.__version__, "drjit": dr.__version__,
-        "meta": provenance.meta(settings),
-    }
-    if s.mode == "ground-truth":
-        stats["ground_truth"] = _stopping_record(s, passes, errors)
-    ref = Reference(image, se, aovs, stats, folder, samples if keep_samples else None)
-    if folder is not None:
-        write(ref, folder / "image.exr")
-    return ref
+    return run
 
 
 def _pass_se(m2: np.ndarray, passes: int) -> np.ndarray:

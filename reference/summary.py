@@ -25,13 +25,13 @@ def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
     from beamtracer import provenance
     from beamtracer.common import atomic_write_text
     from beamtracer.scene import load
-    from experiments.paths import RESULTS, scene_file
+    from beamtracer.paths import RESULTS, scene_file
 
     from . import render
     rows = {}
     for name in scenes:
         load_avg = os.getloadavg()[0]
-        ref = render.render(load(scene_file(name)), "ground-truth", width=RESOLUTION, height=RESOLUTION,
+        ref = render.render(load(scene_file(name)), render.Request("ground-truth", width=RESOLUTION, height=RESOLUTION),
                             force=force)
         st = ref.stats
         gt = st["ground_truth"]

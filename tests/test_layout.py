@@ -1,11 +1,19 @@
-"""The package's structure (DESIGN §10): no import cycles, modules and functions of a readable size,
-no module importing another's private names."""
+"""The package's structure (DESIGN §10): layers that never point up, no import cycles, modules and
+functions of a readable size, no module importing another's private names."""
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("beamtracer", "reference", "experiments")
+#: Which layer may import which (DESIGN §10): the core nothing above it, the references only the
+#: core, the experiments both. The command line, in the core, finds the commands of the layers
+#: above it through the entry-point group ``beamtracer.commands``, never by importing them.
+MAY_IMPORT = {
+    "beamtracer": {"beamtracer"},
+    "reference": {"beamtracer", "reference"},
+    "experiments": {"beamtracer", "reference", "experiments"},
+}
 #: The beam tracer's limits (lines): a module, a function.
 MAX_MODULE, MAX_FUNCTION = 600, 80
 
@@ -22,18 +30,13 @@ def _modules() -> dict[str, Path]:
 
 
 def _imports(name: str, path: Path, modules: dict) -> list[tuple[str, str, int]]:
-    """``(module, imported name, line)`` of every import in ``path`` (function-level ones included,
-    ``if TYPE_CHECKING:`` blocks left out), resolved to the project's modules."""
+    """``(module, imported name, line)`` of every import in ``path`` (function-level ones and those
+    under ``if TYPE_CHECKING:`` included: a cycle for the type checker is a cycle), resolved to the
+    project's modules."""
     tree = ast.parse(path.read_text())
-    skip = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
-            skip |= {id(n) for n in ast.walk(node)}
     pkg = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
     out = []
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.Import):
             out += [(a.name, "", node.lineno) for a in node.names if a.name.split(".")[0] in PACKAGES]
         elif isinstance(node, ast.ImportFrom):
@@ -77,6 +80,38 @@ def _cycle(graph: dict) -> list | None:
             if found:
                 return found
     return None
+
+
+def _upward(modules: dict) -> list[str]:
+    """Every import of a layer that :data:`MAY_IMPORT` does not allow."""
+    return [f"{m}:{line} imports {t}" for m, f in modules.items() for t, _, line in _imports(m, f, modules)
+            if t.split(".")[0] not in MAY_IMPORT[m.split(".")[0]]]
+
+
+def test_layers_never_import_upward():
+    modules, _ = _graph()
+    bad = _upward(modules)
+    assert not bad, "\n".join(bad)
+
+
+def test_layer_check_finds_an_upward_import(tmp_path):
+    """The table holds: a core module that imports an experiment, even lazily or for the type
+    checker only, is found."""
+    f = tmp_path / "m.py"
+    f.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from experiments import harness\n"
+                 "def g():\n    from reference.render import render\n")
+    modules = {"beamtracer.m": f, "experiments.harness": f, "reference.render": f}
+    found = [b for b in _upward(modules) if b.startswith("beamtracer.m:")]
+    assert found == ["beamtracer.m:3 imports experiments.harness", "beamtracer.m:5 imports reference.render"]
+
+
+def test_the_core_registers_no_command_above_it():
+    """The commands of ``reference/`` and ``experiments/`` come from the entry-point group that
+    ``pyproject.toml`` declares, each a module whose ``NAME`` is its entry's."""
+    from beamtracer import cli
+    names = set(cli.extensions())
+    assert {"reference", "export-mitsuba", "compare", "sweep", "reproduce"} <= names
+    assert all(m.__name__.split(".")[0] in ("reference", "experiments") for m in cli.extensions().values())
 
 
 def test_no_import_cycle():

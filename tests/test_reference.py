@@ -18,8 +18,9 @@ from oracle import first_hit
 from reference import render
 
 
-def _reference(scene, mode, tmp_path=None, **kw):
-    return render.render(scene, mode, cache=tmp_path is not None, cache_root=tmp_path, progress=False, **kw)
+def _reference(scene, mode, tmp_path=None, *, force=False, keep_samples=False, **request):
+    return render.render(scene, render.Request(mode, **request), cache=tmp_path is not None, cache_root=tmp_path,
+                         force=force, keep_samples=keep_samples, progress=False)
 
 
 def _no_ambient(scene):
@@ -401,26 +402,26 @@ def test_cache_is_reused_and_forced(load_scene, tmp_path):
 def test_settings_are_validated(load_scene):
     s = load_scene("tiny_plane")
     with pytest.raises(SettingsError, match="perfect square"):
-        render.make_settings(s, "ss8x8", spp=10)
+        render.Request("ss8x8", spp=10).settings(s)
     with pytest.raises(SettingsError, match="unknown reference mode"):
-        render.make_settings(s, "whitted")
+        render.Request("whitted").settings(s)
     with pytest.raises(SettingsError, match="positive"):
-        render.make_settings(s, "ss8x8", width=-4)
+        render.Request("ss8x8", width=-4).settings(s)
     with pytest.raises(SettingsError, match="multiple of 64"):
-        render.make_settings(s, "ground-truth", spp=96)
+        render.Request("ground-truth", spp=96).settings(s)
     with pytest.raises(SettingsError, match="ground-truth only"):
-        render.make_settings(s, "stochastic", target=0.01)
+        render.Request("stochastic", target=0.01).settings(s)
     with pytest.raises(SettingsError, match="excludes"):
-        render.make_settings(s, "ground-truth", spp=128, target=0.01)
+        render.Request("ground-truth", spp=128, target=0.01).settings(s)
     with pytest.raises(SettingsError, match="--target must be a positive number"):
-        render.make_settings(s, "ground-truth", target=0.0)
+        render.Request("ground-truth", target=0.0).settings(s)
     with pytest.raises(SettingsError, match="--max-spp .* multiple of 64"):
-        render.make_settings(s, "ground-truth", max_spp=100)
-    gt = render.make_settings(s, "ground-truth")
+        render.Request("ground-truth", max_spp=100).settings(s)
+    gt = render.Request("ground-truth").settings(s)
     assert (gt.target, gt.spp) == (render.GROUND_TRUTH_TARGET, render.GROUND_TRUTH_MAX_SPP)
     assert gt.min_passes == render.GROUND_TRUTH_MIN_PASSES
-    assert render.make_settings(s, "ground-truth", spp=128).target == 0
-    assert render.make_settings(s, "stochastic", width=32).height == 32
+    assert render.Request("ground-truth", spp=128).settings(s).target == 0
+    assert render.Request("stochastic", width=32).settings(s).height == 32
 
 
 # ------------------------------------------------------------------------ CLI

@@ -32,7 +32,7 @@ def _rt(scene, unfiltered=False):
 
 
 def _ref(scene):
-    return ref_render.render(scene, "ss8x8", cache=False, progress=False)
+    return ref_render.render(scene, ref_render.Request("ss8x8"), cache=False, progress=False)
 
 
 def test_same_sample_positions(load_scene):

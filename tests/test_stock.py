@@ -27,7 +27,7 @@ def test_regular_samples_render_the_reference_image(load_scene, spp):
     9e-8 everywhere at 32², one pixel off by one sample at 24² and 64 spp). Sample positions
     moved by a sub-pixel would change most pixels on the boxes' edges and shadows."""
     s = _diffuse_one_light(load_scene)
-    ours = render.render(s, "ss8x8", spp=spp, cache=False, progress=False).image
+    ours = render.render(s, render.Request("ss8x8", spp=spp), cache=False, progress=False).image
     r = stock.StockDirect(s, spp, "regular").render()
     assert r.image.shape == ours.shape and r.stats["rays_per_pixel"] == spp and r.render_s > 0
     assert ours.max() > 0.2 and (ours == 0).mean() < 0.9          # lit boxes and shadows, not black
@@ -45,7 +45,7 @@ def test_sphere_light_is_hidden_and_sampled_as_by_the_reference(load_scene):
     light = scene_mod.Light("sphere", (0.0, 1.5, -1.5), (np.pi,) * 3, radius=0.2)   # on the view axis
     s = dataclasses.replace(s, lights=(light,))
     a = stock.StockDirect(s, 16, "stratified", seed=3).render().image
-    b = render.render(s, "stochastic", spp=16, seed=3, cache=False, progress=False).image
+    b = render.render(s, render.Request("stochastic", spp=16, seed=3), cache=False, progress=False).image
     assert a[8, 8].max() < 0.2                                     # the plane behind, not the light
     assert np.abs(a - b).max() < 1e-4
     c = stock.StockDirect(s, 16, "stratified", seed=4).render().image

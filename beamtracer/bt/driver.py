@@ -57,12 +57,12 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
 
     Args:
         scene: the scene (its camera sets the resolution).
-        settings: the beam tracer's settings (validated first).
+        settings: the beam tracer's settings (checked at the image first, :meth:`BTSettings.check_image`).
         progress: show a progress bar (tqdm) over chunks.
         grid: a prebuilt ray grid of the right resolution (else built here).
     """
-    settings.validate()
     W, H = scene.camera.width, scene.camera.height
+    settings.check_image(W, H)
     prep = prepare(scene, settings, "bt", grid)
 
     t1 = time.perf_counter()

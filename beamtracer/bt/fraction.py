@@ -72,7 +72,7 @@ from ..common import NONE, ExactSum, expand, n_true
 from ..shading import OUTSIDE, orthonormal_frame
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
-from .softbeam import M, CandidateLists, light_constants, one_blocker
+from .softbeam import M, CandidateLists, LightCone, light_constants, one_blocker
 from .weights import (SIN_MAX, WEIGHT_ROWS, cell_cosine, cell_moments, cell_weights,  # noqa: F401 - the tables
                       irradiance_share, leaf_cosine, weight)
 
@@ -84,30 +84,6 @@ MAX_LEAF_RAYS = 5
 #: against 25 600 stratified samples, the largest gap in the irradiance was 0.0063 of the
 #: unoccluded one, 0.0092 with 4); ``paper``: 4, as before the exact model (its images unchanged).
 LEAF_RAYS_EXACT, LEAF_RAYS_PAPER = 5, 4
-
-
-# ------------------------------------------------------ the point's beam
-@dataclass
-class LightCone:
-    """Per penumbra point, the sphere light's cone seen from it (the beam from ``p`` to ``P′``)."""
-
-    p: Array3f          # The point
-    receiver: UInt32    # The object it lies on (never a blocker)
-    u: Array3f          # Unit axis p → C
-    s: Array3f          # First axis of P′ (orthogonal to u)
-    t: Array3f          # Second axis of P′
-    dist: Float         # |C − p| (at least ρ · 1.0001)
-    sin_a: Float        # sin of the cone's half-angle, ρ / dist
-    tan_a: Float        # its tangent
-    c: Array3f          # The sphere's centre, per point
-    rho: Float          # Its radius, per point
-    n_l: Array3f        # The receiver's normal in the frame (u, s, t) (exact model; else unused)
-
-    def gather(self, idx: UInt32) -> "LightCone":
-        """The cones of points ``idx``."""
-        return LightCone(*(dr.gather(type(v), v, idx) for v in (self.p, self.receiver, self.u, self.s, self.t,
-                                                                 self.dist, self.sin_a, self.tan_a, self.c,
-                                                                 self.rho, self.n_l)))
 
 
 @dataclass

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import limits, memory
 from ..common import ceil_to
 from ..errors import SettingsError, one_of
 from ..pipeline import validate_common
@@ -14,12 +15,11 @@ from ..pipeline import validate_common
 #: How a uniform pixel's texture is filtered: over the pixel's quad ABCD, or the paper's mean of
 #: the four corner rays' own lookups (each over a pixel-sized quad around its corner; §2.2.1).
 TEXTURE_FILTERS = ("pixel", "corners")
-#: Finest lattice points of one chunk by default: chunks of ``C`` pixels with ``(C N)² ≤ LATTICE_POINTS``
-#: (``C`` = 512 at 8×8, 4096 at 1×1). What a chunk's levels allocate grows with it (its corner
-#: records only with ``(C N / lattice_step)²``),
-#: so it bounds the beam tracer's memory whatever the image (DESIGN §5.1). Measured (`cubes`
-#: 1024², bt 8×8): chunks of 256 pixels took 39% less memory and 18–30% more time than 512.
-LATTICE_POINTS = 1 << 24
+#: Finest lattice points of one chunk by default: chunks of ``C`` pixels with
+#: ``(C N)² ≤ CHUNK_LATTICE_POINTS`` (``C`` = 512 at 8×8, 4096 at 1×1). What a chunk's levels
+#: allocate grows with it (its corner records only with ``(C N / lattice_step)²``), so it bounds
+#: the beam tracer's memory whatever the image (DESIGN §5.1 says what smaller chunks cost).
+CHUNK_LATTICE_POINTS = 1 << 24
 #: Largest ``--light-subdiv``.
 MAX_LIGHT_SUBDIV = 64
 
@@ -34,7 +34,12 @@ def validate_light_subdiv(n) -> int:
 
 @dataclass(frozen=True)
 class BTSettings:
-    """Settings of a beam-traced render (saved beside every result)."""
+    """Settings of a beam-traced render (saved beside every result).
+
+    They check themselves (:meth:`validate`) when made, wherever a render starts (the command
+    line, the experiments, a sweep's point); what depends on the image, its size and the
+    chunk's corner records, when the render starts (:meth:`check_image`).
+    """
 
     grid: int | tuple = 70
     subdiv: int = 1
@@ -58,12 +63,16 @@ class BTSettings:
     max_depth: int | None = None
     sphere_light: str = "exact"   # sphere lights: "exact" irradiance or the "paper" model (DESIGN §2)
     record_blockers: bool = False  # find every shadow ray's blocker: Render.seen["blockers"] (slower on Embree)
+    texture_footprint: bool = True  # False: texture lookups at level 0, nearest texel (a diagnostic; texture.Textures)
+
+    def __post_init__(self):
+        self.validate()
 
     def chunk_pixels(self, width: int, height: int) -> int:
         """The chunk side in pixels: ``chunk`` (default: the lattice budget,
-        :data:`LATTICE_POINTS`) in whole tiles, at most the image rounded up to a tile (a tile
+        :data:`CHUNK_LATTICE_POINTS`) in whole tiles, at most the image rounded up to a tile (a tile
         as large as the image is the paper's single root)."""
-        c = self.chunk if self.chunk is not None else math.isqrt(LATTICE_POINTS) // self.subdiv
+        c = self.chunk if self.chunk is not None else math.isqrt(CHUNK_LATTICE_POINTS) // self.subdiv
         return min(ceil_to(max(c, 1), self.tile), ceil_to(max(width, height), self.tile))
 
     def lattice_step(self) -> int:
@@ -86,7 +95,22 @@ class BTSettings:
         """The corner records of a chunk of ``C`` pixels a side."""
         return self.lattice_side(C) ** 2
 
+    def finest_points(self, width: int, height: int) -> int:
+        """The finest lattice points of one chunk of an image of ``width × height`` (what the
+        levels of a chunk allocate is proportional to them; :func:`beamtracer.memory.estimate`)."""
+        C, N = self.chunk_pixels(width, height), self.subdiv
+        return (min(C, width) * N + 1) * (min(C, height) * N + 1)
+
+    def memory_parts(self, scene) -> dict:
+        """What this render's own structures take, in bytes, for :func:`beamtracer.memory.estimate`:
+        a chunk's corner records and what its levels allocate in proportion (``lattice``), from
+        :meth:`finest_points`; per point light its first blocker."""
+        point_lights = sum(light.type == "point" for light in scene.lights)
+        per_point = memory.LATTICE_PER_POINT + memory.LATTICE_PER_POINT_LIGHT * point_lights
+        return {"lattice": per_point * self.finest_points(scene.camera.width, scene.camera.height)}
+
     def validate(self) -> "BTSettings":
+        """Every setting on its own (raises :class:`SettingsError`, naming the option)."""
         validate_common(self)
         if self.tile < 1 or self.tile & (self.tile - 1):
             raise SettingsError(f"--tile must be a power of two, got {self.tile}")
@@ -95,3 +119,19 @@ class BTSettings:
         validate_light_subdiv(self.light_subdiv)
         one_of("--texture-filter", self.texture_filter, TEXTURE_FILTERS)
         return self
+
+    def check_image(self, width: int, height: int) -> None:
+        """The settings at an image of ``width × height``: its size and samples within
+        :mod:`beamtracer.limits`, ``tile`` at most one tile over the image (the paper's single
+        root) or the default, and a chunk's corner records (:meth:`lattice_points`) at most
+        :data:`beamtracer.limits.MAX_CORNER_RECORDS`."""
+        limits.check_image(width, height, self.subdiv)
+        root = max(1 << (max(width, height) - 1).bit_length(), BTSettings.tile)
+        if self.tile > root:
+            raise SettingsError(f"--tile {self.tile} is larger than the image ({width}x{height}): at most {root}")
+        C = self.chunk_pixels(width, height)
+        points = self.lattice_points(C)
+        if points > limits.MAX_CORNER_RECORDS:
+            raise SettingsError(f"--tile {self.tile} with --subdiv {self.subdiv} at {width}x{height}: chunks of "
+                                f"{C}x{C} pixels need {points:,} corner records, more than the limit of "
+                                f"{limits.MAX_CORNER_RECORDS:,}")

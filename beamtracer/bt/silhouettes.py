@@ -10,17 +10,13 @@ then tests its cells and leaf rays against that hull in 2D, exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import drjit as dr
 
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
 from ..common import INF as INF_F
 from ..common import NONE, expand
-from .softbeam import M
-
-if TYPE_CHECKING:
-    from .fraction import LightCone
+from .softbeam import M, LightCone
 
 #: Silhouettes (:func:`silhouettes`): objects of at most ``MAX_SIL_VERTS`` vertices, hulls of at most
 #: ``MAX_HULL`` edges; a candidate beyond either is tested in 3D.
@@ -52,13 +48,13 @@ class Silhouettes:
     mu: Float         # per pair: the margin
 
 
-def silhouettes(grid, geo: "LightCone", slots: UInt32, count: UInt32) -> Silhouettes:
+def silhouettes(grid, geo: LightCone, slots: UInt32, count: UInt32) -> Silhouettes:
     """The silhouettes of every point's candidates (see :class:`Silhouettes`): three wavefronts, over
     (pair, vertex) for the projections, over pairs for the hull (gift wrapping) and its check.
 
     Args:
         grid: the grid whose polyhedra the candidates are.
-        geo: per point, the light's cone (:class:`.fraction.LightCone`).
+        geo: per point, the light's cone (:class:`.softbeam.LightCone`).
         slots, count: per point, :data:`M` candidate slots and how many are used (NONE: none).
     """
     m = dr.width(geo.p)

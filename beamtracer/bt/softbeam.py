@@ -280,3 +280,27 @@ def classify_regions(grid, light, corners, n_f: Array3f, d_f: Float, obj: UInt32
     dark = behind | umbra
     state = dr.select(lit, UInt32(LIT), dr.select(dark, UInt32(SHADOW), UInt32(UNKNOWN)))
     return SoftShadowClass(state, lit | dark, lists, n_beams, n_tests, 32 * n_true(cand))
+
+
+# ------------------------------------------------------ the point's beam
+@dataclass
+class LightCone:
+    """Per penumbra point, the sphere light's cone seen from it (the beam from ``p`` to ``P′``)."""
+
+    p: Array3f          # The point
+    receiver: UInt32    # The object it lies on (never a blocker)
+    u: Array3f          # Unit axis p → C
+    s: Array3f          # First axis of P′ (orthogonal to u)
+    t: Array3f          # Second axis of P′
+    dist: Float         # |C − p| (at least ρ · 1.0001)
+    sin_a: Float        # sin of the cone's half-angle, ρ / dist
+    tan_a: Float        # its tangent
+    c: Array3f          # The sphere's centre, per point
+    rho: Float          # Its radius, per point
+    n_l: Array3f        # The receiver's normal in the frame (u, s, t) (exact model; else unused)
+
+    def gather(self, idx: UInt32) -> "LightCone":
+        """The cones of points ``idx``."""
+        return LightCone(*(dr.gather(type(v), v, idx) for v in (self.p, self.receiver, self.u, self.s, self.t,
+                                                                 self.dist, self.sin_a, self.tan_a, self.c,
+                                                                 self.rho, self.n_l)))

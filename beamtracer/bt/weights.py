@@ -32,7 +32,7 @@ the split.
 
 Tables are per level, over ``sin α`` in :data:`WEIGHT_ROWS` rows; lookups
 (:func:`weight`, :func:`cosine_weight`) interpolate linearly between rows. They are
-kept on disk between processes (:func:`cache_dir`).
+kept on disk between processes (:func:`beamtracer.paths.cache_dir`).
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import os
 import zipfile
 from functools import lru_cache
 from pathlib import Path
@@ -49,6 +48,7 @@ import drjit as dr
 import numpy as np
 
 from ..backend import Array3f, Bool, Float, UInt32
+from .. import paths
 from ..common import atomic_write_bytes
 from ..shading import cap_projected_solid_angle
 
@@ -88,14 +88,6 @@ def _levels(finest: np.ndarray, K: int, comps: int) -> list[np.ndarray]:
     return out
 
 
-def cache_dir() -> Path:
-    """Where the tables are kept between processes: ``$BEAMTRACER_CACHE``, else
-    ``$XDG_CACHE_HOME/beamtracer`` (``~/.cache/beamtracer``)."""
-    if os.environ.get("BEAMTRACER_CACHE"):
-        return Path(os.environ["BEAMTRACER_CACHE"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "beamtracer"
-
-
 @lru_cache(maxsize=1)
 def _source_key() -> str:
     """What the tables depend on: this module's text and numpy's version."""
@@ -103,14 +95,14 @@ def _source_key() -> str:
 
 
 def _kept(name: str, K: int, fine: int, compute) -> list[np.ndarray]:
-    """``compute(K, fine)``, kept on disk (:func:`cache_dir`) so that a new process loads it.
+    """``compute(K, fine)``, kept on disk (:func:`beamtracer.paths.cache_dir`) so that a new process loads it.
 
     The quadratures take 0.2–1 s a table in numpy (their powers, 129 rows of ``fine²`` points),
     and every process with a sphere light paid for them in its first render (DESIGN §9). The
     file's name holds :func:`_source_key`, so a changed module computes anew; the same bytes as
     computing them. A file that cannot be read is computed again; a folder that cannot be
     written is not an error."""
-    path = cache_dir() / f"{name}-K{K}-fine{fine}-{_source_key()}.npz"
+    path = paths.cache_dir() / f"{name}-K{K}-fine{fine}-{_source_key()}.npz"
     try:
         with np.load(path) as z:
             return [z[f"level{i}"] for i in range(len(z.files))]

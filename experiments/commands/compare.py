@@ -41,7 +41,7 @@ def _json_value(v):
 def run(args) -> int:
     from beamtracer.film import read_exr
 
-    from . import metrics
+    from .. import metrics
     test_rgb, test_layers = read_exr(args.test)
     ref_rgb, ref_layers = read_exr(args.ref)
     m = metrics.compare(test_rgb, ref_rgb, test_layers, ref_layers, names=(args.test, args.ref))
