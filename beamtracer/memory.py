@@ -16,7 +16,7 @@ loaded scene, each part from the setting that sizes it:
   and ray-tree branches.
 
 The constants are per element, calibrated against the peak resident memory of
-renders on this project's machine (``experiments/bench_scale.py`` prints both
+renders on this project's machine (``experiments/bench/scale.py`` prints both
 side by side); the estimate is meant to be within a factor of two, enough to
 refuse what cannot fit. :func:`check` refuses a render whose estimate exceeds
 the memory available (``MemAvailable`` of ``/proc/meminfo``, or

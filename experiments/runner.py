@@ -19,19 +19,25 @@ from dataclasses import dataclass
 
 #: name → module (in run order).
 EXPERIMENTS = {
-    "scenes": "experiments.scenes",
-    "rt_vs_mitsuba": "experiments.rt_vs_mitsuba",
-    "subdivision": "experiments.subdivision",
-    "fig13": "experiments.fig13",
-    "fig14": "experiments.fig14",
-    "image1": "experiments.image1",
-    "image2": "experiments.image2",
-    "image3": "experiments.image3",
-    "image4": "experiments.image4",
-    "textures": "experiments.textures",
+    "scenes": "experiments.figures.scenes",
+    "rt_vs_mitsuba": "experiments.figures.rt_vs_mitsuba",
+    "subdivision": "experiments.figures.subdivision",
+    "fig13": "experiments.figures.fig13",
+    "fig14": "experiments.figures.fig14",
+    "image1": "experiments.figures.image1",
+    "image2": "experiments.figures.image2",
+    "image3": "experiments.figures.image3",
+    "image4": "experiments.figures.image4",
+    "textures": "experiments.figures.textures",
     "sweep": "experiments.sweep",
-    "bench_vs_mitsuba": "experiments.bench_vs_mitsuba",
-    "bench_scale": "experiments.bench_scale",
+    "bench_vs_mitsuba": "experiments.bench.vs_mitsuba",
+    "bench_scale": "experiments.bench.scale",
+    "bench_beams": "experiments.bench.beams",
+    "bench_trace": "experiments.bench.trace",
+    "bench_soft": "experiments.bench.soft",
+    "bench_reference": "experiments.bench.reference",
+    "interleaved_ratios": "experiments.bench.interleaved_ratios",
+    "references_summary": "experiments.bench.references_summary",
     "report": "experiments.report",
 }
 
@@ -66,7 +72,7 @@ class PlanRow:
     on_disk: bool               # its results folder has a meta.json (what it computed can be reused)
     estimate: float | None      # seconds it took last time in this mode (None: never run here)
     took: float | None = None   # seconds it took now
-    tally: dict | None = None   # what it computed and what it reused (harness.TALLY)
+    tally: dict | None = None   # what it computed and what it reused (:mod:`experiments.tally`)
 
 
 def plan(names: list, quick: bool) -> list[PlanRow]:
@@ -143,7 +149,7 @@ def run(names=None, quick: bool = False, force: bool = False, engine=None, progr
     from beamtracer.common import progress_bar
     from beamtracer.errors import SettingsError
 
-    from . import harness
+    from . import tally
     names = [n for n in EXPERIMENTS if experiment(n).by_default] if not names else list(names)
     for n in names:
         if n not in EXPERIMENTS:
@@ -153,13 +159,13 @@ def run(names=None, quick: bool = False, force: bool = False, engine=None, progr
     bar = progress_bar(len(rows), progress, "reproduce", unit="experiment")
     for row in rows:
         t0 = time.perf_counter()
-        before = dict(harness.TALLY)
         e = experiment(row.name)
         away = engine is not None and e.points
         print(f"== {row.name}" + (f" (points on the {engine.name})" if away else ""))
-        e.run(quick=quick, force=force, **({"engine": engine} if away else {}))
+        with tally.counting() as counts:
+            e.run(quick=quick, force=force, **({"engine": engine} if away else {}))
         row.took = time.perf_counter() - t0
-        row.tally = {k: v - before.get(k, 0) for k, v in harness.TALLY.items() if v - before.get(k, 0)}
+        row.tally = dict(counts)
         print(f"== {row.name}: {row.took:.1f} s")
         bar.update(1)
     bar.close()

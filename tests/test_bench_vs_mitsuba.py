@@ -1,4 +1,4 @@
-"""The benchmark against Mitsuba (experiments/bench_vs_mitsuba.py): the equal-error time on
+"""The benchmark against Mitsuba (experiments/bench/vs_mitsuba.py): the equal-error time on
 synthetic curves with a known answer, its scenes and where its results go."""
 
 import dataclasses
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments import bench_vs_mitsuba as bench
+from experiments.bench import vs_mitsuba as bench
 from experiments import harness, runner
 
 
@@ -108,7 +108,7 @@ def test_report_states_a_reduced_run_and_the_targets(tmp_path):
     assert "bt takes 0.50× that (meets the target of 0.5)" in text
     assert "at most 0.70 s more render time than a warm one (cubes, bt 8x8): it misses the target of 0.5 s" in text
     assert f"]({bench.NAME}_64px/{bench.NAME}.png)" in text
-    assert "Not run (`python -m experiments.bench_vs_mitsuba`" in "\n".join(harness.section(bench.EXPERIMENT,
+    assert "Not run (`python -m experiments.bench.vs_mitsuba`" in "\n".join(harness.section(bench.EXPERIMENT,
                                                                                            tmp_path / "none"))
 
 

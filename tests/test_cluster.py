@@ -16,7 +16,9 @@ import types
 import pytest
 
 from beamtracer.errors import BackendError, SettingsError
-from experiments import cluster, fig13, harness, sweep
+from experiments import cluster, harness, sweep
+from experiments.commands import sweep as sweep_command
+from experiments.figures import fig13
 
 GRIDS, SUBDIVS = [4, 8], [1, 2]
 #: The columns that must not depend on where a point ran.
@@ -154,7 +156,7 @@ def test_the_command_lists_failed_points_and_exits_1(scenes_dir, tmp_path, monke
     args = argparse.Namespace(scene=str(scenes_dir / "tiny_boxes.json"), method="bt,rt", grid="4", subdiv="1",
                               width=16, repeats=1, no_error=True, mitsuba=False, output=str(tmp_path / "out"),
                               force=False, scheduler=None, workers=None)
-    assert sweep.run(args) == 1
+    assert sweep_command.run(args) == 1
     printed = capsys.readouterr()
     assert "wrote" not in printed.out
     err = [line for line in printed.err.splitlines() if line.startswith("beamtracer: ")]

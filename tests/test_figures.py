@@ -4,7 +4,8 @@ import json
 
 import numpy as np
 
-from experiments import fig13, fig14, harness, sweep
+from experiments import harness, sweep
+from experiments.figures import fig13, fig14
 
 
 def _rows():
@@ -106,7 +107,7 @@ class _Scene:
 
 
 def test_cache_reuses_unless_forced_and_drops_stale_sources(tmp_path, monkeypatch):
-    monkeypatch.setattr(harness, "source_hash", lambda: "0" * 16)
+    monkeypatch.setattr(harness.renders, "source_hash", lambda: "0" * 16)
     cache = harness.Cache(tmp_path)
     k = cache.key(_Scene(), "point", {"grid": 10})
     assert k.startswith("box_c0c0c0c0c0c0_8x6_point_") and k.endswith("_" + "0" * 16)
@@ -122,7 +123,7 @@ def test_cache_reuses_unless_forced_and_drops_stale_sources(tmp_path, monkeypatc
     # An edit of the renderers: a new key, and storing it drops the entry of the older source.
     other = cache.key(_Scene(), "point", {"grid": 20})
     cache.store(other, {"rows": []})
-    monkeypatch.setattr(harness, "source_hash", lambda: "1" * 16)
+    monkeypatch.setattr(harness.renders, "source_hash", lambda: "1" * 16)
     k2 = cache.key(_Scene(), "point", {"grid": 10})
     assert k2 != k and cache.load(k2) is None
     cache.store(k2, {"rows": [3]})
@@ -136,8 +137,8 @@ def test_cached_render_reuses_the_render(tmp_path, monkeypatch):
         calls.append(sp["label"])
         return harness.Result(sp["label"], np.full((6, 8, 3), 0.5, np.float32), {"object": np.ones((6, 8), np.float32)},
                               {"render_s": 1.5}, {3, 1}, {2})
-    monkeypatch.setattr(harness, "render", fake_render)
-    monkeypatch.setattr(harness, "source_hash", lambda: "0" * 16)
+    monkeypatch.setattr(harness.renders, "render", fake_render)
+    monkeypatch.setattr(harness.renders, "source_hash", lambda: "0" * 16)
     sp = harness.spec("bt 8x8", "bt", grid=70, subdiv=8)
     a = harness.cached_render(_Scene(), sp, harness.Cache(tmp_path))
     b = harness.cached_render(_Scene(), sp, harness.Cache(tmp_path))

@@ -5,7 +5,8 @@ import json
 
 import pytest
 
-from experiments import harness, image1, image2, image3, image4, report, runner, textures
+from experiments import harness, report, runner
+from experiments.figures import image1, image2, image3, image4, textures
 
 IMAGE_EXPERIMENTS = (image1, image2, image3, image4, textures)
 

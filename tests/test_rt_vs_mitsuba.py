@@ -1,6 +1,6 @@
 """Our ray tracer at 8×8 against Mitsuba's ss8x8 on the same sample positions.
 
-The fast version of ``experiments/rt_vs_mitsuba.py``: 32×32 renders of the
+The fast version of ``experiments/figures/rt_vs_mitsuba.py``: 32×32 renders of the
 tiny scenes, nothing cached.
 
 Textures: our ray tracer filters each lookup over the footprint of its
@@ -9,26 +9,23 @@ point-sampled. At 32×32 a sub-pixel ray covers several texels of the floor of
 ``tiny_effects`` (mip level up to ~3.7), and that alone puts the mean
 difference outside the glass at 1.1e-3 (measured; 6e-4 at 64², 1.1e-5 for
 ``room`` at 512²). The comparison with the tolerance therefore runs our
-lookups at level 0 (:func:`experiments.harness.unfiltered_textures`),
+lookups at level 0 (the diagnostic setting ``texture_footprint=False``),
 the same function Mitsuba samples; the filtered render is checked apart.
 """
-
-import contextlib
 
 import numpy as np
 import pytest
 
 from beamtracer.raytracer import RTSettings, render
-from experiments import harness
-from experiments import rt_vs_mitsuba as exp
+from experiments.figures import rt_vs_mitsuba as exp
 from reference import render as ref_render
 
 RES = 32
 
 
 def _rt(scene, unfiltered=False):
-    with harness.unfiltered_textures() if unfiltered else contextlib.nullcontext():
-        return render(scene, RTSettings(grid=exp.GRID, subdiv=exp.SUBDIV), progress=False)
+    return render(scene, RTSettings(grid=exp.GRID, subdiv=exp.SUBDIV, texture_footprint=not unfiltered),
+                  progress=False)
 
 
 def _ref(scene):

@@ -9,7 +9,7 @@ is the median of
 ``--repeats`` warm runs (kernels compiled and cached by a first run), with
 ``dr.sync_thread()`` before every clock read.
 
-Run: ``python -m experiments.bench_trace [--width 1024] [--repeats 5] [--quick]``
+Run: ``python -m experiments.bench.trace [--width 1024] [--repeats 5] [--quick]``
 (:func:`experiments.harness.bench_command`).
 Writes ``results/bench_trace/bench_trace.csv``, ``.json`` and ``meta.json``.
 """
@@ -28,8 +28,8 @@ from beamtracer.backend import Array3f
 from beamtracer.camera import Frame, generate_rays, raster_tiles
 from beamtracer.paths import result_dir, scene_file
 
-from . import harness
-from .tables import write_rows
+from .. import harness
+from ..tables import write_rows
 
 GRIDS = (10, 30, 50, 70, 90)
 PACKET = 4  # pixels per packet side (4×4 measured 1.07× faster than 8×8 for both tracers)
@@ -151,6 +151,11 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     write_rows(out, "bench_trace", rows, {"width": width, "repeats": repeats, "scenes": scenes, "grids": grids,
                                           "packets": f"{PACKET}x{PACKET} pixels"})
     return rows
+
+
+EXPERIMENT = harness.Experiment(
+    "bench_trace", main, "Benchmark: ray casting speed of our grid tracer beside Mitsuba 3",
+    not_run="`beamtracer reproduce bench_trace`", by_default=False)
 
 
 if __name__ == "__main__":

@@ -14,8 +14,8 @@ from pathlib import Path
 from beamtracer import catalog, scene
 from beamtracer.paths import SCENES, result_dir
 
-from . import harness
-from .tables import write_rows
+from .. import harness
+from ..tables import write_rows
 
 NAME = "scenes"
 

@@ -21,7 +21,7 @@ Writes ``results/bench_soft/bench_soft.{csv,json}`` and ``meta.json``.
 Target: bt at least 2× faster than rt at 8×8 light samples, at equal or lower
 error.
 
-Run: ``python -m experiments.bench_soft [--width 1024] [--repeats 3] [--quick]``
+Run: ``python -m experiments.bench.soft [--width 1024] [--repeats 3] [--quick]``
 (:func:`experiments.harness.bench_command`).
 """
 
@@ -34,9 +34,9 @@ from beamtracer import grid as grid_mod
 from beamtracer import scene
 from beamtracer.paths import result_dir, scene_file
 
-from . import harness, metrics
-from .tables import write_rows
-from .timing import interleaved
+from .. import harness, metrics
+from ..tables import write_rows
+from ..timing import interleaved
 
 
 def scenes(width: int):
@@ -106,6 +106,11 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
                                                    "same grid; Mitsuba: one render after a warm-up, wall "
                                                    "time incl. scene load"})
     return rows
+
+
+EXPERIMENT = harness.Experiment(
+    "bench_soft", main, "Benchmark: soft shadows from a sphere light, beam tracer against ray tracer and Mitsuba (paper §3, §4.3, Image 4)",
+    not_run="`beamtracer reproduce bench_soft`", by_default=False)
 
 
 if __name__ == "__main__":

@@ -54,7 +54,7 @@ fresh processes), ``summary.json`` (the ratios and the targets per scene),
 ``meta.json``.
 
 Not part of ``beamtracer reproduce`` by default (hours at 1024² on two cores):
-``python -m experiments.bench_vs_mitsuba [--scenes NAME ...] [--width W]
+``python -m experiments.bench.vs_mitsuba [--scenes NAME ...] [--width W]
 [--repeats R] [--quick]`` (:func:`experiments.harness.bench_command`) or
 ``beamtracer reproduce bench_vs_mitsuba``.
 """
@@ -79,9 +79,9 @@ from beamtracer.paths import ROOT, result_dir, scene_file
 from beamtracer.scene import Scene
 from reference.stock import CAVEAT
 
-from . import harness, metrics
-from .tables import write_rows
-from .timing import interleaved
+from .. import harness, metrics
+from ..tables import write_rows
+from ..timing import interleaved
 
 NAME = "bench_vs_mitsuba"
 TITLE = "Against Mitsuba 3: error against time"
@@ -595,7 +595,7 @@ def report(results: Path) -> list[str]:
 
 EXPERIMENT = harness.Experiment(
     NAME, main, TITLE, None, report, by_default=False,
-    not_run="`python -m experiments.bench_vs_mitsuba` or `beamtracer reproduce bench_vs_mitsuba`; not part of "
+    not_run="`python -m experiments.bench.vs_mitsuba` or `beamtracer reproduce bench_vs_mitsuba`; not part of "
             "`beamtracer reproduce` by default (hours at 1024²)")
 
 

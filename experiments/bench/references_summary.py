@@ -1,6 +1,6 @@
 """Ground truths of the paper's four scenes at 512², summarised (DESIGN §7).
 
-``python -m reference.summary [--force]`` renders (or reuses from
+``python -m experiments.bench.references_summary [--force]`` renders (or reuses from
 ``results/references/``) the ``ground-truth`` reference of ``cubes``,
 ``town``, ``room`` and ``pillars`` at 512², each run until its mean relative
 standard error is below the same target
@@ -16,6 +16,8 @@ import argparse
 import json
 import os
 
+from .. import harness
+
 PAPER_SCENES = ("cubes", "town", "room", "pillars")
 RESOLUTION = 512
 
@@ -27,7 +29,7 @@ def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
     from beamtracer.scene import load
     from beamtracer.paths import RESULTS, scene_file
 
-    from . import render
+    from reference import render
     rows = {}
     for name in scenes:
         load_avg = os.getloadavg()[0]
@@ -56,7 +58,7 @@ def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
     meta = provenance.meta()
     summary = {
         "what": "Mitsuba 3 ground-truth references (reference/render.py, mode ground-truth) at 512x512",
-        "command": "python -m reference.summary  (each scene: beamtracer reference NAME --mode ground-truth "
+        "command": "python -m experiments.bench.references_summary  (each scene: beamtracer reference NAME --mode ground-truth "
                    "--width 512 --height 512)",
         "se_estimator": "spread of the pass means over independent jittered-stratified passes",
         "error": "achieved = mean_pixel_rel_se: per pixel SE / value (channels averaged), averaged over the "
@@ -75,6 +77,17 @@ def main(force: bool = False, scenes=PAPER_SCENES) -> dict:
     }
     atomic_write_text(RESULTS / "references_summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _reproduce(quick: bool = False, force: bool = False):
+    """``beamtracer reproduce references_summary``: :func:`main` (no quick mode: the summary is of the
+    committed ground truths)."""
+    return main(force=force)
+
+
+EXPERIMENT = harness.Experiment(
+    "references_summary", _reproduce, "Ground truths of the paper's four scenes at 512², summarised (DESIGN §7)",
+    not_run="`beamtracer reproduce references_summary`", by_default=False)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ the beam tracer's regions per level, and writes
 Targets: bt 8 / rt 8 ≤ 0.30 (paper: 0.41–0.57) and bt 1 / rt 1 ≤ 1.25 (paper:
 1.5–2).
 
-Run: ``python -m experiments.bench_beams [--width 1024] [--repeats 3] [--quick]``
+Run: ``python -m experiments.bench.beams [--width 1024] [--repeats 3] [--quick]``
 (:func:`experiments.harness.bench_command`).
 """
 
@@ -23,9 +23,9 @@ from beamtracer import grid as grid_mod
 from beamtracer import scene
 from beamtracer.paths import result_dir, scene_file
 
-from . import harness
-from .tables import write_rows
-from .timing import interleaved
+from .. import harness
+from ..tables import write_rows
+from ..timing import interleaved
 
 
 def _interleaved(fns: dict, repeats: int):
@@ -80,6 +80,11 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
                                           "bt": "defaults of BTSettings",
                                           "timing": "median render_s after one warm-up, interleaved, same grid"})
     return rows
+
+
+EXPERIMENT = harness.Experiment(
+    "bench_beams", main, "Benchmark: beam tracing against ray tracing at equal subdivision (paper §4.2, Fig. 14)",
+    not_run="`beamtracer reproduce bench_beams`", by_default=False)
 
 
 if __name__ == "__main__":

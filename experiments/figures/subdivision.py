@@ -24,7 +24,7 @@ import json
 from beamtracer import film, provenance, scene
 from beamtracer.paths import result_dir, scene_file
 
-from . import harness
+from .. import harness
 
 NAME = "subdivision"
 SCENES = ("room", "cubes")

@@ -20,7 +20,7 @@ a set of references (every mode, the paper's scenes and two with sphere
 lights, at ``--image-width``) is rendered by both codes and compared pixel
 by pixel: the images, their standard errors and the AOV layers.
 
-Run: ``python -m experiments.bench_reference [--before COMMIT] [--width 1024] [--repeats 3] [--quick]``.
+Run: ``python -m experiments.bench.reference [--before COMMIT] [--width 1024] [--repeats 3] [--quick]``.
 Writes ``results/bench_reference/bench_reference.csv`` (times),
 ``bench_reference_images.csv`` (the comparison, with ``--before``), their
 ``.json`` and ``meta.json``.
@@ -59,7 +59,7 @@ def _worker_times(scene_files: list[str], width: int, repeats: int) -> list[dict
     import numpy as np
 
     from beamtracer import provenance, scene
-    from experiments.timing import interleaved
+    from ..timing import interleaved
     from reference import export, render
     mi = export.mitsuba()
     rows = []
@@ -144,7 +144,7 @@ def main(quick: bool = False, before: str | None = None, width: int | None = Non
          image_width: int | None = None) -> list[dict]:
     from beamtracer.paths import SCENES as scene_dir
     from beamtracer.paths import result_dir
-    from .tables import write_rows
+    from ..tables import write_rows
     width = width or (256 if quick else 1024)
     repeats = repeats or (2 if quick else 3)
     image_width = image_width or (64 if quick else 256)
@@ -205,6 +205,18 @@ def _worker_main(argv: list[str]) -> None:
     else:
         res = _worker_images(a.paths[0], a.out, a.width)
     print(json.dumps(res))
+
+
+def _reproduce(quick: bool = False, force: bool = False):
+    """``beamtracer reproduce bench_reference``: :func:`main` with its defaults (it always measures anew)."""
+    return main(quick=quick)
+
+
+if __name__ != "__main__":  # run as a worker on another commit's code (_run_worker), it needs no harness
+    from experiments import harness
+    EXPERIMENT = harness.Experiment(
+        "bench_reference", _reproduce, "Benchmark: a reference pass beside Mitsuba's stock ``direct`` integrator (DESIGN §7)",
+        not_run="`beamtracer reproduce bench_reference`", by_default=False)
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ renders under ``results/rt_vs_mitsuba/renders/`` (not committed;
 the source of ``beamtracer/``); both are reused unless ``force``.
 
 Run: ``beamtracer reproduce rt_vs_mitsuba`` or
-``python -m experiments.rt_vs_mitsuba [--quick] [--force]``.
+``python -m experiments.figures.rt_vs_mitsuba [--quick] [--force]``.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ from beamtracer.paths import result_dir, scene_file
 from beamtracer.scene import Scene
 from reference.stock import CAVEAT
 
-from . import harness
+from .. import harness
 
 NAME = "rt_vs_mitsuba"
 SCENES = ("cubes", "town", "room")
@@ -121,7 +121,7 @@ def time_against_direct(scene: Scene, repeats: int) -> dict:
     interleaved (:func:`experiments.timing.interleaved`): median render phases and their ratio."""
     from beamtracer import grid as grid_mod
 
-    from .timing import interleaved
+    from ..timing import interleaved
     g = grid_mod.build(scene, GRID)
     specs = {"rt": harness.spec(f"rt {SUBDIV}x{SUBDIV}", "rt", grid=GRID, subdiv=SUBDIV),
              "direct": harness.spec(f"Mitsuba direct regular {SUBDIV}x{SUBDIV}", "direct", spp=SUBDIV * SUBDIV,

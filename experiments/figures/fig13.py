@@ -30,8 +30,8 @@ from pathlib import Path
 from beamtracer.paths import result_dir
 from reference.stock import CAVEAT
 
-from . import harness, sweep
-from .tables import write_rows
+from .. import harness, sweep
+from ..tables import write_rows
 
 NAME = "fig13"
 TITLE = "Figure 13: time against grid resolution (no antialiasing)"

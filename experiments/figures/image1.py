@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import harness
+from .. import harness
 
 NAME = "image1"
 TITLE = "Image 1: the room, small objects and small shadows"

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import harness
+from .. import harness
 
 NAME = "image4"
 TITLE = "Image 4: soft shadows of a large light"

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import harness
+from .. import harness
 
 NAME = "image3"
 TITLE = "Image 3: the town, bt at most 8×8"

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import harness
+from .. import harness
 
 NAME = "textures"
 TITLE = "Textures: prefiltering against over-sampling"

@@ -28,7 +28,7 @@ other counts or sizes go to ``results/quick/bench_scale/`` (not committed).
 
 Targets: 200,000 polyhedra loaded and validated in ≤ 10 s, 20,000 in ≤ 2 s.
 
-Run: ``python -m experiments.bench_scale [--counts 2000,20000,200000] [--size 1024]
+Run: ``python -m experiments.bench.scale [--counts 2000,20000,200000] [--size 1024]
 [--grid 70] [--repeats 1] [--stages load,grid,...] [--force]``; small:
 ``--counts 200,2000 --size 256``.
 """
@@ -49,8 +49,8 @@ from beamtracer import memory
 from beamtracer.common import atomic_write_text
 from beamtracer.paths import ROOT, result_dir
 
-from . import harness
-from .tables import write_rows
+from .. import harness
+from ..tables import write_rows
 
 NAME = "bench_scale"
 COUNTS = (2000, 20000, 200000)
@@ -147,7 +147,7 @@ def run_stage(stage: str, path: Path, size: int, grid_res: int, repeats: int) ->
     """:func:`measure` in a child process; its result and its peak memory."""
     spec = json.dumps({"stage": stage, "path": str(path), "size": size, "grid": grid_res, "repeats": repeats})
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    r = subprocess.run([sys.executable, "-m", "experiments.bench_scale", "--child", spec],
+    r = subprocess.run([sys.executable, "-m", "experiments.bench.scale", "--child", spec],
                        capture_output=True, text=True, env=env, cwd=ROOT)
     if r.returncode != 0:
         raise RuntimeError(f"{stage} on {path.name} failed:\n{r.stderr[-2000:]}")
@@ -298,7 +298,7 @@ def report(results: Path) -> list[str]:
 
 EXPERIMENT = harness.Experiment(
     NAME, run, TITLE, None, report, by_default=False,
-    not_run="`python -m experiments.bench_scale` or `beamtracer reproduce bench_scale`; not part of "
+    not_run="`python -m experiments.bench.scale` or `beamtracer reproduce bench_scale`; not part of "
             "`beamtracer reproduce` by default (about 15 minutes; the 200,000-cube scene is 80 MB, generated)")
 
 

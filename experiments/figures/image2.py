@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import harness
+from .. import harness
 
 NAME = "image2"
 TITLE = "Image 2: reflection, refraction, soft shadows"

@@ -1,0 +1,85 @@
+"""Warm render times of rt and bt at 1×1 and 8×8 beside Mitsuba's stock ``direct``, interleaved.
+
+    beamtracer reproduce interleaved_ratios           # cubes and town at 1024² (--quick: 256²)
+    python -m experiments.bench.interleaved_ratios SCENE [--width 1024] [--repeats 3] [--accel embree|grid] [--grid 70]
+
+One process, a warm-up render of each, then the five renderers in turn
+(``experiments.timing.interleaved``), the median render phase of each: our ray
+tracer and beam tracer at ``--subdiv 1`` and ``8`` on one prebuilt grid, and
+Mitsuba's stock ``direct`` at regular 8×8 (``reference.stock.StockDirect``).
+Prints the times and the ratios that the benchmark against Mitsuba targets
+(bt 1×1 / rt 1×1, bt 8×8 / rt 8×8, bt 8×8 / Mitsuba 8×8): a quick check of
+speed alone, without the errors and ground truths of
+``experiments/bench/vs_mitsuba.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from beamtracer import bt, paths, raytracer
+from beamtracer import grid as grid_mod
+from beamtracer import scene as scene_mod
+from beamtracer.common import atomic_write_text
+from reference.stock import StockDirect
+
+from .. import harness
+from ..timing import interleaved
+
+NAME = "interleaved_ratios"
+SCENES = ("cubes", "town")
+
+
+def ratios(scene: str, width: int = 1024, repeats: int = 3, accel: str = "embree", grid: int = 70) -> dict:
+    """The five renderers' median warm render phases on ``scene`` at ``width``² (interleaved),
+    and the ratios the benchmark against Mitsuba targets; printed as they are measured."""
+    s = scene_mod.load(paths.scene_path(scene)).with_resolution(width, width)
+    g = grid_mod.build(s, grid)
+    stock = StockDirect(s, 64, "regular")
+
+    def ours(module, settings):
+        return lambda: module.render(s, settings, progress=False, grid=g)
+    fns = {f"{m} {n}x{n}": ours(mod, cls(grid=grid, subdiv=n, accel=accel))
+           for n in (1, 8) for m, mod, cls in (("rt", raytracer, raytracer.RTSettings), ("bt", bt, bt.BTSettings))}
+    fns["mitsuba direct 8x8"] = stock.render
+    med, _, _ = interleaved(fns, repeats)
+    out = {"scene": s.name, "width": width, "grid": grid, "accel": accel, "repeats": repeats,
+           "median_render_s": med,
+           "ratios": {"bt1_over_rt1": med["bt 1x1"] / med["rt 1x1"], "bt8_over_rt8": med["bt 8x8"] / med["rt 8x8"],
+                      "bt8_over_mitsuba8": med["bt 8x8"] / med["mitsuba direct 8x8"]}}
+    print(f"{s.name} {width}², grid {grid}, {accel}; median of {repeats} interleaved warm render phases:")
+    for k, v in med.items():
+        print(f"  {k:20s} {v:8.3f} s")
+    r = out["ratios"]
+    print(f"  bt 1x1 / rt 1x1 {r['bt1_over_rt1']:.2f}   bt 8x8 / rt 8x8 {r['bt8_over_rt8']:.2f}   "
+          f"bt 8x8 / Mitsuba 8x8 {r['bt8_over_mitsuba8']:.2f}")
+    return out
+
+
+def main(quick: bool = False, force: bool = False, width: int | None = None, repeats: int | None = None) -> list:
+    """``beamtracer reproduce interleaved_ratios``: :func:`ratios` on :data:`SCENES`, written to
+    ``results/interleaved_ratios/ratios.json`` with the provenance (always measured anew)."""
+    from beamtracer import provenance
+    width = width or (256 if quick else 1024)
+    repeats = repeats or (1 if quick else 3)
+    rows = [ratios(name, width, repeats) for name in SCENES]
+    out = paths.result_dir(NAME, quick) / "ratios.json"
+    atomic_write_text(out, json.dumps({"rows": rows, "meta": provenance.meta({"width": width, "repeats": repeats})},
+                                      indent=2) + "\n")
+    return rows
+
+
+EXPERIMENT = harness.Experiment(NAME, main, "Warm render times of rt, bt and Mitsuba's stock direct, interleaved",
+                                not_run=f"`beamtracer reproduce {NAME}`", by_default=False)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scene", help="scene file, or the name of a scene in scenes/")
+    ap.add_argument("--width", type=int, default=1024, help="image side in pixels (default: %(default)s)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed renders of each (default: %(default)s)")
+    ap.add_argument("--accel", default="embree", help="what our rays are traced through (default: %(default)s)")
+    ap.add_argument("--grid", type=int, default=70, help="grid resolution (default: %(default)s)")
+    a = ap.parse_args()
+    ratios(a.scene, a.width, a.repeats, a.accel, a.grid)
