@@ -35,7 +35,7 @@ from .common import NONE, ExactSum, Render, concat, expand, ids_to_numpy, image_
 from .errors import SettingsError
 from .pipeline import prepare, validate_common
 from .scene import Scene
-from .shading import Rays, ShadingContext, radiance, shadow_ray_visibility
+from .shading import Rays, Records, ShadingContext, radiance, shadow_ray_visibility
 
 TILE = 4  # pixels per packet side: 4×4 = 16 rays, one AVX-512 vector (measured faster than 8×8)
 
@@ -66,8 +66,9 @@ class RTSettings:
 
 
 def trace_points(ctx: ShadingContext, frame: Frame, raster: Array2f, spread: float, visibility,
-                 records: dict | None = None, key: UInt32 | None = None, stats: dict | None = None) -> Array3f:
-    """Radiance through raster points (each its own camera sample).
+                 key: UInt32 | None = None, stats: dict | None = None) -> tuple[Array3f, Records]:
+    """Radiance through raster points (each its own camera sample), and the :class:`.shading.Records`
+    of their first hits (lane ``i``: point ``i``).
 
     ``key`` identifies each point globally (seeds its light samples); by
     default the lane index. ``stats``: ray counts are added to it
@@ -78,7 +79,7 @@ def trace_points(ctx: ShadingContext, frame: Frame, raster: Array2f, spread: flo
     key = dr.arange(UInt32, n) if key is None else key
     rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n),
                 dr.full(UInt32, NONE, n), dr.zeros(Float, n), dr.full(Float, spread, n), key)
-    return radiance(ctx, rays, n, visibility, records, stats=stats)
+    return radiance(ctx, rays, n, visibility, stats=stats)
 
 
 def render(scene: Scene, settings: RTSettings = RTSettings(), progress: bool = True,
@@ -141,15 +142,14 @@ def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
         a = sub // N
         b = sub - a * N
         raster = Array2f(Float(i) + (Float(b) + 0.5) / N, Float(j) + (Float(a) + 0.5) / N)
-        rec = {}
         pix = i + W * j
-        L = trace_points(ctx, frame, raster, pixel_angle / N, visibility, rec, key=pix * spp + sub, stats=counts)
+        L, rec = trace_points(ctx, frame, raster, pixel_angle / N, visibility, key=pix * spp + sub, stats=counts)
         # A pixel's spp samples are consecutive lanes: summed in lane order, one block a pixel
         # (atomic adds from several threads would round in whatever order they came; DESIGN §9).
         first = dr.arange(UInt32, dr.width(pix) // spp) * spp
         dr.scatter(image, dr.block_reduce(dr.ReduceOp.Add, L, spp, mode="evaluated") * (1.0 / spp),
                    dr.gather(UInt32, pix, first))
-        dr.scatter(obj_aov, rec["object"], pix, sub == centre)
+        dr.scatter(obj_aov, rec.object, pix, sub == centre)
         dr.eval(image, obj_aov)
         counts["camera"] += dr.width(raster)
         bar.update(1)
@@ -228,8 +228,8 @@ def _trace_chunked(ctx, frame, raster: Array2f, spread, visibility, chunk, count
     for start in starts:
         c = min(chunk, n - start)
         idx = dr.arange(UInt32, c) + dr.opaque(UInt32, start)
-        L = trace_points(ctx, frame, dr.gather(Array2f, raster, idx), spread, visibility,
-                         key=idx + dr.opaque(UInt32, key_base), stats=counts)
+        L, _ = trace_points(ctx, frame, dr.gather(Array2f, raster, idx), spread, visibility,
+                            key=idx + dr.opaque(UInt32, key_base), stats=counts)
         dr.scatter(out, L, idx)
         dr.eval(out)
         counts["camera"] += c

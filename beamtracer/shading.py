@@ -24,6 +24,10 @@ Renderers differ only in where they put the camera rays and how they decide
 visibility (:class:`Visibility`): the ray tracer traces shadow rays, the beam
 tracer knows the shadow state of uniform regions.
 
+The interface of :func:`radiance` is named (DESIGN §2): what the caller knows of the
+camera rays' first hits comes in a :class:`FirstHits`, what it records of them goes
+out in :class:`Records` (the textured nodes of deeper depths in :class:`TexturedNodes`).
+
 .. note::
    Texture filtering (§2.2.2, Fig. 9): at a camera ray's first hit the
    footprint is the sample's quad ABCD (its pixel, or its sub-pixel region, a
@@ -39,7 +43,7 @@ tracer knows the shadow state of uniform regions.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Callable
 
 import drjit as dr
@@ -48,7 +52,7 @@ import numpy as np
 from . import accel as accel_mod
 from . import texture as texture_mod
 from . import trace
-from .common import INF, NONE, ExactSum, concat, device, expand, plane_t
+from .common import INF, NONE, ExactSum, cat, concat, device, expand, plane_t
 from .backend import Array2f, Array3f, Bool, Float, UInt32
 from .grid import Grid
 from .errors import one_of
@@ -511,153 +515,268 @@ def _concat(parts: list[Rays]) -> Rays:
     return Rays(*[concat([getattr(r, f) for r in parts]) for f in Rays.FIELDS])
 
 
+# ------------------------------------------------------- the interface of radiance
+@dataclass
+class FirstHits:
+    """What the caller already knows of the camera rays' first hits (depth 1 of :func:`radiance`).
+
+    The beam tracer knows them in uniform regions (DESIGN §5.5): the object and
+    face every corner ray hits (so ``t`` is a ray–plane intersection, no
+    traversal) and each light's state there (no shadow rays). A field left
+    ``None`` is not known: the camera rays are traced, the shadow rays cast.
+
+    ``split_texture`` is not here but an argument of :func:`radiance`: it is
+    no knowledge of the first hits but a choice of what to return (the texture
+    apart from the radiance), for the first hits and the deeper nodes alike.
+    """
+
+    obj: UInt32 | None = None    # Per camera ray: the object it hits first (NONE: a miss); None: traced
+    face: UInt32 | None = None   # Per camera ray: the face of ``obj`` it hits (read where ``obj`` is given)
+    visibility: list | None = None  # Per light: V at the first hits, a VisibilityFn for depth 1, or None (traced)
+
+    def visibility_at(self, traced: VisibilityFn) -> VisibilityFn:
+        """The visibility at the first hits: per light its known value (a ``Float``), its own
+        function (called on the camera rays' lanes, in order) or, for ``None``, ``traced``."""
+        if self.visibility is None:
+            return traced
+        known = self.visibility
+
+        def vis(ctx_, k, *args):
+            v = known[k]
+            return traced(ctx_, k, *args) if v is None else v(ctx_, k, *args) if callable(v) else v
+        return vis
+
+
+@dataclass
+class TexturedNodes:
+    """The textured diffuse hits of one depth ≥ 2 of the ray trees, one lane each (``split_texture``):
+    what the beam tracer needs to filter their texture over a pixel too (DESIGN §5.5)."""
+
+    sample: UInt32      # Camera sample whose ray tree holds the node
+    node: UInt32        # Heap number of the node in that tree (0: the camera ray's hit; 2i+1, 2i+2: children)
+    C: Array3f          # Untextured contribution to the sample: throughput × untextured direct radiance
+    T: Array3f          # The texture at the hit (the ray cone's own lookup)
+    p: Array3f          # Hit point
+    length: Float       # Length of the unfolded path from the camera to the hit
+    obj: UInt32         # Object hit
+    face: UInt32        # Its face
+
+    @staticmethod
+    def cat(parts: list["TexturedNodes"]) -> "TexturedNodes":
+        """The nodes of several depths in one list (fields in declaration order)."""
+        return TexturedNodes(*[cat([getattr(r, f.name) for r in parts]) for f in fields(TexturedNodes)])
+
+    def gather(self, idx: UInt32) -> "TexturedNodes":
+        return TexturedNodes(*[dr.gather(type(v), v, idx) for v in (getattr(self, f.name) for f in fields(self))])
+
+
+@dataclass
+class Records:
+    """What :func:`radiance` records beside the radiance: the camera rays' first hits (the AOVs,
+    the beam tracer's object of a sub-pixel sample) and, with ``split_texture``, the textures it
+    left out of the radiance (DESIGN §2, §5.5)."""
+
+    object: UInt32 | None = None    # Per camera ray (lane of ``rays``): the object hit first (NONE: a miss)
+    face: UInt32 | None = None      # Per camera ray: the face of ``object`` it hits
+    t: Float | None = None          # Per camera ray: the distance to that hit (INF: a miss)
+    texture: Array3f | None = None  # split_texture: per sample, its first hit's texture (1: untextured, not diffuse)
+    nodes: list = field(default_factory=list)  # split_texture: per depth ≥ 2 with some, its TexturedNodes
+
+
 def radiance(ctx: ShadingContext, rays: Rays, n_samples: int, visibility: VisibilityFn,
-             records: dict | None = None, first_hit=None, first_visibility=None,
-             split_texture: bool = False, stats: dict | None = None) -> Array3f:
-    """Radiance of every camera sample: the ray tree traced as wavefronts per depth.
+             first: FirstHits | None = None, split_texture: bool = False,
+             stats: dict | None = None) -> tuple[Array3f, Records]:
+    """Radiance of every camera sample: the ray tree traced as wavefronts per depth (DESIGN §2).
+
+    Each depth traces its wavefront (:func:`_trace_wavefront`), adds the
+    background where it misses, shades its diffuse hits (:func:`_shade`) and
+    spawns the mirror and glass branches as the next depth's wavefront
+    (:func:`_branches`).
 
     Args:
         ctx: shading context.
         rays: camera rays (depth 1); ``rays.sample`` indexes the output.
         n_samples: size of the output.
         visibility: how light visibility is decided (shadow rays, or known).
-        records: if given, filled with the first-hit ``object``/``face``/``t``
-            of the camera rays (AOVs).
-        first_hit: ``(obj, face)`` of the camera rays when already known (the
-            beam tracer's uniform regions): ``t`` is then a ray–plane
-            intersection, no traversal.
-        first_visibility: per light, the known visibility at the first hits
-            (no shadow rays at depth 1), or ``None`` for a light whose shadow
-            rays are still to be traced, or a :data:`VisibilityFn` used at
-            depth 1 only (its lanes are the camera rays, in order).
+        first: what is known of the camera rays' first hits (:class:`FirstHits`;
+            default: nothing, all traced).
         split_texture: leave the texture out of the first hits' albedo and
-            put it in ``records["texture"]`` instead (1 where untextured or not
-            diffuse). A diffuse first hit ends its path, so the sample's
-            radiance is exactly ``texture · L`` (the beam tracer filters the
-            texture over a uniform pixel instead). Deeper textured diffuse hits
-            stay in the radiance and are listed in ``records["nodes"]`` (per
-            depth: sample, heap node, untextured contribution ``C``, texture
-            ``T``, hit point, path length, object, face), so that the beam
-            tracer can filter them over the pixel too.
-
+            return it in ``Records.texture`` instead. A diffuse first hit ends
+            its path, so the sample's radiance is exactly ``texture · L`` (the
+            beam tracer filters the texture over a uniform pixel instead).
+            Deeper textured diffuse hits stay in the radiance and are listed in
+            ``Records.nodes`` (:class:`TexturedNodes`), so that the beam tracer
+            can filter them over the pixel too.
         stats: if given, ray counts are added to it: ``traced`` (rays that
             were traced through the accelerator), ``known`` (known-object camera rays).
 
     Returns:
-        ``Array3f[n_samples]``: radiance per camera sample.
+        ``(L, records)``: ``Array3f[n_samples]``, the radiance per camera
+        sample, and the :class:`Records` of the camera rays.
     """
+    first = FirstHits() if first is None else first
     L = dr.zeros(Array3f, n_samples)   # depth 1: one ray a sample, no two terms meet
     deeper = None                      # depth ≥ 2: a sample's branches meet; summed exactly (DESIGN §9)
     bg = Array3f(*ctx.background)
     stats = {} if stats is None else stats
     stats.setdefault("traced", 0)
+    records = Records()
+    root_key = None                    # split_texture: per sample, its camera ray's key
     for depth in range(1, ctx.max_depth + 1):
-        n = dr.width(rays.sample)
-        if n == 0:
+        if dr.width(rays.sample) == 0:
             break
-        # ---------------------------------------------------------- trace
         in_glass = rays.inside != NONE
-        if depth == 1 and first_hit is not None:
-            obj, face = first_hit
-            known = obj != NONE
-            n_k, d_k = trace.plane_of(ctx.grid, obj, face, known)
-            t = dr.select(known, plane_t(n_k, d_k, rays.o, rays.d), INF)
-            stats["known"] = stats.get("known", 0) + n
-        elif depth == 1:
-            # Camera rays: in air, leaving no object (one query each, no exclusion loop).
-            t, obj, face = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin)
-            stats["traced"] += n
-        else:
-            t_air, obj_air, face_air = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
-                                                     active=~in_glass)
-            t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
-            t = dr.select(in_glass, t_glass, t_air)
-            obj = dr.select(in_glass, rays.inside, obj_air)
-            face = dr.select(in_glass, face_glass, face_air)
-            stats["traced"] += n
-        dr.eval(t, obj, face)
+        t, obj, face = _trace_wavefront(ctx, rays, depth, in_glass, first, stats)
         found = obj != NONE
-        if records is not None and depth == 1:
-            records.update(object=obj, face=face, t=t)
         if depth == 1:
+            records.object, records.face, records.t = obj, face, t
             ctx.mark_seen(obj)
         # ------------------------------------------------------------ miss
         deeper = _add_radiance(L, deeper, depth, rays.weight * bg, rays.sample, ~found)
         # ---------------------------------------------------------- shade
-        p = rays.o + rays.d * t
-        n_out, d_out = trace.plane_of(ctx.grid, obj, face, found)
-        mat = ctx.material(obj, found)
-        kind = ctx.kind(mat, found)
-        cos_i = -dr.dot(rays.d, n_out)  # > 0 arriving from outside
-        width = rays.cone_w + rays.spread * t
-        diffuse = found & (kind == DIFFUSE)
-        if depth == 1:
-            # Camera rays: the exact quad ABCD on the face (albedo() divides by |cos θ|).
-            footprint = pixel_quad_area(ctx, rays.d, rays.spread, n_out, d_out, diffuse) * dr.maximum(dr.abs(cos_i), 1e-4)
-        else:
-            footprint = width * width
-        if split_texture:
-            # direct() is linear in the albedo: shade untextured, multiply by the texture after.
-            alb = dr.gather(Array3f, ctx.mat_albedo, mat, diffuse)
-            tex = ctx.texture(obj, face, mat, p, footprint, cos_i, diffuse)
-            if depth == 1:
-                records["texture"] = dr.zeros(Array3f, n_samples) + 1.0
-                dr.scatter(records["texture"], tex, rays.sample, diffuse)
-                root_key = dr.zeros(UInt32, n_samples)
-                dr.scatter(root_key, rays.key, rays.sample)
-        else:
-            alb = ctx.albedo(obj, face, mat, p, footprint, cos_i, diffuse)
-        vis = visibility
-        if depth == 1 and first_visibility is not None:
-            def vis(ctx_, k, *args):
-                v = first_visibility[k]
-                return visibility(ctx_, k, *args) if v is None else v(ctx_, k, *args) if callable(v) else v
-        Ld = direct(ctx, p, n_out, obj, alb, rays.key, vis, diffuse)
-        if split_texture and depth > 1:
-            # Textured diffuse nodes of the ray tree: their untextured contribution, texture and
-            # hit, by heap node (keys are root · 2^(depth−1) + node, modulo 2^32).
-            nodal = diffuse & ctx.textured(mat, diffuse)
-            idx = dr.compress(nodal)
-            if dr.width(idx):
-                g = lambda v: dr.gather(type(v), v, idx)  # noqa: E731
-                smp = g(rays.sample)
-                node = g(rays.key) - dr.gather(UInt32, root_key, smp) * (1 << (depth - 1))
-                records.setdefault("nodes", []).append(dict(
-                    sample=smp, node=node, C=g(rays.weight * Ld), T=g(tex), p=g(p),
-                    length=g(width / dr.maximum(rays.spread, 1e-30)), obj=g(obj), face=g(face)))
-            Ld = Ld * tex
+        hit = _Hit.of(ctx, rays, t, obj, face, found)
+        vis = first.visibility_at(visibility) if depth == 1 else visibility
+        Ld, diffuse, root_key = _shade(ctx, rays, hit, depth, n_samples, vis, split_texture, records, root_key)
         deeper = _add_radiance(L, deeper, depth, rays.weight * Ld, rays.sample, diffuse)
         dr.eval(L, *(deeper.parts if deeper is not None else ()))
         if depth == ctx.max_depth:
             break
         # -------------------------------------------- specular branches
-        mirror = found & (kind == MIRROR)
-        glass = found & (kind == DIELECTRIC)
-        refl = dr.gather(Array3f, ctx.mat_reflectance, mat, mirror)
-        ior = dr.gather(Float, ctx.mat_ior, mat, glass)
-        itf = interface(rays.d, n_out, ior, in_glass)
-        F = itf.F
-        w_refl = dr.select(mirror, refl, Array3f(F))
-        d_refl = reflect(rays.d, itf.n_in)
-        d_refr = refracted(rays.d, itf)
-        # Reflection: leaves the object (from outside) or stays inside it.
-        do_refl = mirror | glass
-        refl_rays = Rays(p, d_refl, rays.weight * w_refl, rays.sample,
-                         dr.select(in_glass, obj, NONE), dr.select(in_glass, NONE, obj), width, rays.spread,
-                         rays.key * 2 + 1)
-        do_refr = glass & (F < 1.0)
-        refr_rays = Rays(p, d_refr, rays.weight * (1.0 - F), rays.sample,
-                         dr.select(in_glass, NONE, obj), dr.select(in_glass, obj, NONE), width, rays.spread,
-                         rays.key * 2 + 2)
-        nxt = []
-        for mask, r in ((do_refl, refl_rays), (do_refr, refr_rays)):
-            idx = dr.compress(mask)
-            if dr.width(idx):
-                nxt.append(r.gather(idx))
-        if not nxt:
+        rays = _branches(ctx, rays, hit, in_glass)
+        if rays is None:
             break
-        rays = _concat(nxt)
-    return L if deeper is None else L + deeper.value()
+    return (L if deeper is None else L + deeper.value()), records
+
+
+def _trace_wavefront(ctx: ShadingContext, rays: Rays, depth: int, in_glass: Bool, first: FirstHits,
+                     stats: dict) -> tuple[Float, UInt32, UInt32]:
+    """``(t, obj, face)`` of each ray's nearest hit, evaluated: at depth 1 known (a ray–plane
+    intersection with ``first``'s face) or traced in air; deeper, traced in air or out of the glass."""
+    n = dr.width(rays.sample)
+    if depth == 1 and first.obj is not None:
+        obj, face = first.obj, first.face
+        known = obj != NONE
+        n_k, d_k = trace.plane_of(ctx.grid, obj, face, known)
+        t = dr.select(known, plane_t(n_k, d_k, rays.o, rays.d), INF)
+        stats["known"] = stats.get("known", 0) + n
+    elif depth == 1:
+        # Camera rays: in air, leaving no object (one query each, no exclusion loop).
+        t, obj, face = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin)
+        stats["traced"] += n
+    else:
+        t_air, obj_air, face_air = ctx.accel.hit(rays.o, rays.d, tmin=ctx.tmin, exclude=rays.exclude,
+                                                 active=~in_glass)
+        t_glass, face_glass = trace.exit_point(ctx.grid, rays.inside, rays.o, rays.d, active=in_glass)
+        t = dr.select(in_glass, t_glass, t_air)
+        obj = dr.select(in_glass, rays.inside, obj_air)
+        face = dr.select(in_glass, face_glass, face_air)
+        stats["traced"] += n
+    dr.eval(t, obj, face)
+    return t, obj, face
+
+
+@dataclass
+class _Hit:
+    """A wavefront's hits, one lane a ray: what the shading and the branches read."""
+
+    obj: UInt32         # Object hit (NONE: a miss)
+    face: UInt32        # Its face
+    found: Bool         # Whether the ray hit something
+    p: Array3f          # Hit point
+    n_out: Array3f      # Outward normal of the face
+    d_out: Float        # Offset of the face's plane (n_out · x = d_out)
+    mat: UInt32         # Material of the object
+    kind: UInt32        # DIFFUSE, MIRROR or DIELECTRIC
+    cos_i: Float        # −d · n_out: > 0 arriving from outside
+    width: Float        # The ray cone's footprint width at the hit
+
+    @staticmethod
+    def of(ctx: ShadingContext, rays: Rays, t: Float, obj: UInt32, face: UInt32, found: Bool) -> "_Hit":
+        p = rays.o + rays.d * t
+        n_out, d_out = trace.plane_of(ctx.grid, obj, face, found)
+        mat = ctx.material(obj, found)
+        kind = ctx.kind(mat, found)
+        cos_i = -dr.dot(rays.d, n_out)
+        width = rays.cone_w + rays.spread * t
+        return _Hit(obj, face, found, p, n_out, d_out, mat, kind, cos_i, width)
+
+
+def _shade(ctx: ShadingContext, rays: Rays, hit: _Hit, depth: int, n_samples: int, vis: VisibilityFn,
+           split_texture: bool, records: Records, root_key: UInt32 | None) -> tuple[Array3f, Bool, UInt32 | None]:
+    """The direct radiance of the diffuse hits: ``(Ld, diffuse, root_key)``, ``Ld`` without the
+    weight of the ray. With ``split_texture`` the first hits' textures go to ``records.texture``
+    (left out of ``Ld``), the deeper textured hits to ``records.nodes``; ``root_key``, made at
+    depth 1, is each sample's camera-ray key, from which a node's heap number follows."""
+    obj, face, mat, p, cos_i = hit.obj, hit.face, hit.mat, hit.p, hit.cos_i
+    diffuse = hit.found & (hit.kind == DIFFUSE)
+    if depth == 1:
+        # Camera rays: the exact quad ABCD on the face (albedo() divides by |cos θ|).
+        footprint = pixel_quad_area(ctx, rays.d, rays.spread, hit.n_out, hit.d_out, diffuse) * \
+            dr.maximum(dr.abs(cos_i), 1e-4)
+    else:
+        footprint = hit.width * hit.width
+    if split_texture:
+        # direct() is linear in the albedo: shade untextured, multiply by the texture after.
+        alb = dr.gather(Array3f, ctx.mat_albedo, mat, diffuse)
+        tex = ctx.texture(obj, face, mat, p, footprint, cos_i, diffuse)
+        if depth == 1:
+            records.texture = dr.zeros(Array3f, n_samples) + 1.0
+            dr.scatter(records.texture, tex, rays.sample, diffuse)
+            root_key = dr.zeros(UInt32, n_samples)
+            dr.scatter(root_key, rays.key, rays.sample)
+    else:
+        alb = ctx.albedo(obj, face, mat, p, footprint, cos_i, diffuse)
+    Ld = direct(ctx, p, hit.n_out, obj, alb, rays.key, vis, diffuse)
+    if split_texture and depth > 1:
+        _record_nodes(ctx, rays, hit, depth, diffuse, Ld, tex, root_key, records)
+        Ld = Ld * tex
+    return Ld, diffuse, root_key
+
+
+def _record_nodes(ctx: ShadingContext, rays: Rays, hit: _Hit, depth: int, diffuse: Bool, Ld: Array3f,
+                  tex: Array3f, root_key: UInt32, records: Records) -> None:
+    """Textured diffuse nodes of the ray tree: their untextured contribution, texture and hit, by
+    heap node (keys are root · 2^(depth−1) + node, modulo 2^32), appended to ``records.nodes``."""
+    nodal = diffuse & ctx.textured(hit.mat, diffuse)
+    idx = dr.compress(nodal)
+    if dr.width(idx):
+        g = lambda v: dr.gather(type(v), v, idx)  # noqa: E731
+        smp = g(rays.sample)
+        node = g(rays.key) - dr.gather(UInt32, root_key, smp) * (1 << (depth - 1))
+        records.nodes.append(TexturedNodes(
+            sample=smp, node=node, C=g(rays.weight * Ld), T=g(tex), p=g(hit.p),
+            length=g(hit.width / dr.maximum(rays.spread, 1e-30)), obj=g(hit.obj), face=g(hit.face)))
+
+
+def _branches(ctx: ShadingContext, rays: Rays, hit: _Hit, in_glass: Bool) -> Rays | None:
+    """The next depth's wavefront: the reflected rays of mirrors and glass, the refracted rays of
+    glass (none under total internal reflection), weighted (Fresnel, DESIGN §2); ``None`` if none."""
+    found, kind, mat, p, width = hit.found, hit.kind, hit.mat, hit.p, hit.width
+    mirror = found & (kind == MIRROR)
+    glass = found & (kind == DIELECTRIC)
+    refl = dr.gather(Array3f, ctx.mat_reflectance, mat, mirror)
+    ior = dr.gather(Float, ctx.mat_ior, mat, glass)
+    itf = interface(rays.d, hit.n_out, ior, in_glass)
+    F = itf.F
+    w_refl = dr.select(mirror, refl, Array3f(F))
+    d_refl = reflect(rays.d, itf.n_in)
+    d_refr = refracted(rays.d, itf)
+    # Reflection: leaves the object (from outside) or stays inside it.
+    obj = hit.obj
+    do_refl = mirror | glass
+    refl_rays = Rays(p, d_refl, rays.weight * w_refl, rays.sample,
+                     dr.select(in_glass, obj, NONE), dr.select(in_glass, NONE, obj), width, rays.spread,
+                     rays.key * 2 + 1)
+    do_refr = glass & (F < 1.0)
+    refr_rays = Rays(p, d_refr, rays.weight * (1.0 - F), rays.sample,
+                     dr.select(in_glass, NONE, obj), dr.select(in_glass, obj, NONE), width, rays.spread,
+                     rays.key * 2 + 2)
+    nxt = []
+    for mask, r in ((do_refl, refl_rays), (do_refr, refr_rays)):
+        idx = dr.compress(mask)
+        if dr.width(idx):
+            nxt.append(r.gather(idx))
+    return _concat(nxt) if nxt else None
 
 
 def _add_radiance(L: Array3f, deeper: ExactSum | None, depth: int, value: Array3f, sample: UInt32, active):

@@ -322,8 +322,8 @@ def corner_mean(scene, grid_res, accel_kind="grid"):
     ctx = ShadingContext.build(scene, g, accel=accel.build(scene, g, accel_kind))
     fr = Frame.of(scene.camera)
     j, i = np.mgrid[0:H + 1, 0:W + 1]
-    L = raytracer.trace_points(ctx, fr, Array2f(Float(i.ravel().astype(float)), Float(j.ravel().astype(float))),
-                               2 * fr.tan_half / H, shadow_ray_visibility(1))
+    L, _ = raytracer.trace_points(ctx, fr, Array2f(Float(i.ravel().astype(float)), Float(j.ravel().astype(float))),
+                                  2 * fr.tan_half / H, shadow_ray_visibility(1))
     c = np.stack([np.array(L[k]) for k in range(3)], -1).reshape(H + 1, W + 1, 3)
     return 0.25 * (c[:-1, :-1] + c[1:, :-1] + c[:-1, 1:] + c[1:, 1:])
 

@@ -21,7 +21,7 @@ def _points(scene, xs, ys, light_samples=1):
     g = grid_mod.build(scene, 8)
     ctx = ShadingContext.build(scene, g)
     fr = Frame.of(scene.camera)
-    L = raytracer.trace_points(ctx, fr, Array2f(Float(xs), Float(ys)), 0.0, shadow_ray_visibility(light_samples))
+    L, _ = raytracer.trace_points(ctx, fr, Array2f(Float(xs), Float(ys)), 0.0, shadow_ray_visibility(light_samples))
     return np.stack([np.array(L[k]) for k in range(3)], axis=-1)
 
 

@@ -30,8 +30,8 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, ExactSum, cat, expand, n_true, plane_t, reduce_mode
-from ..shading import DIFFUSE, Rays, radiance
+from ..common import NONE, ExactSum, expand, n_true, plane_t, reduce_mode
+from ..shading import DIFFUSE, FirstHits, Rays, Records, TexturedNodes, radiance
 from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
@@ -205,17 +205,16 @@ class Developer:
             raster = Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy)
             # Known object (uniform regions) or traced record (corners of
             # regions ambiguous at the N = 1 limit): no traversal either way.
-            rec = {} if split else None
             N = self.env.N
-            L = self.shade_known(raster, dr.gather(UInt32, t.obj, marked), dr.gather(UInt32, t.face, marked),
-                                 [dr.gather(UInt32, st, marked) for st in t.states],
-                                 self.env.pixel_angle, Bool(True), key=self.global_key(Xc * N, Yc * N),
-                                 rows=[dr.gather(UInt32, rw, marked) for rw in t.rows], records=rec)
+            L, rec = self.shade_known(raster, dr.gather(UInt32, t.obj, marked), dr.gather(UInt32, t.face, marked),
+                                      [dr.gather(UInt32, st, marked) for st in t.states],
+                                      self.env.pixel_angle, Bool(True), key=self.global_key(Xc * N, Yc * N),
+                                      rows=[dr.gather(UInt32, rw, marked) for rw in t.rows], split_texture=split)
             dr.scatter(corner_L, L, marked)
             if split:
-                dr.scatter(corner_T, rec["texture"], marked)
-                if rec.get("nodes"):
-                    nodes = self.node_table(rec["nodes"], marked, cside)
+                dr.scatter(corner_T, rec.texture, marked)
+                if rec.nodes:
+                    nodes = self.node_table(rec.nodes, marked, cside)
             dr.eval(corner_L, corner_T)
         return corner_L, corner_T, nodes
 
@@ -297,17 +296,16 @@ class Developer:
             sel = dr.gather(UInt32, some, sel_s)     # the pixels' lanes in the region's wavefront
             rr = dr.gather(UInt32, r, sel)
             Xc, Yc = dr.gather(UInt32, px, sel) + dx, dr.gather(UInt32, py, sel) + dy
-            rec = {} if Tc is not None else None
-            L = self.shade_known(Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy),
-                                 dr.gather(UInt32, reg.obj, rr), dr.gather(UInt32, reg.face, rr),
-                                 [dr.gather(UInt32, st, rr) for st in reg.states], env.pixel_angle, Bool(True),
-                                 key=self.global_key(Xc * N, Yc * N),
-                                 rows=[dr.gather(UInt32, rw, rr) for rw in reg.rows], records=rec)
+            L, rec = self.shade_known(Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy),
+                                      dr.gather(UInt32, reg.obj, rr), dr.gather(UInt32, reg.face, rr),
+                                      [dr.gather(UInt32, st, rr) for st in reg.states], env.pixel_angle, Bool(True),
+                                      key=self.global_key(Xc * N, Yc * N),
+                                      rows=[dr.gather(UInt32, rw, rr) for rw in reg.rows], split_texture=Tc is not None)
             Lc[k] = Array3f(Lc[k])
             dr.scatter(Lc[k], L, sel)
             if Tc is not None:
                 Tc[k] = Array3f(Tc[k])
-                dr.scatter(Tc[k], rec["texture"], sel)
+                dr.scatter(Tc[k], rec.texture, sel)
 
     def sub_pixel(self, reg: Regions, film: Film) -> None:
         """Sub-pixel regions: one ray through the middle, weighted by area (box filter).
@@ -327,18 +325,17 @@ class Developer:
         key = self.global_key(X0 + S // 2, Y0 + S // 2) if S > 1 else self.global_key(X0, Y0) * 2 + 1
         spread = env.pixel_angle * S / N
         if reg.known:
-            L = self.shade_known(centre, reg.obj, reg.face, reg.states, spread, Bool(True), key=key, rows=reg.rows)
+            L, _ = self.shade_known(centre, reg.obj, reg.face, reg.states, spread, Bool(True), key=key, rows=reg.rows)
             ids = reg.obj
         elif inherited:
             h = reg.hit
-            L = self.shade_known(centre, h.obj, h.face, h.states, spread, Bool(True), key=key, rows=reg.rows,
-                                 trace_unknown=True)
+            L, _ = self.shade_known(centre, h.obj, h.face, h.states, spread, Bool(True), key=key, rows=reg.rows,
+                                    trace_unknown=True)
             ids = h.obj
             self.stats.known_leaves += reg.n
         else:
-            rec = {}
-            L = self.shade_full(centre, spread, Bool(True), key=key, records=rec, rows=reg.rows)
-            ids = rec["object"]
+            L, rec = self.shade_full(centre, spread, Bool(True), key=key, rows=reg.rows)
+            ids = rec.object
         px = UInt32(dr.floor(centre.x))
         py = UInt32(dr.floor(centre.y))
         valid = (px < W) & (py < H)
@@ -379,28 +376,28 @@ class Developer:
             depth.append(t * dr.dot(d, fwd))
         return ctx.pixel_texture(obj, face, mat, pts, depth, textured), textured
 
-    def node_table(self, recs: list, marked: UInt32, cside: int) -> NodeTable:
-        """Per pixel corner with a ray tree, its textured diffuse nodes (``radiance``'s ``nodes``
-        records, one wavefront per depth): a dense table of ``K`` heap nodes per such corner."""
+    def node_table(self, recs: list[TexturedNodes], marked: UInt32, cside: int) -> NodeTable:
+        """Per pixel corner with a ray tree, its textured diffuse nodes (``radiance``'s
+        ``Records.nodes``, one wavefront per depth): a dense table of ``K`` heap nodes per such corner."""
         K = raytree.tree_nodes(self.env.ctx.max_depth)
-        nd = {key: cat([r[key] for r in recs]) for key in recs[0]}
-        keep = dr.compress(nd["node"] < K)
-        nd = {key: dr.gather(type(v), v, keep) for key, v in nd.items()}
+        nd = TexturedNodes.cat(recs)
+        keep = dr.compress(nd.node < K)
+        nd = nd.gather(keep)
         n_marked = dr.width(marked)
         has = dr.zeros(UInt32, n_marked)
-        dr.scatter(has, 1, nd["sample"])
+        dr.scatter(has, 1, nd.sample)
         with_tree = dr.compress(has != 0)
         row_of = dr.full(UInt32, NONE, n_marked)
         dr.scatter(row_of, dr.arange(UInt32, dr.width(with_tree)), with_tree)
         corner_row = dr.full(UInt32, NONE, cside * cside)
         dr.scatter(corner_row, dr.gather(UInt32, row_of, with_tree), dr.gather(UInt32, marked, with_tree))
-        slot = dr.gather(UInt32, row_of, nd["sample"]) * K + nd["node"]
+        slot = dr.gather(UInt32, row_of, nd.sample) * K + nd.node
         size = dr.width(with_tree) * K
         tab = NodeTable(corner_row, K, dr.full(UInt32, NONE, size), dr.zeros(Array3f, size), dr.zeros(Array3f, size),
                         dr.zeros(Array3f, size), dr.zeros(Float, size))
-        dr.scatter(tab.code, raytree.pack(nd["obj"], nd["face"]), slot)
+        dr.scatter(tab.code, raytree.pack(nd.obj, nd.face), slot)
         for key in ("C", "T", "p", "length"):
-            dr.scatter(getattr(tab, key), nd[key], slot)
+            dr.scatter(getattr(tab, key), getattr(nd, key), slot)
         dr.eval(tab.row, tab.code, tab.C, tab.T, tab.p, tab.length)
         return tab
 
@@ -452,12 +449,14 @@ class Developer:
         return out.value()
 
     def shade_known(self, raster: Array2f, obj: UInt32, face: UInt32, states, spread: float, active,
-                     key: UInt32, rows=None, records: dict | None = None, trace_unknown: bool = False) -> Array3f:
-        """Shade samples whose first hit and light states are known; ``rows``: per sphere light the
-        samples' rows of candidate blockers (``self.lists``), for the light fraction;
-        ``records``: if given, the first hits' textures are kept apart in ``records["texture"]``
-        (``radiance(split_texture=True)``); ``trace_unknown``: a point light's state may be
-        ``UNKNOWN`` (a :class:`.regions.KnownHit`), and those samples trace its shadow ray."""
+                    key: UInt32, rows=None, split_texture: bool = False,
+                    trace_unknown: bool = False) -> tuple[Array3f, Records]:
+        """Shade samples whose first hit and light states are known: their radiance and
+        :class:`.shading.Records`. ``rows``: per sphere light the samples' rows of candidate
+        blockers (``self.lists``), for the light fraction; ``split_texture``: the first hits'
+        textures are kept apart in ``Records.texture`` (:func:`.shading.radiance`);
+        ``trace_unknown``: a point light's state may be ``UNKNOWN`` (a :class:`.regions.KnownHit`),
+        and those samples trace its shadow ray."""
         o, d = generate_rays(self.env.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
@@ -485,15 +484,17 @@ class Developer:
                     lists = None if rows is None else (self.lists[j], dr.zeros(UInt32, n) + rows[j])
                     f = self.env.point_beams.fraction(light, p, obj, unknown, lists, nrm=n_k)
                     vis[k] = dr.select(unknown, f, vis[k])
-        L = radiance(self.env.ctx, rays, n, self.env.visibility, first_hit=(dr.select(act, obj, NONE), face),
-                     first_visibility=vis, records=records, split_texture=records is not None)
+        L, rec = radiance(self.env.ctx, rays, n, self.env.visibility,
+                          FirstHits(dr.select(act, obj, NONE), face, vis), split_texture=split_texture)
         self.stats.known_rays += n_true(act) if dr.width(act) > 1 else n
-        return L
+        return L, rec
 
-    def shade_full(self, raster: Array2f, spread: float, active, key: UInt32, records=None, rows=None) -> Array3f:
-        """Shade fully traced samples; ``rows``: per sphere light the samples' rows of candidate
-        blockers (their region's, valid where the first hit is its receiver), for the light
-        fraction at the first hit."""
+    def shade_full(self, raster: Array2f, spread: float, active, key: UInt32,
+                   rows=None) -> tuple[Array3f, Records]:
+        """Shade fully traced samples: their radiance and :class:`.shading.Records` (none where
+        ``active`` picks lanes: those records would be of the picked lanes). ``rows``: per sphere
+        light the samples' rows of candidate blockers (their region's, valid where the first hit is
+        its receiver), for the light fraction at the first hit."""
         o, d = generate_rays(self.env.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
@@ -518,14 +519,14 @@ class Developer:
             if dr.width(sel):
                 sub = rays.gather(sel)
                 sub.sample = dr.arange(UInt32, dr.width(sel))
-                rec = {}
-                Ls = radiance(self.env.ctx, sub, dr.width(sel), self.env.visibility, rec, first_visibility=first(sel))
+                Ls, _ = radiance(self.env.ctx, sub, dr.width(sel), self.env.visibility,
+                                 FirstHits(visibility=first(sel)))
                 dr.scatter(out, Ls, sel)
                 self.stats.full_rays += dr.width(sel)
-            return out
-        L = radiance(self.env.ctx, rays, n, self.env.visibility, records, first_visibility=first())
+            return out, Records()
+        L, rec = radiance(self.env.ctx, rays, n, self.env.visibility, FirstHits(visibility=first()))
         self.stats.full_rays += n
-        return L
+        return L, rec
 
 
 def _blocks(reg: Regions, size: int) -> list:
