@@ -275,6 +275,83 @@ class Checked:
         return field.format(j=j), msg.format(a=a, b=b)
 
 
+@dataclass(eq=False)
+class _Input:
+    """The input of :func:`check` as flat arrays (CSR): polyhedra, their faces, the faces' corners."""
+
+    v: np.ndarray       # (V, 3) vertices of every polyhedron (non-finite rows zeroed by the vertex checks)
+    fv: np.ndarray      # Per polyhedron, and one past the last: its first vertex
+    index: np.ndarray   # Per corner: its local vertex index
+    fi: np.ndarray      # Per face, and one past the last: its first corner
+    ff: np.ndarray      # Per polyhedron, and one past the last: its first face
+    nv: np.ndarray      # Per polyhedron: vertices
+    nf: np.ndarray      # Per polyhedron: faces
+    fl: np.ndarray      # Per face: corners
+
+    @staticmethod
+    def of(vertices, first_vertex, index, first_index, first_face) -> "_Input":
+        v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        fv = np.asarray(first_vertex, dtype=np.int64)
+        index = np.asarray(index, dtype=np.int64)
+        fi = np.asarray(first_index, dtype=np.int64)
+        ff = np.asarray(first_face, dtype=np.int64)
+        return _Input(v, fv, index, fi, ff, np.diff(fv), np.diff(ff), np.diff(fi))
+
+    @property
+    def n(self) -> int:
+        """Polyhedra."""
+        return len(self.fv) - 1
+
+    @property
+    def V(self) -> int:
+        """Vertices, of all polyhedra."""
+        return len(self.v)
+
+    @property
+    def F(self) -> int:
+        """Faces, of all polyhedra."""
+        return int(self.ff[-1])
+
+    @property
+    def I(self) -> int:  # noqa: E743
+        """Corners, of all faces."""
+        return len(self.index)
+
+
+class _Verdicts:
+    """Per polyhedron, the first check of :data:`CHECKS` it fails, found check by check."""
+
+    def __init__(self, n: int):
+        self.failed = np.full(n, VALID, dtype=np.int64)   # Index in CHECKS (VALID: none failed yet)
+        self.face = np.zeros(n, dtype=np.int64)           # The face the message names (local index)
+        self.a = np.zeros(n, dtype=np.int64)              # The edge it names: from vertex a ...
+        self.b = np.zeros(n, dtype=np.int64)              # ... to vertex b
+
+    def fail(self, bad, code, j=None, a=None, b=None) -> None:
+        """Polyhedra ``bad`` fail check ``code`` (per polyhedron, or one), unless an earlier one failed."""
+        new = bad & (self.failed == VALID)
+        self.failed[new] = code[new] if isinstance(code, np.ndarray) else code
+        for out, val in ((self.face, j), (self.a, a), (self.b, b)):
+            if val is not None:
+                out[new] = val[new]
+
+    def checked(self, planes: np.ndarray, tol: np.ndarray) -> "Checked":
+        return Checked(self.failed, self.face, self.a, self.b, planes, tol)
+
+
+@dataclass(eq=False)
+class _Faces:
+    """What the face checks derive, read by the later checks (one row per face or corner)."""
+
+    face_obj: np.ndarray     # Per face: its polyhedron
+    corner_face: np.ndarray  # Per corner: its face
+    g: np.ndarray            # Per corner: its global vertex (clipped into range)
+    nxt: np.ndarray          # Per corner: the next corner of its face
+    unit: np.ndarray         # Per face: unit normal (Newell)
+    d: np.ndarray            # Per face: plane offset (the mean over its corners)
+    tol: np.ndarray          # Per face: distance tolerance (its own extent, REL_TOL and ABS_TOL)
+
+
 def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     """Validate many polyhedra at once, vectorised over all their faces (CSR input).
 
@@ -287,55 +364,53 @@ def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     face's own extent, :data:`REL_TOL`); every directed edge once and its
     reverse once (closed and consistently oriented); every vertex in a face;
     every vertex inside every face's plane (convex, outward normals); the
-    centroid strictly inside (a volume).
+    centroid strictly inside (a volume). Each stage is a function below, in
+    that order (DESIGN §3).
     """
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    fv = np.asarray(first_vertex, dtype=np.int64)
-    index = np.asarray(index, dtype=np.int64)
-    fi = np.asarray(first_index, dtype=np.int64)
-    ff = np.asarray(first_face, dtype=np.int64)
-    n, V, F, I = len(fv) - 1, len(v), int(ff[-1]), len(index)
-    nv, nf, fl = np.diff(fv), np.diff(ff), np.diff(fi)
-    failed = np.full(n, VALID, dtype=np.int64)
-    face = np.zeros(n, dtype=np.int64)
-    ea = np.zeros(n, dtype=np.int64)
-    eb = np.zeros(n, dtype=np.int64)
+    c = _Input.of(vertices, first_vertex, index, first_index, first_face)
+    out = _Verdicts(c.n)
+    if c.n == 0:
+        return out.checked(np.zeros((0, 4)), np.zeros(0))
+    _check_vertices(c, out)
+    if c.V == 0 or c.F == 0 or c.I == 0:
+        return out.checked(np.zeros((c.F, 4)), np.zeros(c.F))
+    f = _check_faces(c, out)
+    _check_edges(c, f, out)
+    _check_convexity(c, f, out)
+    _check_volume(c, f, out)
+    return out.checked(np.concatenate([f.unit, f.d[:, None]], axis=1), f.tol)
 
-    def fail(bad, code, j=None, a=None, b=None):
-        new = bad & (failed == VALID)
-        failed[new] = code[new] if isinstance(code, np.ndarray) else code
-        for out, val in ((face, j), (ea, a), (eb, b)):
-            if val is not None:
-                out[new] = val[new]
 
-    if n == 0:
-        return Checked(failed, face, ea, eb, np.zeros((0, 4)), np.zeros(0))
+def _check_vertices(c: _Input, out: _Verdicts) -> None:
+    """Vertices and face counts: 4 vertices or more, finite (the others zeroed in ``c.v``), not all
+    coincident; 4 faces or more."""
+    out.fail(c.nv < 4, 0)
+    finite = np.all(np.isfinite(c.v), axis=1)
+    out.fail(segment_reduce(np.logical_or, ~finite, c.fv, False), 1)
+    c.v = np.where(finite[:, None], c.v, 0.0)
+    lo = segment_reduce(np.minimum, c.v, c.fv, np.inf)
+    hi = segment_reduce(np.maximum, c.v, c.fv, -np.inf)
+    out.fail(np.max(hi - lo, axis=1) <= 0, 2)
+    out.fail(c.nf < 4, 3)
 
-    # ---- vertices and face counts
-    fail(nv < 4, 0)
-    finite = np.all(np.isfinite(v), axis=1)
-    fail(segment_reduce(np.logical_or, ~finite, fv, False), 1)
-    v = np.where(finite[:, None], v, 0.0)
-    lo = segment_reduce(np.minimum, v, fv, np.inf)
-    hi = segment_reduce(np.maximum, v, fv, -np.inf)
-    fail(np.max(hi - lo, axis=1) <= 0, 2)
-    fail(nf < 4, 3)
-    if V == 0 or F == 0 or I == 0:
-        return Checked(failed, face, ea, eb, np.zeros((F, 4)), np.zeros(F))
 
-    # ---- faces: indices, area, planarity (each face against its own extent)
-    face_obj = np.repeat(np.arange(n), nf)
+def _check_faces(c: _Input, out: _Verdicts) -> _Faces:
+    """Faces: indices (3 distinct or more, in range), area, planarity (each face against its own
+    extent). Returns the faces' planes and corners, for the later checks."""
+    n, V, F, I = c.n, c.V, c.F, c.I
+    fi, ff, fl, index = c.fi, c.ff, c.fl, c.index
+    face_obj = np.repeat(np.arange(n), c.nf)
     corner_face = np.repeat(np.arange(F), fl)
     corner_obj = face_obj[corner_face]
-    in_range = (index >= 0) & (index < nv[corner_obj])
-    m = int(nv.max()) + 1
+    in_range = (index >= 0) & (index < c.nv[corner_obj])
+    m = int(c.nv.max()) + 1
     key = corner_face * m + np.where(in_range, index, m - 1)
     order = np.argsort(key, kind="stable")
     repeated = np.zeros(I, dtype=bool)
     repeated[order[1:]] = key[order[1:]] == key[order[:-1]]
     structural = (fl < 3) | segment_reduce(np.logical_or, ~in_range | repeated, fi, False)
-    g = np.clip(fv[corner_obj] + np.where(in_range, index, 0), 0, V - 1)
-    p = v[g]
+    g = np.clip(c.fv[corner_obj] + np.where(in_range, index, 0), 0, V - 1)
+    p = c.v[g]
     nxt = np.arange(I) + 1
     nonempty = fl > 0
     nxt[fi[1:][nonempty] - 1] = fi[:-1][nonempty]
@@ -356,10 +431,15 @@ def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     first_bad = segment_reduce(np.minimum, np.where(kind < VALID, np.arange(F), F), ff, F)
     has = first_bad < F
     fb = np.minimum(first_bad, F - 1)
-    fail(has, np.where(has, kind[fb], VALID), j=fb - ff[:-1])
+    out.fail(has, np.where(has, kind[fb], VALID), j=fb - ff[:-1])
+    return _Faces(face_obj, corner_face, g, nxt, unit, d, tol)
 
-    # ---- edges: each directed edge once, its reverse once
-    corner_first = fi[ff]                                           # each polyhedron's first corner
+
+def _check_edges(c: _Input, f: _Faces, out: _Verdicts) -> None:
+    """Edges: each directed edge once, its reverse once (closed, consistently oriented); and every
+    vertex in some face."""
+    V, I, ff, g, nxt = c.V, c.I, c.ff, f.g, f.nxt
+    corner_first = c.fi[ff]                                         # each polyhedron's first corner
     gb = g[nxt]
     key = g * V + gb
     order = np.argsort(key, kind="stable")
@@ -368,36 +448,40 @@ def check(vertices, first_vertex, index, first_index, first_face) -> Checked:
     repeated[order[1:]] = sk[1:] == sk[:-1]
 
     def first_corner(mask):
-        c = segment_reduce(np.minimum, np.where(mask, np.arange(I), I), corner_first, I)
-        c = np.minimum(c, I - 1)
-        return c, corner_face[c] - ff[:-1], index[c], index[nxt[c]]
+        k = segment_reduce(np.minimum, np.where(mask, np.arange(I), I), corner_first, I)
+        k = np.minimum(k, I - 1)
+        return k, f.corner_face[k] - ff[:-1], c.index[k], c.index[nxt[k]]
 
-    c, j, a, b = first_corner(repeated)
-    fail(segment_reduce(np.logical_or, repeated, corner_first, False), 7, j, a, b)
+    _, j, a, b = first_corner(repeated)
+    out.fail(segment_reduce(np.logical_or, repeated, corner_first, False), 7, j, a, b)
     rkey = gb * V + g
     at = np.minimum(np.searchsorted(sk, rkey), I - 1)
     lonely = sk[at] != rkey
-    c, j, a, b = first_corner(lonely)
-    fail(segment_reduce(np.logical_or, lonely, corner_first, False), 8, j, a, b)
+    _, j, a, b = first_corner(lonely)
+    out.fail(segment_reduce(np.logical_or, lonely, corner_first, False), 8, j, a, b)
     used = np.zeros(V, dtype=bool)
     used[g] = True
-    fail(segment_reduce(np.logical_or, ~used, fv, False), 9)
+    out.fail(segment_reduce(np.logical_or, ~used, c.fv, False), 9)
 
-    # ---- convexity: every vertex inside every face's plane (per shape class)
+
+def _check_convexity(c: _Input, f: _Faces, out: _Verdicts) -> None:
+    """Convexity: every vertex inside every face's plane (per shape class, the polyhedra still valid)."""
+    F, ff, fv = c.F, c.ff, c.fv
     outside = np.zeros(F, dtype=bool)
-    for a, b, K in shape_classes(nv, nf, np.flatnonzero(failed == VALID)):
-        corners = v[fv[K][:, None] + np.arange(a)]                    # (G, a, 3)
+    for a, b, K in shape_classes(c.nv, c.nf, np.flatnonzero(out.failed == VALID)):
+        corners = c.v[fv[K][:, None] + np.arange(a)]                  # (G, a, 3)
         fk = ff[K][:, None] + np.arange(b)                             # (G, b)
-        dist = corners @ unit[fk].transpose(0, 2, 1) - d[fk][:, None, :]
-        outside[fk] = np.any(dist > tol[fk][:, None, :], axis=1)
+        dist = corners @ f.unit[fk].transpose(0, 2, 1) - f.d[fk][:, None, :]
+        outside[fk] = np.any(dist > f.tol[fk][:, None, :], axis=1)
     first_out = segment_reduce(np.minimum, np.where(outside, np.arange(F), F), ff, F)
-    fail(first_out < F, 10, j=np.minimum(first_out, F - 1) - ff[:-1])
+    out.fail(first_out < F, 10, j=np.minimum(first_out, F - 1) - ff[:-1])
 
-    # ---- volume: the centroid strictly inside every face
-    centroid = segment_reduce(np.add, v, fv, 0.0) / np.maximum(nv, 1)[:, None]
-    depth = d - np.sum(unit * centroid[face_obj], axis=1)
-    fail(segment_reduce(np.logical_or, depth <= tol, ff, False), 11)
-    return Checked(failed, face, ea, eb, np.concatenate([unit, d[:, None]], axis=1), tol)
+
+def _check_volume(c: _Input, f: _Faces, out: _Verdicts) -> None:
+    """Volume: the centroid strictly inside every face."""
+    centroid = segment_reduce(np.add, c.v, c.fv, 0.0) / np.maximum(c.nv, 1)[:, None]
+    depth = f.d - np.sum(f.unit * centroid[f.face_obj], axis=1)
+    out.fail(segment_reduce(np.logical_or, depth <= f.tol, c.ff, False), 11)
 
 
 @dataclass(frozen=True, eq=False)
