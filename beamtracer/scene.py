@@ -196,6 +196,7 @@ class Scene:
         return out
 
 
+
 # ----------------------------------------------------------------- writing
 def _rnd(x: float) -> float:
     return float(exact_round(x, 9))
@@ -397,6 +398,12 @@ def _parse(text: str, source: str, base_dir: Path, validate_geometry: bool) -> S
 
 def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
               validate_geometry: bool = True) -> Scene:
+    """A scene from its parsed JSON, validated section by section (DESIGN §3): the header, the
+    camera, the scalars, the materials, the lights, then every object at once (:func:`_read_objects`).
+
+    Raises:
+        SceneError: naming ``source`` and the first bad field.
+    """
     r = _Reader(source)
     top = r.table(data, "", ("format", "version", "camera", "materials", "lights", "objects"),
                   ("name", "background", "ambient", "max_depth"))
@@ -405,9 +412,27 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
     if top["version"] != VERSION:
         r.fail("version", f"unsupported version {_show(top['version'])} (this build reads {VERSION})")
     name = r.string(top.get("name", Path(source).stem), "name")
+    camera = _read_camera(r, top["camera"])
+    background = r.vector(top.get("background", [0, 0, 0]), "background", nonneg=True)
+    ambient = r.vector(top.get("ambient", [0, 0, 0]), "ambient", nonneg=True)
+    max_depth = r.integer(top.get("max_depth", 5), "max_depth", 1, limits.MAX_DEPTH)
+    materials, index = _read_materials(r, top["materials"], base_dir)
+    lights = _read_lights(r, top["lights"])
+    if not isinstance(top["objects"], list) or not top["objects"]:
+        r.fail("objects", "expected a non-empty list of polyhedra")
+    objects, polyhedra = _read_objects(r, top["objects"], index, materials)
 
-    # Camera.
-    c = r.table(top["camera"], "camera", ("eye", "target", "up", "fov", "width", "height"))
+    scene = Scene(name, camera, tuple(materials), tuple(lights), objects,
+                  ambient, background, max_depth, source)
+    scene.__dict__["polyhedra"] = polyhedra  # the cached property, already known
+    if validate_geometry:
+        validate_placement(scene)
+    return scene
+
+
+def _read_camera(r: _Reader, c) -> Camera:
+    """``camera``: a pinhole within the image limits, its up vector not along its view."""
+    c = r.table(c, "camera", ("eye", "target", "up", "fov", "width", "height"))
     eye, target, up = (np.array(r.vector(c[k], f"camera.{k}")) for k in ("eye", "target", "up"))
     fov = r.number(c["fov"], "camera.fov", 0, 180, lo_open=True, hi_open=True)
     width = r.integer(c["width"], "camera.width", 1, limits.MAX_IMAGE_SIDE)
@@ -420,17 +445,15 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
         r.fail("camera.target", "equals camera.eye")
     if np.linalg.norm(np.cross(view, up)) <= 1e-9 * np.linalg.norm(view) * max(np.linalg.norm(up), 1e-30):
         r.fail("camera.up", "is zero or parallel to the viewing direction")
-    camera = Camera(tuple(eye), tuple(target), tuple(up), fov, width, height)
+    return Camera(tuple(eye), tuple(target), tuple(up), fov, width, height)
 
-    background = r.vector(top.get("background", [0, 0, 0]), "background", nonneg=True)
-    ambient = r.vector(top.get("ambient", [0, 0, 0]), "ambient", nonneg=True)
-    max_depth = r.integer(top.get("max_depth", 5), "max_depth", 1, limits.MAX_DEPTH)
 
-    # Materials.
-    if not isinstance(top["materials"], dict) or not top["materials"]:
+def _read_materials(r: _Reader, mats, base_dir: Path | None) -> tuple[list[Material], dict[str, int]]:
+    """``materials``: the named materials, and each name's index."""
+    if not isinstance(mats, dict) or not mats:
         r.fail("materials", "expected a non-empty object of named materials")
     materials, index = [], {}
-    for mname, m in top["materials"].items():
+    for mname, m in mats.items():
         p = f"materials.{mname}"
         if not isinstance(m, dict) or "type" not in m:
             r.fail(p, "expected an object with a 'type'")
@@ -451,14 +474,17 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
             r.fail(f"{p}.type", f"unknown material type {_show(kind)} (expected diffuse, mirror or dielectric)")
         index[mname] = len(materials)
         materials.append(mat)
+    return materials, index
 
-    # Lights.
-    if not isinstance(top["lights"], list):
+
+def _read_lights(r: _Reader, ls) -> list[Light]:
+    """``lights``: point and sphere lights, at most :data:`~beamtracer.limits.MAX_LIGHTS`."""
+    if not isinstance(ls, list):
         r.fail("lights", "expected a list")
-    if len(top["lights"]) > limits.MAX_LIGHTS:
-        r.fail("lights", f"{len(top['lights']):,} lights, more than the limit of {limits.MAX_LIGHTS}")
+    if len(ls) > limits.MAX_LIGHTS:
+        r.fail("lights", f"{len(ls):,} lights, more than the limit of {limits.MAX_LIGHTS}")
     lights = []
-    for i, l in enumerate(top["lights"]):
+    for i, l in enumerate(ls):
         p = f"lights[{i}]"
         if not isinstance(l, dict) or "type" not in l:
             r.fail(p, "expected an object with a 'type'")
@@ -473,18 +499,7 @@ def from_dict(data: Any, source: str = "<memory>", base_dir: Path | None = None,
                                 r.number(l["radius"], f"{p}.radius", 0.0, lo_open=True)))
         else:
             r.fail(f"{p}.type", f"unknown light type {_show(l['type'])} (expected point or sphere)")
-
-    # Objects.
-    if not isinstance(top["objects"], list) or not top["objects"]:
-        r.fail("objects", "expected a non-empty list of polyhedra")
-    objects, polyhedra = _read_objects(r, top["objects"], index, materials)
-
-    scene = Scene(name, camera, tuple(materials), tuple(lights), objects,
-                  ambient, background, max_depth, source)
-    scene.__dict__["polyhedra"] = polyhedra  # the cached property, already known
-    if validate_geometry:
-        validate_placement(scene)
-    return scene
+    return lights
 
 
 def _read_object(r: _Reader, o, i: int, index: dict, materials: list) -> Object:
@@ -576,100 +591,152 @@ def _numbers(values: list, dtype) -> tuple[np.ndarray, int]:
         return np.array(values[:bad], dtype=dtype), bad
 
 
+#: The keys of an entry of ``objects``: without and with texture frames.
+_PLAIN = frozenset(("material", "vertices", "faces"))
+_WITH_UV = frozenset(("material", "vertices", "faces", "uv"))
+
+
+class _ObjectBatch:
+    """The entries of ``objects`` read all at once, stage by stage (:func:`_read_objects`).
+
+    ``s`` is the first entry rejected so far (``len(objs)``: none): each check
+    runs on the entries before it, and :meth:`cut` moves it to an earlier
+    entry that fails. The arrays are of every entry that was before ``s`` when
+    they were made (CSR offsets, so a later ``s`` cuts them by slicing).
+    """
+
+    def __init__(self, objs: list):
+        self.objs = objs
+        self.s = len(objs)       # The first rejected entry (len(objs): none yet)
+        self.keys: list = []     # Per entry: its keys (a frozenset)
+        self.mat = None          # Per entry: its material's index
+        self.fv = None           # Per entry, and one past: its first vertex
+        self.xyz = None          # Every vertex coordinate, flat
+        self.nf = None           # Per entry: its faces
+        self.ff = None           # Per entry, and one past: its first face
+        self.faces: list = []    # Every face: its list of vertex indices
+        self.fi = None           # Per face, and one past: its first index
+        self.idx = None          # Every vertex index of every face, flat (-1: beyond int64)
+        self.owners = None       # The entries with texture frames (``uv``)
+        self.fu = None           # Per such entry, and one past: its first frame
+        self.uv = None           # Every frame's 9 numbers, flat
+
+    def cut(self, k: int) -> None:
+        """Entry ``k`` fails a check: no later entry is read further."""
+        self.s = min(self.s, k)
+
+    def read_entries(self, index: dict) -> None:
+        """Objects with the right keys and a known material."""
+        objs = self.objs
+        self.cut(_first_not(_DICT, objs))
+        self.keys = keys = list(map(frozenset, objs[:self.s]))
+        self.cut(_first_false(np.fromiter(map({_PLAIN, _WITH_UV}.__contains__, keys), dtype=bool, count=self.s)))
+        names = list(map(itemgetter("material"), objs[:self.s]))
+        self.cut(_first_not(_STR, names))
+        s = self.s
+        self.mat = np.fromiter(map(index.get, names[:s], repeat(-1)), dtype=np.int64, count=s)
+        self.cut(_first_false(self.mat >= 0))
+
+    def read_vertices(self) -> None:
+        """Vertices: lists of [x, y, z] of finite numbers, at most the limit per polyhedron."""
+        vlists = list(map(itemgetter("vertices"), self.objs[:self.s]))
+        self.cut(_first_not_list(vlists))
+        s = self.s
+        nv = np.fromiter(map(len, vlists[:s]), dtype=np.int64, count=s)
+        self.cut(_first_false(nv <= limits.MAX_POLYHEDRON_VERTICES))
+        s = self.s
+        self.fv = fv = _offsets(nv[:s])
+        rows = list(chain.from_iterable(vlists[:s]))
+        self.cut(_owner(fv, _first_not_list(rows, 3)))
+        coords = list(chain.from_iterable(rows[:fv[self.s]]))
+        self.cut(_owner(fv, _first_not(_NUMBER, coords) // 3))
+        self.xyz, bad = _numbers(coords[:3 * fv[self.s]], np.float64)
+        self.cut(_owner(fv, min(bad, _first_false(np.isfinite(self.xyz))) // 3))
+
+    def read_faces(self) -> None:
+        """Faces: lists of lists of integers, at most the limit per polyhedron."""
+        flists = list(map(itemgetter("faces"), self.objs[:self.s]))
+        self.cut(_first_not_list(flists))
+        s = self.s
+        self.nf = nf = np.fromiter(map(len, flists[:s]), dtype=np.int64, count=s)
+        self.cut(_first_false(nf <= limits.MAX_POLYHEDRON_FACES))
+        s = self.s
+        self.ff = ff = _offsets(nf[:s])
+        self.faces = faces = list(chain.from_iterable(flists[:s]))
+        self.cut(_owner(ff, _first_not_list(faces)))
+        s = self.s
+        self.fi = fi = _offsets(np.fromiter(map(len, faces[:ff[s]]), dtype=np.int64, count=int(ff[s])))
+        ints = list(chain.from_iterable(faces[:ff[s]]))
+        self.cut(_owner(ff, _owner(fi, _first_not(_INT, ints))))
+        s = self.s
+        self.idx, bad = _numbers(ints[:fi[ff[s]]], np.int64)
+        if bad < fi[ff[s]]:  # beyond int64: out of range anyway, as -1
+            self.idx = np.fromiter(map(lambda k: k if -1 <= k < (1 << 62) else -1, ints[:fi[ff[s]]]),
+                                   dtype=np.int64, count=int(fi[ff[s]]))
+
+    def read_frames(self) -> None:
+        """Texture frames: one [o, U, V] of 9 finite numbers per face."""
+        s, nf = self.s, self.nf
+        has_uv = np.fromiter(map(_WITH_UV.__eq__, self.keys[:s]), dtype=bool, count=s)
+        owners = np.flatnonzero(has_uv)
+        ulists = list(map(itemgetter("uv"), compress(self.objs[:s], has_uv)))
+        bad = _first_not_list(ulists, nf[owners])
+        if bad < len(owners):
+            self.cut(int(owners[bad]))
+        keep = int(np.searchsorted(owners, self.s))
+        owners, ulists = owners[:keep], ulists[:keep]
+        fu = _offsets(nf[owners])
+        frames = list(chain.from_iterable(ulists))
+        bad = _first_not_list(frames, 9)
+        if bad < len(frames):
+            self.cut(int(owners[_owner(fu, bad)]))
+        keep = int(np.searchsorted(owners, self.s))
+        self.owners, self.fu = owners, fu = owners[:keep], fu[:keep + 1]
+        nums = list(chain.from_iterable(frames[:fu[-1]]))
+        bad = _first_not(_NUMBER, nums)
+        self.uv, bad = _numbers(nums[:bad], np.float64)
+        bad = min(bad, _first_false(np.isfinite(self.uv)))
+        if bad < len(nums):
+            self.cut(int(owners[_owner(fu, bad // 9)]))
+
+
 def _read_objects(r: _Reader, objs: list, index: dict, materials: list) -> tuple[tuple[Object, ...], PolyhedronSet]:
     """Every entry of ``objects`` at once: types, counts and numbers checked on
     flat lists of all polyhedra, geometry by :meth:`PolyhedronSet.build`.
 
     Each check runs on the objects before the first one that an earlier check
-    rejected (``s``); the geometry of those is validated, and the first
-    rejected object, if any, is read again by :func:`_read_object`, which names
-    its bad field. So the first bad object is reported, with the same message
-    as reading the objects one by one.
+    rejected (``s``, :class:`_ObjectBatch`); the geometry of those is
+    validated, and the first rejected object, if any, is read again by
+    :func:`_read_object`, which names its bad field. So the first bad object is
+    reported, with the same message as reading the objects one by one.
     """
-    s = len(objs)
-
-    def cut(k: int) -> None:
-        nonlocal s
-        s = min(s, k)
-
-    # ---- entries: objects with the right keys and a known material
-    cut(_first_not(_DICT, objs))
-    keys = list(map(frozenset, objs[:s]))
-    plain, with_uv = frozenset(("material", "vertices", "faces")), frozenset(("material", "vertices", "faces", "uv"))
-    cut(_first_false(np.fromiter(map({plain, with_uv}.__contains__, keys), dtype=bool, count=s)))
-    names = list(map(itemgetter("material"), objs[:s]))
-    cut(_first_not(_STR, names))
-    mat = np.fromiter(map(index.get, names[:s], repeat(-1)), dtype=np.int64, count=s)
-    cut(_first_false(mat >= 0))
-
-    # ---- vertices: lists of [x, y, z] of finite numbers
-    vlists = list(map(itemgetter("vertices"), objs[:s]))
-    cut(_first_not_list(vlists))
-    nv = np.fromiter(map(len, vlists[:s]), dtype=np.int64, count=s)
-    cut(_first_false(nv <= limits.MAX_POLYHEDRON_VERTICES))
-    fv = _offsets(nv[:s])
-    rows = list(chain.from_iterable(vlists[:s]))
-    cut(_owner(fv, _first_not_list(rows, 3)))
-    coords = list(chain.from_iterable(rows[:fv[s]]))
-    cut(_owner(fv, _first_not(_NUMBER, coords) // 3))
-    xyz, bad = _numbers(coords[:3 * fv[s]], np.float64)
-    cut(_owner(fv, min(bad, _first_false(np.isfinite(xyz))) // 3))
-
-    # ---- faces: lists of lists of integers
-    flists = list(map(itemgetter("faces"), objs[:s]))
-    cut(_first_not_list(flists))
-    nf = np.fromiter(map(len, flists[:s]), dtype=np.int64, count=s)
-    cut(_first_false(nf <= limits.MAX_POLYHEDRON_FACES))
-    ff = _offsets(nf[:s])
-    faces = list(chain.from_iterable(flists[:s]))
-    cut(_owner(ff, _first_not_list(faces)))
-    fi = _offsets(np.fromiter(map(len, faces[:ff[s]]), dtype=np.int64, count=int(ff[s])))
-    ints = list(chain.from_iterable(faces[:ff[s]]))
-    cut(_owner(ff, _owner(fi, _first_not(_INT, ints))))
-    idx, bad = _numbers(ints[:fi[ff[s]]], np.int64)
-    if bad < fi[ff[s]]:  # beyond int64: out of range anyway, as -1
-        idx = np.fromiter(map(lambda k: k if -1 <= k < (1 << 62) else -1, ints[:fi[ff[s]]]),
-                          dtype=np.int64, count=int(fi[ff[s]]))
-
-    # ---- texture frames: one [o, U, V] of 9 finite numbers per face
-    has_uv = np.fromiter(map(with_uv.__eq__, keys[:s]), dtype=bool, count=s)
-    owners = np.flatnonzero(has_uv)
-    ulists = list(map(itemgetter("uv"), compress(objs[:s], has_uv)))
-    bad = _first_not_list(ulists, nf[owners])
-    if bad < len(owners):
-        cut(int(owners[bad]))
-    keep = int(np.searchsorted(owners, s))
-    owners, ulists = owners[:keep], ulists[:keep]
-    fu = _offsets(nf[owners])
-    frames = list(chain.from_iterable(ulists))
-    bad = _first_not_list(frames, 9)
-    if bad < len(frames):
-        cut(int(owners[_owner(fu, bad)]))
-    keep = int(np.searchsorted(owners, s))
-    owners, fu = owners[:keep], fu[:keep + 1]
-    nums = list(chain.from_iterable(frames[:fu[-1]]))
-    bad = _first_not(_NUMBER, nums)
-    uv, bad = _numbers(nums[:bad], np.float64)
-    bad = min(bad, _first_false(np.isfinite(uv)))
-    if bad < len(nums):
-        cut(int(owners[_owner(fu, bad // 9)]))
-
+    b = _ObjectBatch(objs)
+    b.read_entries(index)
+    b.read_vertices()
+    b.read_faces()
+    b.read_frames()
+    s = b.s
     # ---- geometry of the objects before the first bad one, all at once
-    fv, ff = fv[:s + 1], ff[:s + 1]
-    fi = fi[:ff[-1] + 1]
+    fv, ff = b.fv[:s + 1], b.ff[:s + 1]
+    fi = b.fi[:ff[-1] + 1]
     try:
-        polyhedra = PolyhedronSet.build(xyz[:3 * fv[-1]].reshape(-1, 3), fv, idx[:fi[-1]], fi, ff)
+        polyhedra = PolyhedronSet.build(b.xyz[:3 * fv[-1]].reshape(-1, 3), fv, b.idx[:fi[-1]], fi, ff)
     except PolyhedronError as e:
         r.fail(f"objects[{e.index}].{e.field}", str(e))
     if s < len(objs):
         _read_object(r, objs[s], s, index, materials)
         raise AssertionError(f"objects[{s}] was rejected by the batch checks but reads fine")
+    return _batch_objects(b, polyhedra, ff, materials), polyhedra
 
-    # ---- the objects: polyhedra (views of the set), materials, frames
-    keep = int(np.searchsorted(owners, s))
-    owners, fu = owners[:keep], fu[:keep + 1]
-    given = _pieces(uv[:9 * fu[-1]].reshape(-1, 9), fu, np.arange(keep))
-    textured = np.array([m.texture is not None for m in materials])[mat[:s]]
+
+def _batch_objects(b: _ObjectBatch, polyhedra: PolyhedronSet, ff: np.ndarray, materials: list) -> tuple:
+    """The objects of a batch read whole: polyhedra (views of the set), materials, frames (given,
+    else default ones on textured materials, else none)."""
+    s = b.s
+    keep = int(np.searchsorted(b.owners, s))
+    owners, fu = b.owners[:keep], b.fu[:keep + 1]
+    given = _pieces(b.uv[:9 * fu[-1]].reshape(-1, 9), fu, np.arange(keep))
+    textured = np.array([m.texture is not None for m in materials])[b.mat[:s]]
     textured[owners] = False
     textured = np.flatnonzero(textured)
     defaults = _pieces(_default_frames(polyhedra.planes), ff, textured)
@@ -679,10 +746,9 @@ def _read_objects(r: _Reader, objs: list, index: dict, materials: list) -> tuple
     pick[textured] = 1 + keep + np.arange(len(textured))
     candidates = [None, *given, *defaults]
     uvs = list(map(candidates.__getitem__, pick.tolist()))
-    tuples = list(map(tuple, faces[:ff[-1]]))
+    tuples = list(map(tuple, b.faces[:ff[-1]]))
     per_object = list(map(tuple, map(tuples.__getitem__, map(slice, ff[:-1].tolist(), ff[1:].tolist()))))
-    objects = tuple(map(Object, polyhedra.polyhedra(per_object), mat[:s].tolist(), uvs))
-    return objects, polyhedra
+    return tuple(map(Object, polyhedra.polyhedra(per_object), b.mat[:s].tolist(), uvs))
 
 
 def _texture(r: _Reader, t, p: str, base_dir: Path | None) -> Texture:
