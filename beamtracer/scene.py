@@ -195,6 +195,20 @@ class Scene:
                 out.__dict__[k] = self.__dict__[k]
         return out
 
+    def with_width(self, width: int | None, height: int | None = None) -> "Scene":
+        """The scene at a resolution of which either side may be left out (``None``), keeping the
+        camera's aspect: a width alone sets the height to ``max(1, round(width · H / W))`` of the
+        camera's ``W × H``, a height alone the width likewise; both set both; neither keeps the
+        camera's (the rule of ``--width`` and ``--height``, DESIGN §2). The limits on image sizes
+        are the caller's to check."""
+        cam = self.camera
+        w = cam.width if width is None else int(width)
+        h = cam.height if height is None else int(height)
+        if width is not None and height is None:
+            h = max(1, round(width * cam.height / cam.width))
+        if height is not None and width is None:
+            w = max(1, round(height * cam.width / cam.height))
+        return self.with_resolution(w, h)
 
 
 # ----------------------------------------------------------------- writing

@@ -314,3 +314,22 @@ def test_exact_round_is_pythons_round(xs, k, nudge):
         a = np.array(values, dtype=np.float64)
         want = np.array([(lambda y: 0.0 if y == 0 else y)(round(float(x), 9)) for x in a])
         assert exact_round(a, 9).view(np.int64).tolist() == want.view(np.int64).tolist()
+
+
+def test_with_width_keeps_the_cameras_aspect():
+    """``Scene.with_width``: a side given alone sets the other by the camera's aspect, rounded as
+    Python's ``round`` (half to even) and at least 1; both given set both; neither keeps the camera."""
+    s = catalog.tiny_boxes().with_resolution(640, 480)
+    size = lambda t: (t.camera.width, t.camera.height)  # noqa: E731
+    assert size(s.with_width(320)) == (320, 240)
+    assert size(s.with_width(None, 240)) == (320, 240)
+    assert size(s.with_width(6)) == (6, 4)            # 4.5: half to even
+    assert size(s.with_width(1)) == (1, 1)            # 0.75, at least 1
+    assert size(s.with_width(None, 3)) == (4, 3)
+    assert size(s.with_width(100, 7)) == (100, 7)
+    assert size(s.with_width(None)) == size(s.with_width(None, None)) == (640, 480)
+    for w in range(1, 200):
+        assert size(s.with_width(w)) == (w, max(1, round(w * 480 / 640)))
+        assert size(s.with_width(None, w)) == (max(1, round(w * 640 / 480)), w)
+    t = s.with_width(320)
+    assert t.camera.eye == s.camera.eye and t.camera.fov == s.camera.fov and t.objects is s.objects
