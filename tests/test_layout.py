@@ -111,3 +111,40 @@ def test_beam_tracer_modules_and_functions_are_readable_sizes():
                 if length > MAX_FUNCTION:
                     long_functions.append(f"{f.name}:{node.name}: {length} lines")
     assert not long_modules and not long_functions, long_modules + long_functions
+
+
+#: The shared substrate and the Mitsuba reference, held to the beam tracer's function limit.
+SUBSTRATE = ("beamtracer/shading.py", "beamtracer/scene.py", "beamtracer/polyhedra.py", "reference")
+#: Functions allowed past :data:`MAX_FUNCTION` lines, ``"path:qualified name"``, each with the reason.
+LONG_FUNCTION_EXCEPTIONS = {
+    "reference/render.py:render": "being split in the settings change",
+}
+
+
+def _functions(path: Path):
+    """``(qualified name, lines)`` of every function and method in ``path``, nested ones included."""
+    def walk(node, prefix):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                name = prefix + child.name
+                if not isinstance(child, ast.ClassDef):
+                    yield name, child.end_lineno - child.lineno + 1
+                yield from walk(child, name + ".")
+            else:
+                yield from walk(child, prefix)
+    yield from walk(ast.parse(path.read_text()), "")
+
+
+def test_substrate_and_reference_functions_are_readable_sizes():
+    """The function limit of the beam tracer (:data:`MAX_FUNCTION`) holds for the shading model,
+    the scene and polyhedra modules and every module of ``reference/``, but for the functions of
+    :data:`LONG_FUNCTION_EXCEPTIONS` (an entry that has become short may stay until its change lands)."""
+    files = []
+    for name in SUBSTRATE:
+        p = ROOT / name
+        files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
+    long_functions = [f"{key}: {n} lines" for f in files for fn, n in _functions(f)
+                      if n > MAX_FUNCTION and (key := f"{f.relative_to(ROOT).as_posix()}:{fn}")
+                      not in LONG_FUNCTION_EXCEPTIONS]
+    assert not long_functions, long_functions
+    assert all(reason.strip() and "\n" not in reason for reason in LONG_FUNCTION_EXCEPTIONS.values())
