@@ -136,7 +136,7 @@ class EmbreeAccel(Accel):
     tri_obj: UInt32
     tri_face: UInt32
     skip: Float
-    coherent: bool = True   # Embree's coherent ray queries (measured 2-3x faster on camera and shadow rays)
+    coherent: bool = True   # Embree's coherent ray queries (faster on camera and shadow rays; DESIGN §4)
     # Set per accelerator by build_embree(); not fields, which dr.freeze would key on.
     triangles: ClassVar[int] = 0
     build_s: ClassVar[float] = 0.0

@@ -74,7 +74,7 @@ class Grid:
     n_objects: int
     # Set per grid by build(). Class variables, not fields: dr.freeze keys a recording on every
     # field of a PyTree, and a build time that differs from grid to grid re-recorded every frozen
-    # beam test once per render (measured: cubes 256², three renders, three recordings).
+    # beam test once per render (DESIGN §9).
     build_s: ClassVar[float] = 0.0
     stats: ClassVar[dict] = {}
 

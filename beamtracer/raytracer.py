@@ -38,7 +38,7 @@ from .pipeline import prepare, validate_common
 from .scene import Scene
 from .shading import Rays, Records, ShadingContext, radiance, shadow_ray_visibility
 
-TILE = 4  # pixels per packet side: 4×4 = 16 rays, one AVX-512 vector (measured faster than 8×8)
+TILE = 4  # pixels per packet side: 4×4 = 16 rays, one AVX-512 vector (DESIGN §6: faster than 8×8)
 
 
 @dataclass(frozen=True)

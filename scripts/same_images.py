@@ -36,6 +36,8 @@ def compare(a: Path, b: Path) -> list[str]:
         elif x.tobytes() != y.tobytes():
             d = np.abs(x.astype(np.float64) - y.astype(np.float64))
             out.append(f"layer {name}: {int(np.count_nonzero(x != y))} values differ, max |diff| {d.max():.3g}")
+    if not a.with_suffix(".json").exists():   # a reference's OUT_se.exr: layers only
+        return out
     ja, jb = (json.loads(p.with_suffix(".json").read_text()) for p in (a, b))
     for key in COUNTS:
         if ja.get(key) != jb.get(key):

@@ -153,8 +153,8 @@ def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) 
         small = 1 < level.S < s.min_beam_cells and not s.classify_limit
         if small or (level.S > 1 and not beams_pay(s, N, previous, level.S, sphere_lights=bool(env.sphere_lights),
                                                    pixel_textures=env.split_texture)):
-            # Too small for beams to pay (measured: a beam test costs about
-            # as much as ten traced samples), or the level above found so few
+            # Too small for beams to pay (a beam test costs about as much as
+            # several traced samples; DESIGN §5.1), or the level above found so few
             # regions uniform that this level's tests would cost more than
             # they save: go straight to the limit. Its corners are not traced:
             # sub-pixel cells get a ray at their centre, pixel cells (N = 1)

@@ -139,7 +139,7 @@ class PointBeams:
                       "point_walks": 0}
 
     # The weight tables, built on first use: a scene without sphere lights never needs them (their
-    # numpy integration cost 0.4 s in a fresh process, measured on cubes).
+    # numpy integration is a cost of its own in a fresh process).
     @functools.cached_property
     def tables(self) -> list:
         """Per split level, the cells' solid-angle weights (:func:`.weights.cell_weights`)."""

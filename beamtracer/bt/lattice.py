@@ -118,8 +118,7 @@ def trace_points(env: BeamEnv, lat: Lattice, X: UInt32, Y: UInt32, stats: Stats,
     # Each untraced point once: the first lane that asks for it claims it (deterministic), in the
     # point's face record, NONE until it is traced (no scratch array: 4 bytes a point less). Over
     # the requests only: marking the whole lattice and compressing it (16.8 M points a chunk at
-    # 8×8) cost more than the corner rays of a level (measured: 0.6 s of memsets and compressions
-    # in a 5.5 s render, cubes 1024², bt 8×8).
+    # 8×8) cost more than the corner rays of a level (DESIGN §9 has the measurement).
     lane = dr.arange(UInt32, dr.width(idx))
     fresh = dr.gather(UInt32, lat.obj, idx) == UNTRACED
     dr.scatter_reduce(dr.ReduceOp.Min, lat.face, lane, idx, fresh, mode=reduce_mode(idx, lat.face))
