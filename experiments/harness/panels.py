@@ -111,7 +111,7 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
         ``{"rows": [...], "ground_truth": {...}, "settings": {...}}``.
     """
     from beamtracer.paths import result_dir
-    from .tables import write_rows
+    from ..tables import write_rows
     width = 48 if tiny() else 128 if quick else full_width
     s = load(scene_name, width)
     out = result_dir(name, quick)
