@@ -275,3 +275,50 @@ def test_sphere_light_across_the_horizon_is_clipped_in_closed_form():
     paper = raytracer.render(s, raytracer.RTSettings(grid=4, light_samples=4, sphere_light="paper"),
                              progress=False).image[..., 0].ravel()
     assert np.abs(paper / expected - 1).max() > 0.2
+
+
+def test_radiance_records_first_hits_and_takes_them_known(load_scene):
+    """:func:`.shading.radiance`'s named interface (DESIGN §2, §5.5). ``Records`` name the camera
+    rays' first hits (against the brute-force nearest hit); the same hits given back as
+    ``FirstHits`` (a ray–plane intersection each, no traversal) give the same radiance; with
+    ``split_texture`` the first hits' texture comes apart (``L = texture · L_split``) and the
+    textured diffuse nodes deeper (the floor in the mirror) are listed."""
+    import drjit as dr
+
+    from beamtracer import grid as grid_mod
+    from beamtracer.backend import Array2f, Array3f, Float, UInt32
+    from beamtracer.camera import generate_rays
+    from beamtracer.common import NONE
+    from beamtracer.shading import FirstHits, Rays, ShadingContext, radiance, shadow_ray_visibility
+    from oracle import first_hit
+
+    s = load_scene("tiny_effects").with_resolution(48, 32)
+    ctx = ShadingContext.build(s, grid_mod.build(s, 8))
+    fr = Frame.of(s.camera)
+    j, i = np.mgrid[0:32, 0:48]
+    o, d = generate_rays(fr, Array2f(Float(i.ravel() + 0.5), Float(j.ravel() + 0.5)))
+    n = dr.width(o)
+    rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
+                dr.zeros(Float, n), dr.full(Float, 2 * fr.tan_half / 32, n), dr.arange(UInt32, n))
+    vis = shadow_ray_visibility()
+    L, rec = radiance(ctx, rays, n, vis)
+    assert rec.texture is None and rec.nodes == []
+    obj, face, t = (np.array(v) for v in (rec.object, rec.face, rec.t))
+    o_np, d_np = fr.rays_np(i.ravel() + 0.5, j.ravel() + 0.5)
+    t_bf, obj_bf, face_bf = first_hit(s, o_np, d_np)
+    obj_bf = np.where(obj_bf < 0, NONE, obj_bf)
+    same = obj == obj_bf
+    assert same.mean() > 0.99 and np.all(face[same & (obj != NONE)] == face_bf[same & (obj != NONE)])
+    np.testing.assert_allclose(t[same & (obj != NONE)], t_bf[same & (obj != NONE)], rtol=1e-4)
+    assert np.all(np.isinf(t[obj == NONE]))
+
+    stats = {}
+    L_known, rec_known = radiance(ctx, rays, n, vis, FirstHits(rec.object, rec.face), stats=stats)
+    assert stats["known"] == n and np.array_equal(np.array(rec_known.object), obj)
+    np.testing.assert_allclose(np.array(L_known), np.array(L), rtol=1e-4, atol=1e-6)
+    L_split, rec_split = radiance(ctx, rays, n, vis, FirstHits(rec.object, rec.face), split_texture=True)
+    np.testing.assert_allclose(np.array(rec_split.texture * L_split), np.array(L_known), rtol=1e-5, atol=1e-7)
+    diffuse = np.isin(obj, [0, 1])            # the floor and the wall
+    assert np.all(np.array(rec_split.texture)[:, ~diffuse] == 1.0)
+    assert rec_split.nodes and all(np.all(np.array(nd.node) >= 1) and np.all(np.array(nd.obj) == 0)
+                                   for nd in rec_split.nodes)
