@@ -21,7 +21,7 @@
 only): all rays of a depth are traced at once, diffuse hits are shaded, and the
 mirror and dielectric branches become the next depth's rays (``dr.compress``).
 Renderers differ only in where they put the camera rays and how they decide
-visibility (:class:`Visibility`): the ray tracer traces shadow rays, the beam
+visibility (:data:`VisibilityFn`): the ray tracer traces shadow rays, the beam
 tracer knows the shadow state of uniform regions.
 
 The interface of :func:`radiance` is named (DESIGN §2): what the caller knows of the

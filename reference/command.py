@@ -63,11 +63,11 @@ def run(args) -> int:
                              max_spp=args.max_spp)
     scene = resolve_scene(args.scene)
     ref = render.render(scene, request.settings(scene), force=args.force)
-    st, se = ref.stats["settings"], ref.stats["standard_error"]
+    settings, se = ref.stats["settings"], ref.stats["standard_error"]
     gt = ref.stats.get("ground_truth")
     passes = (f" ({gt['passes']} passes, stopped by the {gt['stopped_by']}"
               + (f" {100 * gt['target']:.3g}%" if gt["target"] else "") + ")") if gt else ""
-    print(f"{scene.name} {st['mode']} {st['width']}x{st['height']} {st['spp']} spp{passes}: "
+    print(f"{scene.name} {settings['mode']} {settings['width']}x{settings['height']} {settings['spp']} spp{passes}: "
           f"{ref.stats['time']['render_s']:.1f} s render, mean relative SE {100 * se['mean_pixel_rel']:.3f}%, "
           f"mean SE {100 * se['mean_rel']:.3f}% of the image mean" + (" (cached)" if ref.cached else ""))
     print(f"cache  {ref.path}")

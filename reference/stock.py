@@ -90,10 +90,10 @@ def stock_direct_scene(scene: Scene, spp: int, sampler: str = "regular", seed: i
         SettingsError: impossible settings.
     """
     from . import export
-    st = StockSettings(spp, sampler, seed).validate()
+    settings = StockSettings(spp, sampler, seed).validate()
     mi = export.mitsuba()
-    return mi.load_dict(export.to_mitsuba_dict(scene, spp=st.spp, sampler="stratified",
-                                               jitter=st.sampler != "regular", seed=st.seed,
+    return mi.load_dict(export.to_mitsuba_dict(scene, spp=settings.spp, sampler="stratified",
+                                               jitter=settings.sampler != "regular", seed=settings.seed,
                                                integrator=dict(INTEGRATOR)))
 
 

@@ -150,10 +150,9 @@ def test_beam_tracer_modules_and_functions_are_readable_sizes():
 
 #: The shared substrate and the Mitsuba reference, held to the beam tracer's function limit.
 SUBSTRATE = ("beamtracer/shading.py", "beamtracer/scene.py", "beamtracer/polyhedra.py", "reference")
-#: Functions allowed past :data:`MAX_FUNCTION` lines, ``"path:qualified name"``, each with the reason.
-LONG_FUNCTION_EXCEPTIONS = {
-    "reference/render.py:render": "being split in the settings change",
-}
+#: Functions allowed past :data:`MAX_FUNCTION` lines, ``"path:qualified name"``, each with the reason
+#: (none today: ``reference/render.py:render``, 113 lines, is split into its stages).
+LONG_FUNCTION_EXCEPTIONS: dict[str, str] = {}
 
 
 def _functions(path: Path):
@@ -173,7 +172,7 @@ def _functions(path: Path):
 def test_substrate_and_reference_functions_are_readable_sizes():
     """The function limit of the beam tracer (:data:`MAX_FUNCTION`) holds for the shading model,
     the scene and polyhedra modules and every module of ``reference/``, but for the functions of
-    :data:`LONG_FUNCTION_EXCEPTIONS` (an entry that has become short may stay until its change lands)."""
+    :data:`LONG_FUNCTION_EXCEPTIONS`, each of which must still be long (a stale entry fails)."""
     files = []
     for name in SUBSTRATE:
         p = ROOT / name
@@ -183,3 +182,6 @@ def test_substrate_and_reference_functions_are_readable_sizes():
                       not in LONG_FUNCTION_EXCEPTIONS]
     assert not long_functions, long_functions
     assert all(reason.strip() and "\n" not in reason for reason in LONG_FUNCTION_EXCEPTIONS.values())
+    lengths = {f"{f.relative_to(ROOT).as_posix()}:{fn}": n for f in files for fn, n in _functions(f)}
+    stale = [k for k in LONG_FUNCTION_EXCEPTIONS if lengths.get(k, 0) <= MAX_FUNCTION]
+    assert not stale, f"exceptions no longer needed: {stale}"

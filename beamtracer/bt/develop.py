@@ -44,7 +44,7 @@ SUB_PIXEL_BLOCK = 1 << 21
 
 
 @dataclass
-class Film:
+class ImageBuffers:
     """The render's image and AOVs (whole image, row-major), written chunk by chunk."""
 
     image: ExactSum     # Linear RGB (sub-pixel samples add in any order: same bytes)
@@ -53,8 +53,8 @@ class Film:
     obj: UInt32         # First-hit object (NONE: background)
 
     @staticmethod
-    def empty(n: int) -> "Film":
-        return Film(ExactSum(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
+    def empty(n: int) -> "ImageBuffers":
+        return ImageBuffers(ExactSum(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
 
 
 @dataclass
@@ -95,7 +95,7 @@ class Developer:
         self.ox, self.oy = dr.opaque(Float, float(lat.cx)), dr.opaque(Float, float(lat.cy))
         self.ux, self.uy = dr.opaque(UInt32, lat.cx), dr.opaque(UInt32, lat.cy)
 
-    def develop(self, uniform: list, leaves: list, film: Film) -> None:
+    def develop(self, uniform: list, leaves: list, film: ImageBuffers) -> None:
         """Shade the uniform regions and the leaves of the chunk into ``film``."""
         N = self.env.N
         table, pixel_regions = self.corner_table(uniform, leaves)
@@ -180,8 +180,8 @@ class Developer:
             o_r = dr.gather(UInt32, reg.obj, r)
             other = (dr.gather(UInt32, t.obj, ci) != o_r) | \
                 (dr.gather(UInt32, t.face, ci) != dr.gather(UInt32, reg.face, r))
-            for st, mine in zip(t.states, reg.states):
-                other |= (dr.gather(UInt32, st, ci) != dr.gather(UInt32, mine, r)) & (o_r != NONE)  # a miss: no states
+            for state, mine in zip(t.states, reg.states):
+                other |= (dr.gather(UInt32, state, ci) != dr.gather(UInt32, mine, r)) & (o_r != NONE)  # a miss: no states
             dr.scatter(t.contested, 1, ci, other)
         dr.eval(t.contested)
         return t, pixel_regions
@@ -207,7 +207,7 @@ class Developer:
             # regions ambiguous at the N = 1 limit): no traversal either way.
             N = self.env.N
             L, rec = self.shade_known(raster, dr.gather(UInt32, t.obj, marked), dr.gather(UInt32, t.face, marked),
-                                      [dr.gather(UInt32, st, marked) for st in t.states],
+                                      [dr.gather(UInt32, state, marked) for state in t.states],
                                       self.env.pixel_angle, Bool(True), key=self.global_key(Xc * N, Yc * N),
                                       rows=[dr.gather(UInt32, rw, marked) for rw in t.rows], split_texture=split)
             dr.scatter(corner_L, L, marked)
@@ -219,7 +219,7 @@ class Developer:
         return corner_L, corner_T, nodes
 
     # -------------------------------------------------------------- pixels
-    def pixels(self, reg: Regions, t: CornerTable, corner_L, corner_T, nodes, film: Film) -> None:
+    def pixels(self, reg: Regions, t: CornerTable, corner_L, corner_T, nodes, film: ImageBuffers) -> None:
         """Pixels of regions of a pixel or more: the mean of their four corners (textures filtered)."""
         env, N = self.env, self.env.N
         W, H = env.frame.width, env.frame.height
@@ -284,12 +284,12 @@ class Developer:
             return
         r_s = dr.gather(UInt32, r, some)
         o_r, f_r = dr.gather(UInt32, reg.obj, r_s), dr.gather(UInt32, reg.face, r_s)
-        s_r = [dr.gather(UInt32, st, r_s) for st in reg.states]
+        s_r = [dr.gather(UInt32, state, r_s) for state in reg.states]
         for k, (i, (dx, dy)) in enumerate(zip(quad, ((0, 0), (1, 0), (1, 1), (0, 1)))):
             i = dr.gather(UInt32, i, some)
             other = (dr.gather(UInt32, t.obj, i) != o_r) | (dr.gather(UInt32, t.face, i) != f_r)
-            for st, mine in zip(t.states, s_r):
-                other |= (dr.gather(UInt32, st, i) != mine) & (o_r != NONE)   # a miss has no light states
+            for state, mine in zip(t.states, s_r):
+                other |= (dr.gather(UInt32, state, i) != mine) & (o_r != NONE)   # a miss has no light states
             sel_s = dr.compress(other)
             if dr.width(sel_s) == 0:
                 continue
@@ -298,7 +298,7 @@ class Developer:
             Xc, Yc = dr.gather(UInt32, px, sel) + dx, dr.gather(UInt32, py, sel) + dy
             L, rec = self.shade_known(Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy),
                                       dr.gather(UInt32, reg.obj, rr), dr.gather(UInt32, reg.face, rr),
-                                      [dr.gather(UInt32, st, rr) for st in reg.states], env.pixel_angle, Bool(True),
+                                      [dr.gather(UInt32, state, rr) for state in reg.states], env.pixel_angle, Bool(True),
                                       key=self.global_key(Xc * N, Yc * N),
                                       rows=[dr.gather(UInt32, rw, rr) for rw in reg.rows], split_texture=Tc is not None)
             Lc[k] = Array3f(Lc[k])
@@ -307,7 +307,7 @@ class Developer:
                 Tc[k] = Array3f(Tc[k])
                 dr.scatter(Tc[k], rec.texture, sel)
 
-    def sub_pixel(self, reg: Regions, film: Film) -> None:
+    def sub_pixel(self, reg: Regions, film: ImageBuffers) -> None:
         """Sub-pixel regions: one ray through the middle, weighted by area (box filter).
 
         A leaf under a uniform vision beam (:class:`.regions.KnownHit`) shades its known face
@@ -316,7 +316,7 @@ class Developer:
         for part, inherited in reg.split_by_hit():
             self._sub_pixel(part, film, inherited)
 
-    def _sub_pixel(self, reg: Regions, film: Film, inherited: bool) -> None:
+    def _sub_pixel(self, reg: Regions, film: ImageBuffers, inherited: bool) -> None:
         env, N = self.env, self.env.N
         W, H = env.frame.width, env.frame.height
         X0, Y0, S = reg.X0, reg.Y0, reg.S
@@ -466,9 +466,9 @@ class Developer:
         for k_s, k in enumerate(self.env.state_lights):
             vis[k] = dr.select(states[k_s] == LIT, 1.0, 0.0)
             if trace_unknown and k_s < len(self.env.point_lights):
-                st, known_v, trace_v = states[k_s], vis[k], self.env.visibility
-                vis[k] = lambda ctx, k_, p, nrm, o_, smp, act_, st=st, v=known_v, f=trace_v: \
-                    dr.select(st == UNKNOWN, f(ctx, k_, p, nrm, o_, smp, act_ & (st == UNKNOWN)), v)
+                state, known_v, trace_v = states[k_s], vis[k], self.env.visibility
+                vis[k] = lambda ctx, k_, p, nrm, o_, smp, act_, state=state, v=known_v, f=trace_v: \
+                    dr.select(state == UNKNOWN, f(ctx, k_, p, nrm, o_, smp, act_ & (state == UNKNOWN)), v)
         if self.env.sphere_lights:
             # Penumbra at the limit (UNKNOWN): the light fraction at the known hit point, where some
             # of the sphere is above the horizon (paper model: its centre, DESIGN §2).

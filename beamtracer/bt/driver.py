@@ -42,7 +42,7 @@ from ..pipeline import prepare
 from ..scene import Scene
 from . import raytree
 from .classify import Classified, classify
-from .develop import Developer, Film
+from .develop import Developer, ImageBuffers
 from .env import BeamEnv
 from .lattice import Lattice, trace_corners, trace_points
 from .payoff import LevelYield, Tally, beams_pay
@@ -68,7 +68,7 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
     t1 = time.perf_counter()
     env = BeamEnv.build(scene, prep, settings)
     stats = Stats()
-    film = Film.empty(W * H)
+    film = ImageBuffers.empty(W * H)
     regions = []
     C = settings.chunk_pixels(W, H)    # whole tiles; the lattice budget bounds a chunk's memory
     chunks = [(x, y) for y in range(0, H, C) for x in range(0, W, C)]
@@ -91,7 +91,7 @@ def render(scene: Scene, settings: BTSettings = BTSettings(), progress: bool = T
     return out
 
 
-def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) -> dict:
+def _statistics(env: BeamEnv, prep, stats: Stats, render_s: float, seen, seen_blk) -> dict:
     """The render's ``OUT.json`` statistics."""
     s, scene = env.s, env.scene
     W, H = env.frame.width, env.frame.height
@@ -100,28 +100,28 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
         "method": "bt", "settings": asdict(s), "width": W, "height": H, "scene": scene.name,
         "scene_hash": scene.content_hash(), "build_s": prep.build_s, "render_s": render_s, "grid": prep.grid.stats,
         "accel": prep.accel.stats(),
-        "regions_per_level": st.levels,
-        "beams": st.beams, "beams_inherited": st.inherited, "object_tests": st.object_tests,
-        "separating_planes": {**st.fp, "rate": st.fp["false_positives"] / max(st.fp["checked"], 1),
+        "regions_per_level": stats.levels,
+        "beams": stats.beams, "beams_inherited": stats.inherited, "object_tests": stats.object_tests,
+        "separating_planes": {**stats.fp, "rate": stats.fp["false_positives"] / max(stats.fp["checked"], 1),
                               "planes": "paper + face normals" if s.face_normals else "paper"},
-        "rays": {"traced": st.traced_points + st.full_rays, "corner_traversals": st.traced_points,
-                 "leaf_traversals": st.full_rays, "known_object": st.known_rays, "shadow": st.shadow_rays,
-                 "leaf_known_object": st.known_leaves,
-                 "corner_tree_secondary": st.tree_rays,
-                 "camera": st.traced_points + st.full_rays + st.known_rays},
+        "rays": {"traced": stats.traced_points + stats.full_rays, "corner_traversals": stats.traced_points,
+                 "leaf_traversals": stats.full_rays, "known_object": stats.known_rays, "shadow": stats.shadow_rays,
+                 "leaf_known_object": stats.known_leaves,
+                 "corner_tree_secondary": stats.tree_rays,
+                 "camera": stats.traced_points + stats.full_rays + stats.known_rays},
         # Sphere lights (§3): region beams and their umbra segments; per penumbra sample the cells of
         # P′ tested against its candidate blockers (its region's list, else one walk of its whole-light
         # pyramid: point_walks) or through the grid (points_grid: more than M candidates; the
         # grid path's cell_beams and cell_umbra_segments), and the J×J rays of each leaf cell.
-        "soft": {"region_beams": st.soft["beams"], "region_object_tests": st.soft["object_tests"],
-                 "region_umbra_segments": st.soft["umbra_segments"],
+        "soft": {"region_beams": stats.soft["beams"], "region_object_tests": stats.soft["object_tests"],
+                 "region_umbra_segments": stats.soft["umbra_segments"],
                  "sample_points": pb["points"], "cell_beams": pb["cell_beams"],
                  "cell_umbra_segments": pb["umbra_segments"], "cell_leaf_rays": pb["leaf_rays"],
                  "cell_leaf_cells": pb["leaf_cells"], "candidate_cells": pb["candidate_cells"],
                  "points_region_list": pb["points_region_list"], "points_own_list": pb["points_own_list"],
                  "points_grid": pb["points_grid"], "point_walks": pb["point_walks"],
                  "leaf_rays_per_side": env.point_beams.J, "light_subdiv": s.light_subdiv},
-        "time": st.time,
+        "time": stats.time,
     }
     stats["seen"] = {"objects": len(seen), "blockers": len(seen_blk) if s.record_blockers else None}
     stats["rays_per_pixel"] = stats["rays"]["camera"] / (W * H)
@@ -131,7 +131,7 @@ def _statistics(env: BeamEnv, prep, st: Stats, render_s: float, seen, seen_blk) 
 
 
 # ------------------------------------------------------------------ chunk
-def _chunk(env: BeamEnv, lat: Lattice, film: Film, stats: Stats, regions: list) -> None:
+def _chunk(env: BeamEnv, lat: Lattice, film: ImageBuffers, stats: Stats, regions: list) -> None:
     """The quadtree of one chunk, level by level, then its pixels."""
     s, N, T = env.s, env.N, env.s.tile
     W, H = env.frame.width, env.frame.height
@@ -217,7 +217,7 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
     if dr.width(sel):
         g = lambda v: dr.gather(UInt32, v, sel)  # noqa: E731
         uniform.append(Regions(g(level.X0), g(level.Y0), level.S, level.level, UNIFORM, [g(rw) for rw in rows],
-                               g(c.obj), g(c.face), [g(st) for st in c.states]))
+                               g(c.obj), g(c.face), [g(state) for state in c.states]))
         if env.s.record_regions:
             regions.append(_region_record(env, lat, uniform[-1], c, sel))
     sel = dr.compress(~is_u)
@@ -288,4 +288,4 @@ def _region_record(env: BeamEnv, lat: Lattice, u: Regions, c: Classified, sel: U
     return {"X0": np.array(u.X0) + lat.cx * N, "Y0": np.array(u.Y0) + lat.cy * N, "S": u.S,
             "obj": np.array(u.obj), "face": np.array(u.face), "states": [np.array(x) for x in u.states],
             "tree": np.array(dr.gather(UInt32, c.tree_codes, src)).reshape(-1, K),
-            "tree_states": [np.array(dr.gather(UInt32, st, src)).reshape(-1, K) for st in c.tree_states]}
+            "tree_states": [np.array(dr.gather(UInt32, state, src)).reshape(-1, K) for state in c.tree_states]}

@@ -107,10 +107,10 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
         if depth > 1:
             obj, face = UInt32(NONE), UInt32(NONE)
         dr.make_opaque(o, d, obj, face, inside, exclude)   # the same recording at every depth
-        st = _tree_step(ctx.accel, Materials(ctx.obj_material, ctx.mat_kind, ctx.mat_ior),
-                        TreeRays(o, d, obj, face, inside, exclude), lights, float(ctx.tmin), depth == 1)
+        step = _tree_step(ctx.accel, Materials(ctx.obj_material, ctx.mat_kind, ctx.mat_ior),
+                          TreeRays(o, d, obj, face, inside, exclude), lights, float(ctx.tmin), depth == 1)
         obj, face, p, blk, spec, refl_d, refr_d, refr_ok = \
-            st.obj, st.face, st.p, st.blockers, st.specular, st.reflected, st.refracted, st.refracts
+            step.obj, step.face, step.p, step.blockers, step.specular, step.reflected, step.refracted, step.refracts
         slot = row * K + node
         dr.scatter(code, pack(obj, face), slot)
         if points is not None:

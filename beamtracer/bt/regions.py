@@ -83,7 +83,7 @@ class KnownHit:
 
     def gather(self, idx: UInt32) -> "KnownHit":
         return KnownHit(dr.gather(UInt32, self.obj, idx), dr.gather(UInt32, self.face, idx),
-                        [dr.gather(UInt32, st, idx) for st in self.states])
+                        [dr.gather(UInt32, state, idx) for state in self.states])
 
 
 @dataclass
@@ -119,7 +119,7 @@ class Regions:
         """The regions ``idx`` of this list (every per-lane field gathered)."""
         g = lambda v: v if v is None or isinstance(v, int) else dr.gather(UInt32, v, idx)  # noqa: E731
         return Regions(g(self.X0), g(self.Y0), self.S, self.level, g(self.cls), [g(rw) for rw in self.rows],
-                       g(self.obj), g(self.face), None if self.states is None else [g(st) for st in self.states],
+                       g(self.obj), g(self.face), None if self.states is None else [g(state) for state in self.states],
                        None if self.hit is None else self.hit.gather(idx))
 
     def split_by_hit(self) -> list:

@@ -82,9 +82,8 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     return rows
 
 
-EXPERIMENT = harness.Experiment(
-    "bench_beams", main, "Benchmark: beam tracing against ray tracing at equal subdivision (paper §4.2, Fig. 14)",
-    not_run="`beamtracer reproduce bench_beams`", by_default=False)
+TITLE = "Benchmark: beam tracing against ray tracing at equal subdivision (paper §4.2, Fig. 14)"
+EXPERIMENT = harness.Experiment("bench_beams", main, TITLE, by_default=False)
 
 
 if __name__ == "__main__":

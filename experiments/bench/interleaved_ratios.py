@@ -70,8 +70,8 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     return rows
 
 
-EXPERIMENT = harness.Experiment(NAME, main, "Warm render times of rt, bt and Mitsuba's stock direct, interleaved",
-                                not_run=f"`beamtracer reproduce {NAME}`", by_default=False)
+TITLE = "Warm render times of rt, bt and Mitsuba's stock direct, interleaved"
+EXPERIMENT = harness.Experiment(NAME, main, TITLE, by_default=False)
 
 
 if __name__ == "__main__":

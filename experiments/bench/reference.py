@@ -214,9 +214,8 @@ def _reproduce(quick: bool = False, force: bool = False):
 
 if __name__ != "__main__":  # run as a worker on another commit's code (_run_worker), it needs no harness
     from experiments import harness
-    EXPERIMENT = harness.Experiment(
-        "bench_reference", _reproduce, "Benchmark: a reference pass beside Mitsuba's stock ``direct`` integrator (DESIGN §7)",
-        not_run="`beamtracer reproduce bench_reference`", by_default=False)
+    TITLE = "Benchmark: a reference pass beside Mitsuba's stock ``direct`` integrator (DESIGN §7)"
+    EXPERIMENT = harness.Experiment("bench_reference", _reproduce, TITLE, by_default=False)
 
 
 if __name__ == "__main__":

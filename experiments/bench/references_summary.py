@@ -85,9 +85,8 @@ def _reproduce(quick: bool = False, force: bool = False):
     return main(force=force)
 
 
-EXPERIMENT = harness.Experiment(
-    "references_summary", _reproduce, "Ground truths of the paper's four scenes at 512², summarised (DESIGN §7)",
-    not_run="`beamtracer reproduce references_summary`", by_default=False)
+TITLE = "Ground truths of the paper's four scenes at 512², summarised (DESIGN §7)"
+EXPERIMENT = harness.Experiment("references_summary", _reproduce, TITLE, by_default=False)
 
 
 if __name__ == "__main__":

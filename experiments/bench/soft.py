@@ -108,9 +108,9 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     return rows
 
 
-EXPERIMENT = harness.Experiment(
-    "bench_soft", main, "Benchmark: soft shadows from a sphere light, beam tracer against ray tracer and Mitsuba (paper §3, §4.3, Image 4)",
-    not_run="`beamtracer reproduce bench_soft`", by_default=False)
+TITLE = ("Benchmark: soft shadows from a sphere light, beam tracer against ray tracer and Mitsuba "
+         "(paper §3, §4.3, Image 4)")
+EXPERIMENT = harness.Experiment("bench_soft", main, TITLE, by_default=False)
 
 
 if __name__ == "__main__":

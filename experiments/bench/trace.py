@@ -153,9 +153,8 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     return rows
 
 
-EXPERIMENT = harness.Experiment(
-    "bench_trace", main, "Benchmark: ray casting speed of our grid tracer beside Mitsuba 3",
-    not_run="`beamtracer reproduce bench_trace`", by_default=False)
+TITLE = "Benchmark: ray casting speed of our grid tracer beside Mitsuba 3"
+EXPERIMENT = harness.Experiment("bench_trace", main, TITLE, by_default=False)
 
 
 if __name__ == "__main__":

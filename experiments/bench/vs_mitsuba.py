@@ -314,7 +314,7 @@ def fresh_processes(name: str, s: Scene, width: int, repeats: int, workdir: Path
     """Wall time and ``render_s`` of a fresh ``beamtracer render`` per :data:`FRESH` at ``width``²,
     beside the median warm ``render_s`` of the same image in this process (interleaved)."""
     from beamtracer import grid as grid_mod
-    s = s.with_resolution(width, max(1, round(width * s.camera.height / s.camera.width)))
+    s = s.with_width(width)
     W, H = s.camera.width, s.camera.height
     path = scene_file(name)
     if not path.exists():                     # a generated scene: the process reads it from a file

@@ -103,20 +103,20 @@ def plot(rows: list[dict], scenes, out, width: int) -> None:
 
 def main(quick: bool = False, force: bool = False, engine=None) -> dict:
     """Measure and write the figure; its points run by ``engine`` (:mod:`experiments.cluster`; None: here)."""
-    st = settings(quick)
+    cfg = settings(quick)
     out = result_dir(NAME, quick)
     rows = []
-    for name in st["scenes"]:
-        s = harness.load(name, st["width"])
-        rows += sweep.measure(s, [GRID], st["subdivs"], ("rt", "bt"), st["repeats"], mitsuba=True,
+    for name in cfg["scenes"]:
+        s = harness.load(name, cfg["width"])
+        rows += sweep.measure(s, [GRID], cfg["subdivs"], ("rt", "bt"), cfg["repeats"], mitsuba=True,
                               cache=harness.Cache(out / "points", force), progress=not quick, engine=engine)
-    summary = summarise(rows, st["scenes"], st["subdivs"])
-    write_rows(out, NAME, rows, {**st, "timing": "median render_s after one warm-up, interleaved, on one worker "
+    summary = summarise(rows, cfg["scenes"], cfg["subdivs"])
+    write_rows(out, NAME, rows, {**cfg, "timing": "median render_s after one warm-up, interleaved, on one worker "
                                                    "per point (host, cpu, backend, threads, worker in each row)",
                                  "mitsuba": f"Mitsuba 3 stock direct, regular NxN, N² spp, in each point "
                                             f"(reference.stock; {CAVEAT})"})
-    harness.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": st})
-    plot(rows, st["scenes"], out, st["width"])
+    harness.write_json(out / "summary.json", {"paper": PAPER, "ours": summary, "settings": cfg})
+    plot(rows, cfg["scenes"], out, cfg["width"])
     for name, v in summary.items():
         print(f"  {name}: bt/rt " + ", ".join(f"{k} {x:.2f}" for k, x in v["bt_over_rt"].items() if x))
     return summary
@@ -125,11 +125,11 @@ def main(quick: bool = False, force: bool = False, engine=None) -> dict:
 def report(results: Path) -> list[str]:
     """bt/rt per subdivision and rays per pixel, per scene, beside the paper's 8×8 range."""
     s = harness.summary(results, NAME)
-    p, ours, st = s["paper"], s["ours"], s["settings"]
+    p, ours, cfg = s["paper"], s["ours"], s["settings"]
     lo, hi = p["bt_over_rt_8x8"]
     f = harness.fmt
-    keys = [f"{n}x{n}" for n in st["subdivs"]]
-    out = [f"{st['width']}², grid {st['grid']}³, median of {st['repeats']} interleaved runs after a warm-up.", "",
+    keys = [f"{n}x{n}" for n in cfg["subdivs"]]
+    out = [f"{cfg['width']}², grid {cfg['grid']}³, median of {cfg['repeats']} interleaved runs after a warm-up.", "",
            "| scene | " + " | ".join(f"bt/rt {k}" for k in keys) + " | paper bt/rt 8x8 | "
            + " | ".join(f"rays/px rt, bt {k}" for k in keys) + " |",
            "| --- | " + " | ".join("---" for _ in keys) + " | --- | " + " | ".join("---" for _ in keys) + " |"]
@@ -165,8 +165,8 @@ def report(results: Path) -> list[str]:
         rb, rr = v["rays_per_pixel"]["bt"].get("8x8"), v["rays_per_pixel"]["rt"].get("8x8")
         if rb and rr:
             sent.append(f"It traces {rb:.2f} camera rays per pixel against the ray tracer's {rr:.0f}.")
-    if st["width"] != p["width"]:
-        sent.append(f"These are {st['width']}² renders (the paper's are {p['width']}²): not comparable.")
+    if cfg["width"] != p["width"]:
+        sent.append(f"These are {cfg['width']}² renders (the paper's are {p['width']}²): not comparable.")
     return out + [harness.sentences(*sent)]
 
 

@@ -129,12 +129,12 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
         r = cached_render(s, sp, cache, progress=not quick)
         film.write_png(out / f"{slug(sp['label'])}.png", r.image)
         m = metrics_row(r, gt, seen, small)
-        st = r.stats
+        stats = r.stats
         rec = {"label": sp["label"], "method": sp["method"], "settings": sp["settings"],
-               "render_s": round(r.render_s, 4), "build_s": round(float(st.get("build_s", 0.0)), 4),
-               "rays_per_pixel": st.get("rays_per_pixel", sp["settings"].get("spp")),
-               "traversals_per_pixel": st.get("traversals_per_pixel"),
-               "shadow_rays": (st.get("rays") or {}).get("shadow") if isinstance(st.get("rays"), dict) else None,
+               "render_s": round(r.render_s, 4), "build_s": round(float(stats.get("build_s", 0.0)), 4),
+               "rays_per_pixel": stats.get("rays_per_pixel", sp["settings"].get("spp")),
+               "traversals_per_pixel": stats.get("traversals_per_pixel"),
+               "shadow_rays": (stats.get("rays") or {}).get("shadow") if isinstance(stats.get("rays"), dict) else None,
                "cached": r.cached, **round_floats(m)}
         rows.append(rec)
         det = (f", objects {m['objects_seen_by_both']}/{m['objects_seen_by_ref']}"

@@ -39,9 +39,7 @@ def tiny() -> bool:
 
 def load(name: str, width: int) -> Scene:
     """Scene ``name`` from ``scenes/`` at ``width`` pixels wide (aspect kept)."""
-    s = scene_mod.load(scene_file(name), validate_geometry=False)
-    c = s.camera
-    return s.with_resolution(width, max(1, round(width * c.height / c.width)))
+    return scene_mod.load(scene_file(name), validate_geometry=False).with_width(width)
 
 
 def spec(label: str, method: str, **settings) -> dict:
@@ -86,22 +84,22 @@ def render(scene: Scene, sp: dict, grid=None, progress: bool = False, cache: boo
 
     ``cache`` and ``force`` only matter for Mitsuba: use (and fill) the reference cache.
     """
-    m, st = sp["method"], dict(sp["settings"])
+    m, settings = sp["method"], dict(sp["settings"])
     if m == "direct":
         return warm_renderer(scene, sp)()
     if m == "mitsuba":
         from reference import render as ref
-        q = ref.render(scene, ref.Request(st.get("mode", "ss8x8"), spp=st.get("spp"), seed=st.get("seed", 0)),
+        q = ref.render(scene, ref.Request(settings.get("mode", "ss8x8"), spp=settings.get("spp"), seed=settings.get("seed", 0)),
                        cache=cache, force=force, progress=progress)
         tally.count("references reused" if q.cached else "references rendered")
         layers = {("object" if k == "object_id" else k): v for k, v in q.aovs.items()}
         return Result(sp["label"], q.image, layers, q.stats, cached=q.cached)
     if m == "rt":
         from beamtracer import raytracer
-        run = lambda: raytracer.render(scene, raytracer.RTSettings(**st), progress=progress, grid=grid)  # noqa: E731
+        run = lambda: raytracer.render(scene, raytracer.RTSettings(**settings), progress=progress, grid=grid)  # noqa: E731
     elif m == "bt":
         from beamtracer import bt
-        run = lambda: bt.render(scene, bt.BTSettings(**st), progress=progress, grid=grid)  # noqa: E731
+        run = lambda: bt.render(scene, bt.BTSettings(**settings), progress=progress, grid=grid)  # noqa: E731
     else:
         raise ValueError(f"unknown method {m!r}")
     r = run()

@@ -165,9 +165,9 @@ def image_report(name: str, title: str, results: Path,
     """The body of an image experiment's section (:func:`run_images`' ``summary.json``): its
     settings, a table of every row, the panel, and the paragraph ``write(rows, summary)``."""
     s = summary(results, name)
-    rows, gt, st = s["rows"], s["ground_truth"], s["settings"]
+    rows, gt, settings = s["rows"], s["ground_truth"], s["settings"]
     detection = any(r.get("objects_rate") is not None for r in rows)
-    out = [f"`{st['scene']}` at {st['width']}×{st['height']}, against a Mitsuba ground truth of {gt['spp']} spp "
+    out = [f"`{settings['scene']}` at {settings['width']}×{settings['height']}, against a Mitsuba ground truth of {gt['spp']} spp "
            f"(mean relative standard error {gt['mean_rel_se']:.2e}); times are of one render each, kernel "
            f"compilation included (not interleaved; Figs. 13 and 14 hold the careful timings). Rows named Mitsuba, "
            f"and the ground truth, are rendered by the {REFERENCE_INTEGRATOR}: our shading model on Mitsuba's ray "
