@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import drjit as dr
@@ -59,29 +60,61 @@ class Frame:
         d = self.direction_np(x, y)
         return np.broadcast_to(self.eye, d.shape).copy(), d / np.linalg.norm(d, axis=-1, keepdims=True)
 
+    @functools.cached_property
+    def device(self) -> "DeviceFrame":
+        """The frame as opaque device values, made once (:class:`DeviceFrame`)."""
+        return DeviceFrame.of(self)
+
     def image_plane(self) -> tuple[np.ndarray, float]:
         """The image plane at unit distance: (normal, offset) with n · x = d."""
         return self.forward, float(self.forward @ self.eye + 1.0)
 
 
-def _vec3(v) -> Array3f:
-    return Array3f(float(v[0]), float(v[1]), float(v[2]))
+def opaque3(v) -> Array3f:
+    """A 3-vector as opaque device values (float32, as a literal would round it)."""
+    return Array3f(*(dr.opaque(Float, float(x)) for x in v))
+
+
+@dataclass(frozen=True)
+class DeviceFrame:
+    """The camera frame as opaque device values, so that the kernels that generate or read camera
+    rays do not depend on the camera or the resolution (DESIGN §9, "Opaque values"): the same
+    float32 values the literals were, computed in float64 on the host."""
+
+    eye: Array3f        # The centre of projection
+    forward: Array3f    # The camera's axes (world, unit)
+    right: Array3f
+    up: Array3f
+    x_scale: Float      # 2 / W: raster x → [0, 2]
+    y_scale: Float      # 2 / H
+    x_extent: Float     # tan(fov/2) · W / H: the image plane's half width at unit distance
+    y_extent: Float     # tan(fov/2): its half height
+    width: UInt32       # W, H: the image in pixels
+    height: UInt32
+
+    @staticmethod
+    def of(frame: Frame) -> "DeviceFrame":
+        f = lambda x: dr.opaque(Float, float(x))  # noqa: E731
+        return DeviceFrame(opaque3(frame.eye), opaque3(frame.forward), opaque3(frame.right), opaque3(frame.up),
+                           f(2.0 / frame.width), f(2.0 / frame.height), f(frame.tan_half * frame.aspect),
+                           f(frame.tan_half), dr.opaque(UInt32, frame.width), dr.opaque(UInt32, frame.height))
 
 
 def generate_rays(frame: Frame, raster: Array2f) -> tuple[Array3f, Array3f]:
     """World rays through raster positions (a Dr.Jit wavefront).
 
     Args:
-        frame: the camera frame.
+        frame: the camera frame (its opaque :attr:`Frame.device` values are used).
         raster: raster positions ``(x, y)``.
 
     Returns:
         ``(o, d)``: the eye (broadcast) and unit directions.
     """
-    sx = (raster.x * (2.0 / frame.width) - 1.0) * (frame.tan_half * frame.aspect)
-    sy = (1.0 - raster.y * (2.0 / frame.height)) * frame.tan_half
-    d = _vec3(frame.forward) + sx * _vec3(frame.right) + sy * _vec3(frame.up)
-    o = dr.zeros(Array3f, dr.width(d)) + _vec3(frame.eye)
+    dev = frame.device
+    sx = (raster.x * dev.x_scale - 1.0) * dev.x_extent
+    sy = (1.0 - raster.y * dev.y_scale) * dev.y_extent
+    d = dev.forward + sx * dev.right + sy * dev.up
+    o = dr.zeros(Array3f, dr.width(d)) + dev.eye
     return o, dr.normalize(d)
 
 

@@ -127,7 +127,7 @@ def pad(tree, w: int, w2: int):
     if w2 == w:
         return tree
     lane = dr.arange(UInt32, w2)
-    src = dr.select(lane < w, lane, 0)
+    src = dr.select(lane < dr.opaque(UInt32, w), lane, 0)   # w opaque: one kernel for every width
     return map_arrays(tree, lambda x: dr.gather(type(x), x, src) if dr.width(x) == w else x)
 
 
@@ -202,6 +202,13 @@ def expand(n: int, m: int) -> Lanes:
     k = dr.arange(UInt32, n * m)
     r = k // m
     return Lanes(r, k - r * m)
+
+
+def full_opaque(t, value, n: int):
+    """``n`` lanes of ``value`` as an opaque value of type ``t``: ``dr.full`` bakes its value into
+    the kernel as a literal, and a value that changes with the resolution or the level (a ray's
+    spread) compiled the kernel anew (DESIGN §9, "Opaque values")."""
+    return dr.zeros(t, n) + dr.opaque(t, value)
 
 
 def device(t, a):

@@ -32,7 +32,8 @@ from . import grid as grid_mod
 from . import limits, memory
 from .backend import Array2f, Array3f, Float, UInt32
 from .camera import Frame, generate_rays, tile_order
-from .common import NONE, ExactSum, Render, concat, expand, ids_to_numpy, image_to_numpy, progress_bar
+from .common import (NONE, ExactSum, Render, concat, expand, full_opaque, ids_to_numpy, image_to_numpy,
+                     progress_bar)
 from .errors import SettingsError
 from .pipeline import prepare, validate_common
 from .scene import Scene
@@ -101,7 +102,7 @@ def trace_points(ctx: ShadingContext, frame: Frame, raster: Array2f, spread: flo
     n = dr.width(o)
     key = dr.arange(UInt32, n) if key is None else key
     rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n),
-                dr.full(UInt32, NONE, n), dr.zeros(Float, n), dr.full(Float, spread, n), key)
+                dr.full(UInt32, NONE, n), dr.zeros(Float, n), full_opaque(Float, spread, n), key)
     return radiance(ctx, rays, n, visibility, stats=stats)
 
 

@@ -164,10 +164,10 @@ def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: S
 
     # Corner rays and their far points A, B, C, D on the cap plane.
     corners_xy = [(X0, Y0), (X0 + S, Y0), (X0 + S, Y0 + S), (X0, Y0 + S)]
-    eye = Array3f(*map(float, env.frame.eye))
+    eye = env.frame.device.eye
     dirs = [generate_rays(env.frame, lat.raster(env.N, x, y))[1] for x, y in corners_xy]
     n_f, d_f = plane_of(ctx.grid, obj, face, case3 | spec3)
-    fwd = Array3f(*map(float, env.frame.forward))
+    fwd = env.frame.device.forward
     cap_n = dr.select(case3 | spec3, n_f, fwd)
     cap_d = dr.select(case3 | spec3, d_f, env.bg_d)
     P = [eye + d * ((cap_d - dr.dot(cap_n, eye)) / dr.dot(cap_n, d)) for d in dirs]

@@ -30,7 +30,7 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, ExactSum, expand, n_true, plane_t, reduce_mode
+from ..common import NONE, ExactSum, expand, full_opaque, n_true, plane_t, reduce_mode
 from ..shading import DIFFUSE, FirstHits, Rays, Records, TexturedNodes, radiance
 from ..trace import plane_of
 from . import raytree
@@ -82,6 +82,11 @@ class CornerTable:
     rows: list          # Per sphere light: the smallest candidate row of a region with the corner as a sample
     contested: UInt32   # 1 where a uniform region's own record at the corner is not the corner's record
 
+    @property
+    def cside_o(self) -> UInt32:
+        """``cside`` as an opaque value, for index arithmetic in kernels (DESIGN §9)."""
+        return dr.opaque(UInt32, self.cside)
+
 
 class Developer:
     """Shades one chunk's classified regions into the film (one wavefront per list of regions)."""
@@ -131,7 +136,7 @@ class Developer:
             r, q = lanes.r, lanes.q
             qy = q // (P + 1)
             qx = q - qy * (P + 1)
-            ci = (dr.gather(UInt32, reg.X0, r) // N + qx) + cside * (dr.gather(UInt32, reg.Y0, r) // N + qy)
+            ci = (dr.gather(UInt32, reg.X0, r) // N + qx) + t.cside_o * (dr.gather(UInt32, reg.Y0, r) // N + qy)
             key = dr.arange(UInt32, dr.width(ci)) + dr.opaque(UInt32, first)
             first += dr.width(ci)
             dr.scatter_reduce(dr.ReduceOp.Min, claim, key, ci, mode=reduce_mode(ci, n))
@@ -160,7 +165,7 @@ class Developer:
             assert N == 1 and lat.side == cside
             for reg in pixel_leaves:
                 for dx, dy in ((0, 0), (reg.S, 0), (0, reg.S), (reg.S, reg.S)):
-                    ci = (reg.X0 + dx) + cside * (reg.Y0 + dy)
+                    ci = (reg.X0 + dx) + t.cside_o * (reg.Y0 + dy)
                     for k_s, rw in enumerate(reg.rows):
                         dr.scatter_reduce(dr.ReduceOp.Min, t.rows[k_s], rw, ci, mode=reduce_mode(ci, n))
                     dr.scatter(t.known, 2, ci)
@@ -200,8 +205,8 @@ class Developer:
         nodes = None
         marked = dr.compress(t.known != 0)
         if dr.width(marked):
-            Yc = marked // cside
-            Xc = marked - Yc * cside
+            Yc = marked // t.cside_o
+            Xc = marked - Yc * t.cside_o
             raster = Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy)
             # Known object (uniform regions) or traced record (corners of
             # regions ambiguous at the N = 1 limit): no traversal either way.
@@ -222,8 +227,8 @@ class Developer:
     def pixels(self, reg: Regions, t: CornerTable, corner_L, corner_T, nodes, film: ImageBuffers) -> None:
         """Pixels of regions of a pixel or more: the mean of their four corners (textures filtered)."""
         env, N = self.env, self.env.N
-        W, H = env.frame.width, env.frame.height
-        cside = t.cside
+        W, H = env.frame.device.width, env.frame.device.height
+        cside = t.cside_o
         P = reg.S // N
         lanes = expand(reg.n, P * P)
         r, q = lanes.r, lanes.q
@@ -318,7 +323,7 @@ class Developer:
 
     def _sub_pixel(self, reg: Regions, film: ImageBuffers, inherited: bool) -> None:
         env, N = self.env, self.env.N
-        W, H = env.frame.width, env.frame.height
+        W, H = env.frame.device.width, env.frame.device.height
         X0, Y0, S = reg.X0, reg.Y0, reg.S
         centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + self.ox,
                          Float(Y0) * (1.0 / N) + (S * 0.5 / N) + self.oy)
@@ -353,7 +358,7 @@ class Developer:
     def global_key(self, X: UInt32, Y: UInt32) -> UInt32:
         """A global id of lattice point (X, Y) of this chunk (seeds random numbers)."""
         N = self.env.N
-        row = self.env.frame.width * N + 1
+        row = dr.opaque(UInt32, self.env.frame.width * N + 1)
         return (X + dr.opaque(UInt32, self.cx * N)) + row * (Y + dr.opaque(UInt32, self.cy * N))
 
     def pixel_texture(self, px: UInt32, py: UInt32, obj: UInt32, face: UInt32):
@@ -366,7 +371,7 @@ class Developer:
         if not n_true(textured):
             return Array3f(1.0), textured
         n_k, d_k = plane_of(ctx.grid, obj, face, textured)
-        fwd = Array3f(*map(float, self.env.frame.forward))
+        fwd = self.env.frame.device.forward
         pts, depth = [], []
         for dx, dy in ((0, 0), (1, 0), (1, 1), (0, 1)):
             raster = Array2f(Float(px + dx) + self.ox, Float(py + dy) + self.oy)
@@ -433,7 +438,7 @@ class Developer:
         C = [dr.gather(Array3f, tab.C, sl) for sl in slots]
         T = [dr.gather(Array3f, tab.T, sl) for sl in slots]
         pts = [dr.gather(Array3f, tab.p, sl) for sl in slots]
-        fwd = Array3f(*map(float, self.env.frame.forward))
+        fwd = self.env.frame.device.forward
         depth = []
         for (dx, dy), sl in zip(((0, 0), (1, 0), (1, 1), (0, 1)), slots):
             raster = Array2f(Float(dr.gather(UInt32, px, pi) + dx) + self.ox,
@@ -460,7 +465,7 @@ class Developer:
         o, d = generate_rays(self.env.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
-                    dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
+                    dr.zeros(Float, n), full_opaque(Float, spread, n), UInt32(key))
         act = Bool(active)
         vis = [None] * len(self.env.scene.lights)
         for k_s, k in enumerate(self.env.state_lights):
@@ -498,7 +503,7 @@ class Developer:
         o, d = generate_rays(self.env.frame, raster)
         n = dr.width(o)
         rays = Rays(o, d, Array3f(1.0), dr.arange(UInt32, n), dr.full(UInt32, NONE, n), dr.full(UInt32, NONE, n),
-                    dr.zeros(Float, n), dr.full(Float, spread, n), UInt32(key))
+                    dr.zeros(Float, n), full_opaque(Float, spread, n), UInt32(key))
         act = Bool(active)
 
         def first(sel=None):

@@ -141,9 +141,10 @@ def _chunk(env: BeamEnv, lat: Lattice, film: ImageBuffers, stats: Stats, regions
     tx = (min(C, W - lat.cx) + T - 1) // T
     ty = (min(C, H - lat.cy) + T - 1) // T
     idx = dr.arange(UInt32, tx * ty)
-    ry = idx // tx
+    tx_o = dr.opaque(UInt32, tx)            # opaque: one kernel for every chunk and resolution
+    ry = idx // tx_o
     S = T * N
-    level = Regions((idx - ry * tx) * S, ry * S, S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
+    level = Regions((idx - ry * tx_o) * S, ry * S, S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
                     [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights])
     uniform, leaves = [], []
     corners = Corners(level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)))   # the tiles'

@@ -60,20 +60,36 @@ class Lattice:
 
     def raster(self, N: int, X: UInt32, Y: UInt32) -> Array2f:
         """Raster position of lattice points ``(X, Y)`` (pixels, image-relative)."""
-        return Array2f(Float(X) * (1.0 / N) + dr.opaque(Float, float(self.cx)),
-                       Float(Y) * (1.0 / N) + dr.opaque(Float, float(self.cy)))
+        inv_n = dr.opaque(Float, 1.0 / N)
+        return Array2f(Float(X) * inv_n + dr.opaque(Float, float(self.cx)),
+                       Float(Y) * inv_n + dr.opaque(Float, float(self.cy)))
+
+    # The side and the step reach kernels as opaque values, so that one compiled kernel serves
+    # every chunk size, resolution and subdivision (DESIGN §9): the step, a power of two, as a shift.
+    @property
+    def side_o(self) -> UInt32:
+        return dr.opaque(UInt32, self.side)
+
+    @property
+    def shift_o(self) -> UInt32:
+        return dr.opaque(UInt32, self.step.bit_length() - 1)
 
     def index(self, X: UInt32, Y: UInt32) -> UInt32:
         """The record of lattice point ``(X, Y)`` (multiples of ``step``)."""
         if self.step == 1:
-            return X + self.side * Y
-        return X // self.step + self.side * (Y // self.step)
+            return X + self.side_o * Y
+        shift = self.shift_o
+        return (X >> shift) + self.side_o * (Y >> shift)
 
     def point(self, i: UInt32) -> tuple:
         """The lattice point ``(X, Y)`` of record ``i``."""
-        Y = i // self.side
-        X = i - Y * self.side
-        return (X, Y) if self.step == 1 else (X * self.step, Y * self.step)
+        side = self.side_o
+        Y = i // side
+        X = i - Y * side
+        if self.step == 1:
+            return X, Y
+        shift = self.shift_o
+        return X << shift, Y << shift
 
 
 @accel_mod.frozen(wavefront=(0, 1))

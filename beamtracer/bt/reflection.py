@@ -300,7 +300,7 @@ def _first_hits(env: BeamEnv, lat, dirs, obj, face, rows, sel_mask, out: TreeCla
     """Depth 1: the camera's pyramid, its corner hits on the specular face."""
     grid = env.ctx.grid
     sel = dr.compress(sel_mask)
-    eye = Array3f(*map(float, env.frame.eye))
+    eye = env.frame.device.eye
     node = dr.zeros(UInt32, dr.width(sel))
     tgt = dr.gather(UInt32, obj, sel)
     tfc = dr.gather(UInt32, face, sel)

@@ -113,7 +113,7 @@ class CandidateTable:
         base = self.rows[k]
         self.parts[k].append(lists)
         self.rows[k] += lists.rows
-        return dr.select(lists.count != NONE, dr.arange(UInt32, lists.rows) + base, UInt32(NONE))
+        return dr.select(lists.count != NONE, dr.arange(UInt32, lists.rows) + dr.opaque(UInt32, base), UInt32(NONE))
 
     def tables(self) -> list:
         """Per sphere light, all rows as one :class:`CandidateLists`."""
