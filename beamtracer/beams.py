@@ -485,7 +485,7 @@ def _on_active(fn, grid: Grid, args: tuple, consts: tuple, active: Bool, fill: t
     if m == n and w == n:
         return fn(grid, *distinct(args), *consts, active)
     lane = dr.arange(UInt32, w)
-    real = lane < m
+    real = lane < dr.opaque(UInt32, m)    # opaque: one kernel whatever the count of active lanes
     if w > m:   # padding lanes repeat the first active lane, inactive
         idx = dr.gather(UInt32, idx, dr.select(real, lane, 0))
     pick = lambda v: tuple(pick(x) for x in v) if isinstance(v, tuple) else dr.gather(type(v), v, idx)  # noqa: E731

@@ -128,8 +128,9 @@ def raster_grid(width: int, height: int, offset: float = 0.5) -> Array2f:
 
 def tile_order(q: UInt32, width: int, height: int, tile: int):
     """Pixel ``(i, j)`` of slot ``q`` when pixels are ordered in ``tile × tile`` packets, row-major
-    packets (coherent rays trace faster); ``valid`` is false past the image's edge."""
-    tiles_x = (width + tile - 1) // tile
+    packets (coherent rays trace faster); ``valid`` is false past the image's edge. The image's
+    size reaches the kernel as opaque values (one kernel for every resolution; DESIGN §9)."""
+    tiles_x = dr.opaque(UInt32, (width + tile - 1) // tile)
     t = q // (tile * tile)
     k = q - t * (tile * tile)
     ty = t // tiles_x
@@ -137,7 +138,7 @@ def tile_order(q: UInt32, width: int, height: int, tile: int):
     ky = k // tile
     i = tx * tile + (k - ky * tile)
     j = ty * tile + ky
-    return i, j, (i < width) & (j < height)
+    return i, j, (i < dr.opaque(UInt32, width)) & (j < dr.opaque(UInt32, height))
 
 
 def raster_tiles(width: int, height: int, tile: int = 4, offset: float = 0.5) -> tuple[Array2f, UInt32]:

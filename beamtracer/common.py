@@ -198,10 +198,30 @@ class Lanes:
 
 
 def expand(n: int, m: int) -> Lanes:
-    """Lanes ``k = r m + q`` for ``r < n``, ``q < m`` (gather per-item data with ``r``)."""
+    """Lanes ``k = r m + q`` for ``r < n``, ``q < m`` (gather per-item data with ``r``); ``m``
+    reaches the kernel as an opaque value (one kernel whatever the subdivision or level)."""
     k = dr.arange(UInt32, n * m)
-    r = k // m
-    return Lanes(r, k - r * m)
+    mo = dr.opaque(UInt32, m)
+    r = k // mo
+    return Lanes(r, k - r * mo)
+
+
+def u32(v: int) -> UInt32:
+    """``v`` as an opaque ``UInt32``: a size, a level's side, a subdivision that reaches a kernel
+    as a value, not as a literal baked into its text (one kernel for every configuration;
+    DESIGN §9, "Opaque values")."""
+    return dr.opaque(UInt32, int(v))
+
+
+def f32(v: float) -> Float:
+    """``v`` as an opaque ``Float`` (float32, as a literal would round it; :func:`u32`)."""
+    return dr.opaque(Float, float(v))
+
+
+def shift_of(n: int) -> UInt32:
+    """``log2 n`` of a power of two as an opaque shift: ``x // n == x >> shift_of(n)``."""
+    assert n > 0 and n & (n - 1) == 0, n
+    return u32(n.bit_length() - 1)
 
 
 def full_opaque(t, value, n: int):
@@ -317,10 +337,16 @@ class ExactSum:
 
     SCALE = float(2 ** SUM_BITS)
 
-    def __init__(self, t, n: int):
+    def __init__(self, t, n: int, image: bool = False):
+        """``n`` sums of type ``t``; ``image``: the sums are a film (as many as an image's pixels),
+        whose scatter-reductions may expand the target (:func:`reduce_mode`). Other sums, of a
+        wavefront's size, reduce within a SIMD packet (``Local``): an expanded reduction bakes
+        its target's size into the kernel, and a size that changes from call to call (a
+        wavefront's, the penumbra points') compiled a kernel anew each time (DESIGN §9)."""
         if t not in (Float, Array3f):
             raise TypeError(f"ExactSum of {t.__name__}: expected Float or Array3f")
         self.t = t
+        self.image = image
         self.parts = [dr.zeros(Int64, n) for _ in range(3 if t is Array3f else 1)]
 
     def _terms(self, value) -> list:
@@ -330,8 +356,14 @@ class ExactSum:
 
     def add(self, value, index: UInt32, active=True) -> None:
         """``sum[index[k]] += value[k]`` where ``active[k]``."""
-        for part, v in zip(self.parts, self._terms(value)):
-            dr.scatter_reduce(dr.ReduceOp.Add, part, v, index, active, mode=reduce_mode(index, part))
+        terms = self._terms(value)
+        mode = reduce_mode(index, self.parts[0]) if self.image else dr.ReduceMode.Local
+        if mode != dr.ReduceMode.Local:
+            # An expanded reduction bakes the film's size into its kernel: the terms (the
+            # radiance) are computed by a kernel of their own, which every resolution shares.
+            dr.eval(terms, index, active)
+        for part, v in zip(self.parts, terms):
+            dr.scatter_reduce(dr.ReduceOp.Add, part, v, index, active, mode=mode)
 
     def put(self, value, index: UInt32, active=True) -> None:
         """``sum[index[k]] = value[k]`` where ``active[k]``: the only term of indices that get no

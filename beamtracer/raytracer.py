@@ -163,17 +163,20 @@ def _regular(ctx, frame, settings, pixel_angle, visibility, progress):
         i, j, valid = tile_order(q, W, H, TILE)
         sel = dr.compress(valid)
         i, j, sub = (dr.gather(UInt32, v, sel) for v in (i, j, sub))
-        a = sub // N
-        b = sub - a * N
-        raster = Array2f(Float(i) + (Float(b) + 0.5) / N, Float(j) + (Float(a) + 0.5) / N)
-        pix = i + W * j
-        L, rec = trace_points(ctx, frame, raster, pixel_angle / N, visibility, key=pix * spp + sub, stats=counts)
+        # N (a power of two), spp and W as opaque values: one kernel for every subdivision and size.
+        a = sub >> dr.opaque(UInt32, N.bit_length() - 1)
+        b = sub - a * dr.opaque(UInt32, N)
+        inv_n = dr.opaque(Float, 1.0 / N)      # exact: x / N == x · (1 / N) for N a power of two
+        raster = Array2f(Float(i) + (Float(b) + 0.5) * inv_n, Float(j) + (Float(a) + 0.5) * inv_n)
+        pix = i + dr.opaque(UInt32, W) * j
+        L, rec = trace_points(ctx, frame, raster, pixel_angle / N, visibility, key=pix * dr.opaque(UInt32, spp) + sub,
+                              stats=counts)
         # A pixel's spp samples are consecutive lanes: summed in lane order, one block a pixel
         # (atomic adds from several threads would round in whatever order they came; DESIGN §9).
-        first = dr.arange(UInt32, dr.width(pix) // spp) * spp
-        dr.scatter(image, dr.block_reduce(dr.ReduceOp.Add, L, spp, mode="evaluated") * (1.0 / spp),
+        first = dr.arange(UInt32, dr.width(pix) // spp) * dr.opaque(UInt32, spp)
+        dr.scatter(image, dr.block_reduce(dr.ReduceOp.Add, L, spp, mode="evaluated") * dr.opaque(Float, 1.0 / spp),
                    dr.gather(UInt32, pix, first))
-        dr.scatter(obj_aov, rec.object, pix, sub == centre)
+        dr.scatter(obj_aov, rec.object, pix, sub == dr.opaque(UInt32, centre))
         dr.eval(image, obj_aov)
         counts["camera"] += dr.width(raster)
         bar.update(1)
@@ -204,7 +207,7 @@ def _adaptive(ctx, frame, settings, pixel_angle, visibility, progress):
     x0, y0 = Float(i), Float(j)
     size = 1.0
     pix = pidx
-    image = ExactSum(Array3f, W * H)
+    image = ExactSum(Array3f, W * H, image=True)
     for level in range(levels + 1):
         n = dr.width(pix)
         counts["regions_per_level"].append(n)

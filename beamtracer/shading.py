@@ -211,6 +211,10 @@ class ShadingContext:
         ``record_blockers``: find each sample shadow ray's blocker (the detection of small
         shadows), else only whether it is blocked (faster on Embree)."""
         tex, tex_ids = texture_mod.build(scene)
+        # The seen marks, many terms into few entries, reduce expanded (Auto), which bakes the target's
+        # size into the radiance kernel: sized to a power of two, scenes of similar object counts share
+        # the kernel (DESIGN §9, "Opaque values").
+        marks = 1 << max(len(scene.objects) - 1, 0).bit_length()
         size = float(np.max(scene.bounds[1] - scene.bounds[0]))
         ctx = ShadingContext(
             scene=scene, grid=grid, accel=accel if accel is not None else accel_mod.GridAccel(grid),
@@ -226,7 +230,7 @@ class ShadingContext:
             max_depth=int(max_depth if max_depth is not None else scene.max_depth),
             tmin=1e-6 * size,
             camera=_camera_axes(scene),
-            seen=dr.zeros(UInt32, len(scene.objects)), seen_blocker=dr.zeros(UInt32, len(scene.objects)),
+            seen=dr.zeros(UInt32, marks), seen_blocker=dr.zeros(UInt32, marks),
             sphere_light=validate_sphere_light(sphere_light), record_blockers=bool(record_blockers))
         return ctx
 
@@ -783,7 +787,7 @@ def _add_radiance(L: Array3f, deeper: ExactSum | None, depth: int, value: Array3
     """Add a depth's radiance to its samples: into ``L`` at depth 1 (one ray a sample), else into
     ``deeper``, an order-independent sum (created on first use). Returns ``deeper``."""
     if depth == 1:
-        dr.scatter_reduce(dr.ReduceOp.Add, L, value, sample, active)
+        dr.scatter_reduce(dr.ReduceOp.Add, L, value, sample, active, mode=dr.ReduceMode.Local)
         return deeper
     deeper = ExactSum(Array3f, dr.width(L)) if deeper is None else deeper
     deeper.add(value, sample, active)

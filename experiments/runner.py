@@ -37,6 +37,7 @@ EXPERIMENTS = {
     "bench_soft": "experiments.bench.soft",
     "bench_reference": "experiments.bench.reference",
     "interleaved_ratios": "experiments.bench.interleaved_ratios",
+    "bench_kernels": "experiments.bench.kernels",
     "references_summary": "experiments.bench.references_summary",
     "report": "experiments.report",
 }

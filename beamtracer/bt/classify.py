@@ -30,7 +30,7 @@ import numpy as np
 from .. import beams
 from ..backend import Array3f, Bool, UInt32
 from ..camera import generate_rays
-from ..common import NONE, n_true, total
+from ..common import NONE, n_true, total, u32
 from ..trace import plane_of
 from . import softbeam
 from .env import BeamEnv
@@ -148,7 +148,8 @@ def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: S
     """The four cases of Fig. 2 and the vision beam of every region (§2.1.1); a case-3 region on
     the face its parent's uniform vision beam proved (``hit``) inherits the verdict."""
     ctx = env.ctx
-    ids = [lat.index(X0, Y0), lat.index(X0 + S, Y0), lat.index(X0 + S, Y0 + S), lat.index(X0, Y0 + S)]  # A B C D
+    So = u32(S)                     # the level's side, opaque: one kernel for every level
+    ids = [lat.index(X0, Y0), lat.index(X0 + So, Y0), lat.index(X0 + So, Y0 + So), lat.index(X0, Y0 + So)]  # A B C D
     objs = [dr.gather(UInt32, lat.obj, i) for i in ids]
     faces = [dr.gather(UInt32, lat.face, i) for i in ids]
     same_obj = (objs[0] == objs[1]) & (objs[0] == objs[2]) & (objs[0] == objs[3])
@@ -163,7 +164,7 @@ def _vision(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, S: int, stats: S
     spec3 = specular & Bool(env.specular_beams)
 
     # Corner rays and their far points A, B, C, D on the cap plane.
-    corners_xy = [(X0, Y0), (X0 + S, Y0), (X0 + S, Y0 + S), (X0, Y0 + S)]
+    corners_xy = [(X0, Y0), (X0 + So, Y0), (X0 + So, Y0 + So), (X0, Y0 + So)]
     eye = env.frame.device.eye
     dirs = [generate_rays(env.frame, lat.raster(env.N, x, y))[1] for x, y in corners_xy]
     n_f, d_f = plane_of(ctx.grid, obj, face, case3 | spec3)

@@ -30,7 +30,7 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, ExactSum, expand, full_opaque, n_true, plane_t, reduce_mode
+from ..common import NONE, ExactSum, expand, f32, full_opaque, n_true, plane_t, reduce_mode, shift_of, u32
 from ..shading import DIFFUSE, FirstHits, Rays, Records, TexturedNodes, radiance
 from ..trace import plane_of
 from . import raytree
@@ -54,7 +54,7 @@ class ImageBuffers:
 
     @staticmethod
     def empty(n: int) -> "ImageBuffers":
-        return ImageBuffers(ExactSum(Array3f, n), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
+        return ImageBuffers(ExactSum(Array3f, n, image=True), dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(UInt32, NONE, n))
 
 
 @dataclass
@@ -134,9 +134,10 @@ class Developer:
             P = reg.S // N
             lanes = expand(reg.n, (P + 1) * (P + 1))
             r, q = lanes.r, lanes.q
-            qy = q // (P + 1)
-            qx = q - qy * (P + 1)
-            ci = (dr.gather(UInt32, reg.X0, r) // N + qx) + t.cside_o * (dr.gather(UInt32, reg.Y0, r) // N + qy)
+            side, to_px = u32(P + 1), shift_of(N)      # opaque: one kernel for every level and subdivision
+            qy = q // side
+            qx = q - qy * side
+            ci = ((dr.gather(UInt32, reg.X0, r) >> to_px) + qx) + t.cside_o * ((dr.gather(UInt32, reg.Y0, r) >> to_px) + qy)
             key = dr.arange(UInt32, dr.width(ci)) + dr.opaque(UInt32, first)
             first += dr.width(ci)
             dr.scatter_reduce(dr.ReduceOp.Min, claim, key, ci, mode=reduce_mode(ci, n))
@@ -213,7 +214,7 @@ class Developer:
             N = self.env.N
             L, rec = self.shade_known(raster, dr.gather(UInt32, t.obj, marked), dr.gather(UInt32, t.face, marked),
                                       [dr.gather(UInt32, state, marked) for state in t.states],
-                                      self.env.pixel_angle, Bool(True), key=self.global_key(Xc * N, Yc * N),
+                                      self.env.pixel_angle, Bool(True), key=self.global_key(Xc * u32(N), Yc * u32(N)),
                                       rows=[dr.gather(UInt32, rw, marked) for rw in t.rows], split_texture=split)
             dr.scatter(corner_L, L, marked)
             if split:
@@ -232,10 +233,11 @@ class Developer:
         P = reg.S // N
         lanes = expand(reg.n, P * P)
         r, q = lanes.r, lanes.q
-        qy = q // P
-        qx = q - qy * P
-        px = dr.gather(UInt32, reg.X0, r) // N + qx
-        py = dr.gather(UInt32, reg.Y0, r) // N + qy
+        to_px = shift_of(N)                         # opaque: one kernel for every level and subdivision
+        qy = q >> shift_of(P)
+        qx = q - qy * u32(P)
+        px = (dr.gather(UInt32, reg.X0, r) >> to_px) + qx
+        py = (dr.gather(UInt32, reg.Y0, r) >> to_px) + qy
         valid = (px + self.ux < W) & (py + self.uy < H)
         ci = px + cside * py
         quad = (ci, ci + 1, ci + cside + 1, ci + cside)         # A B C D
@@ -260,7 +262,7 @@ class Developer:
         # A pixel of a region of a pixel or more is that region's alone (regions tile the image, chunks
         # are whole pixels): its only term, written by plain scatters (no atomics).
         film.image.put(L, pix, valid)
-        dr.scatter(film.depth, UInt32(reg.level), pix, valid)
+        dr.scatter(film.depth, u32(reg.level), pix, valid)
         klass = UInt32(reg.cls) if isinstance(reg.cls, int) else dr.gather(UInt32, reg.cls, r)
         dr.scatter(film.cls, klass, pix, valid)
         if reg.known:
@@ -325,9 +327,11 @@ class Developer:
         env, N = self.env, self.env.N
         W, H = env.frame.device.width, env.frame.device.height
         X0, Y0, S = reg.X0, reg.Y0, reg.S
-        centre = Array2f(Float(X0) * (1.0 / N) + (S * 0.5 / N) + self.ox,
-                         Float(Y0) * (1.0 / N) + (S * 0.5 / N) + self.oy)
-        key = self.global_key(X0 + S // 2, Y0 + S // 2) if S > 1 else self.global_key(X0, Y0) * 2 + 1
+        # The level's side and the subdivision as opaque values: one kernel for every level.
+        inv_n, half_cell = f32(1.0 / N), f32(S * 0.5 / N)
+        centre = Array2f(Float(X0) * inv_n + half_cell + self.ox,
+                         Float(Y0) * inv_n + half_cell + self.oy)
+        key = self.global_key(X0 + u32(S // 2), Y0 + u32(S // 2)) if S > 1 else self.global_key(X0, Y0) * 2 + 1
         spread = env.pixel_angle * S / N
         if reg.known:
             L, _ = self.shade_known(centre, reg.obj, reg.face, reg.states, spread, Bool(True), key=key, rows=reg.rows)
@@ -345,21 +349,21 @@ class Developer:
         py = UInt32(dr.floor(centre.y))
         valid = (px < W) & (py < H)
         pix = px + W * py
-        w = (S / N) ** 2
+        w = f32((S / N) ** 2)
         film.image.add(L * w, pix, valid)
-        mode = reduce_mode(pix, film.depth)
-        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, UInt32(reg.level), pix, valid, mode=mode)
-        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, UInt32(reg.cls), pix, valid, mode=mode)
+        # Local: few terms a pixel, and an expanded reduction would bake the film's size into the kernel.
+        dr.scatter_reduce(dr.ReduceOp.Max, film.depth, u32(reg.level), pix, valid, mode=dr.ReduceMode.Local)
+        dr.scatter_reduce(dr.ReduceOp.Max, film.cls, UInt32(reg.cls), pix, valid, mode=dr.ReduceMode.Local)
         # The object AOV: the cell holding the pixel's centre (one writer a pixel, as in the ray tracer).
-        half = N // 2
-        mid = (X0 % N <= half) & (half < X0 % N + S) & (Y0 % N <= half) & (half < Y0 % N + S)
+        half, in_px, So = u32(N // 2), u32(N - 1), u32(S)
+        mid = ((X0 & in_px) <= half) & (half < (X0 & in_px) + So) & ((Y0 & in_px) <= half) & (half < (Y0 & in_px) + So)
         dr.scatter(film.obj, ids, pix, valid & mid)
 
     def global_key(self, X: UInt32, Y: UInt32) -> UInt32:
         """A global id of lattice point (X, Y) of this chunk (seeds random numbers)."""
         N = self.env.N
-        row = dr.opaque(UInt32, self.env.frame.width * N + 1)
-        return (X + dr.opaque(UInt32, self.cx * N)) + row * (Y + dr.opaque(UInt32, self.cy * N))
+        row = u32(self.env.frame.width * N + 1)
+        return (X + u32(self.cx * N)) + row * (Y + u32(self.cy * N))
 
     def pixel_texture(self, px: UInt32, py: UInt32, obj: UInt32, face: UInt32):
         """The texture of pixels ``(px, py)`` of this chunk, all on face ``face`` of ``obj``, filtered over

@@ -37,7 +37,7 @@ import numpy as np
 
 from .. import grid as grid_mod
 from ..backend import UInt32
-from ..common import NONE, Render, expand, ids_to_numpy, image_to_numpy, n_true, progress_bar
+from ..common import NONE, Render, expand, ids_to_numpy, image_to_numpy, n_true, progress_bar, u32
 from ..pipeline import prepare
 from ..scene import Scene
 from . import raytree
@@ -144,7 +144,7 @@ def _chunk(env: BeamEnv, lat: Lattice, film: ImageBuffers, stats: Stats, regions
     tx_o = dr.opaque(UInt32, tx)            # opaque: one kernel for every chunk and resolution
     ry = idx // tx_o
     S = T * N
-    level = Regions((idx - ry * tx_o) * S, ry * S, S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
+    level = Regions((idx - ry * tx_o) * u32(S), ry * u32(S), S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
                     [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights])
     uniform, leaves = [], []
     corners = Corners(level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)))   # the tiles'
@@ -242,7 +242,8 @@ def _children(amb: Regions) -> tuple:
     h = amb.S // 2
     lanes = expand(amb.n, 4)
     r, q = lanes.r, lanes.q
-    children = Regions(dr.gather(UInt32, amb.X0, r) + (q & 1) * h, dr.gather(UInt32, amb.Y0, r) + (q >> 1) * h,
+    ho = u32(h)                             # opaque: one kernel for every level
+    children = Regions(dr.gather(UInt32, amb.X0, r) + (q & 1) * ho, dr.gather(UInt32, amb.Y0, r) + (q >> 1) * ho,
                        h, amb.level + 1, dr.gather(UInt32, amb.cls, r), [dr.gather(UInt32, rw, r) for rw in amb.rows],
                        hit=None if amb.hit is None else amb.hit.gather(r))
     return children, Corners(amb.X0, amb.Y0, ((h, 0), (0, h), (h, h), (2 * h, h), (h, 2 * h)))

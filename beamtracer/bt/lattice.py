@@ -19,7 +19,7 @@ import numpy as np
 from .. import accel as accel_mod
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, expand, reduce_mode
+from ..common import NONE, expand, reduce_mode, u32
 from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
@@ -116,9 +116,9 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     r, q = lanes.r, lanes.q
     dx = UInt32(0)
     dy = UInt32(0)
-    for j, (ox, oy) in enumerate(offsets):
-        dx = dr.select(q == j, ox, dx)
-        dy = dr.select(q == j, oy, dy)
+    for j, (ox, oy) in enumerate(offsets):      # the level's offsets opaque: one kernel for every level
+        dx = dr.select(q == j, u32(ox), dx)
+        dy = dr.select(q == j, u32(oy), dy)
     trace_points(env, lat, dr.gather(UInt32, X0, r) + dx, dr.gather(UInt32, Y0, r) + dy, stats, ids)
 
 

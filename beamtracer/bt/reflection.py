@@ -65,6 +65,10 @@ from .env import BeamEnv
 from .raytree import FACE_CODES, MISS, NO_NODE, pack, tree_depth
 from .regions import AMBIGUOUS_REFLECTION, AMBIGUOUS_REFRACTION, AMBIGUOUS_SHADOW, AMBIGUOUS_SPECULAR, LIT, SHADOW
 
+#: Per-region flags reduce within a SIMD packet: an expanded reduction bakes the regions' count into
+#: the kernel (a new kernel for every count; DESIGN §9).
+LOCAL = dr.ReduceMode.Local
+
 
 # ----------------------------------------------------------------- geometry
 def _oriented(n: Array3f, p: Array3f, inner: Array3f):
@@ -326,7 +330,7 @@ def _children(env: BeamEnv, lat, h: Hits, K: int, out: TreeClass):
         all_e = exists[0] & exists[1] & exists[2] & exists[3]
         any_e = exists[0] | exists[1] | exists[2] | exists[3]
         cls = AMBIGUOUS_REFLECTION if branch == REFLECTION else AMBIGUOUS_REFRACTION
-        dr.scatter_reduce(dr.ReduceOp.Max, out.fail, UInt32(cls), h.r, any_e & ~all_e)
+        dr.scatter_reduce(dr.ReduceOp.Max, out.fail, UInt32(cls), h.r, any_e & ~all_e, mode=LOCAL)
         idx = dr.compress(all_e)
         if dr.width(idx) == 0:
             continue
@@ -369,7 +373,7 @@ def _node_beams(env: BeamEnv, lat, L: dict, K: int, consts: BeamTolerances, out:
     n_refl = n_true(same & ((node & 1) == 1))
     out.beams["reflection"] += n_refl
     out.beams["refraction"] += n_true(same) - n_refl
-    dr.scatter_reduce(dr.ReduceOp.Max, out.fail, kind_cls, r, ~ok)
+    dr.scatter_reduce(dr.ReduceOp.Max, out.fail, kind_cls, r, ~ok, mode=LOCAL)
     dr.scatter(out.codes, code, r * K + node, ok)
     # ---------------------------------------- shadow beams at diffuse nodes
     t_kind = env.ctx.kind(env.ctx.material(tgt, hitf), hitf)
@@ -416,7 +420,7 @@ def _node_shadows(env: BeamEnv, lat, nd: DiffuseNodes, K: int, out: TreeClass, p
         sh = point_shadow(env, env.scene.lights[li].position, F, (n_face, d_face), tgt, bl, diffuse, apex=apex)
         out.object_tests += total(sh.tests)
         out.beams["shadow"] += n_true(sh.need)
-        dr.scatter_reduce(dr.ReduceOp.Max, out.fail, UInt32(AMBIGUOUS_SHADOW), r, diffuse & ~sh.ok)
+        dr.scatter_reduce(dr.ReduceOp.Max, out.fail, UInt32(AMBIGUOUS_SHADOW), r, diffuse & ~sh.ok, mode=LOCAL)
         dr.scatter(out.states[k_l], dr.select(sh.lit, UInt32(LIT), UInt32(SHADOW)), r * K + node, diffuse)
     for k_s, li in enumerate(env.sphere_lights):
         sc = softbeam.classify_regions(env.beam_grid, env.scene.lights[li], F, n_face, d_face, tgt, diffuse,

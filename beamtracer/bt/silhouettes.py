@@ -85,7 +85,7 @@ def silhouettes(grid, geo: LightCone, slots: UInt32, count: UInt32) -> Silhouett
     proj_b = dr.select(live, dr.dot(tt, v) * scale, 0.0)
     bad = live & ~((depth > 1e-3 * dd) & (depth < dd - rho))
     flat = dr.full(UInt32, 1, n_pairs)
-    dr.scatter_reduce(dr.ReduceOp.Min, flat, dr.select(bad, UInt32(0), UInt32(1)), pr)
+    dr.scatter_reduce(dr.ReduceOp.Min, flat, dr.select(bad, UInt32(0), UInt32(1)), pr, mode=dr.ReduceMode.Local)
     flat = dr.select(nv <= V, flat, UInt32(0))
     va = Float(proj_a)
     vb = Float(proj_b)

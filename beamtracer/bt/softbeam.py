@@ -156,8 +156,9 @@ def one_blocker(rays, segments, exclude: UInt32, active: Bool, tmin: float) -> B
     blk = rays.occluded(a, v / L, L, tmin=tmin, exclude=ex)
     lo = dr.full(UInt32, NONE, m)
     hi = dr.zeros(UInt32, m)
-    dr.scatter_reduce(dr.ReduceOp.Min, lo, blk, r)
-    dr.scatter_reduce(dr.ReduceOp.Max, hi, blk, r)
+    # Local: an expanded reduction bakes the target's size (a data-dependent count) into the kernel.
+    dr.scatter_reduce(dr.ReduceOp.Min, lo, blk, r, mode=dr.ReduceMode.Local)
+    dr.scatter_reduce(dr.ReduceOp.Max, hi, blk, r, mode=dr.ReduceMode.Local)
     dr.scatter(out, (lo == hi) & (hi != NONE), sel)
     dr.eval(out)
     return out

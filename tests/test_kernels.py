@@ -1,0 +1,86 @@
+"""Kernels that do not depend on the configuration (DESIGN §9, "Opaque values"): a render at
+another resolution or subdivision launches no kernel that is an earlier one with other constants
+(a size, a camera, a level baked in as a literal). Kernels of other code (a path the data takes
+only here) may be new; copies with other numbers may not."""
+
+import re
+
+import drjit as dr
+import pytest
+
+from beamtracer import bt, raytracer
+
+#: Numbers in the LLVM IR that are not register names (``%r12``) or types (``i32``, ``<8 x``).
+_LITERAL = re.compile(r"(?<![%\w.<])(-?(?:0x[0-9a-fA-F]+|\d+(?:\.\d+)?(?:e[-+]?\d+)?))(?![\w.]| x )")
+
+
+def _kernels(render) -> dict:
+    """``hash → IR`` of the JIT kernels ``render`` launches."""
+    dr.kernel_history_clear()
+    render()
+    out = {}
+    for k in dr.kernel_history():
+        if k.get("type") == dr.KernelType.JIT:
+            ir = k.get("ir")
+            out[k["hash"]] = ir.getvalue() if hasattr(ir, "getvalue") else (ir or "")
+    return out
+
+
+#: Kernels of at least this many lines of IR are the large ones (shading, beam tests, the light
+#: fraction): those must not be compiled again. Smaller ones include the reductions into the film,
+#: which bake the film's size when they expand it (DESIGN §9) and compile once per resolution.
+LARGE = 500
+
+
+def _shape(ir: str) -> str:
+    """The kernel's code with its literal numbers, its name (a hash) and the declared alignment of
+    its loads left out (Dr.Jit declares a scalar input ``align 1`` or ``align 4``, a variance of
+    its own, apart from the constants this test is about)."""
+    ir = re.sub(r"align \d+", "align", re.sub(r"@drjit_\w+", "@kernel", ir))
+    return _LITERAL.sub("#", ir)
+
+
+def _copies_with_other_constants(first: dict, again: dict, min_lines: int = 0) -> int:
+    shapes = {_shape(ir) for ir in first.values()}
+    return sum(_shape(ir) in shapes and ir.count("\n") >= min_lines and
+               _shape(ir) != _shape(first.get(h, "")) for h, ir in again.items() if h not in first
+               and not any(_shape(ir) == _shape(o) and _LITERAL.findall(ir) == _LITERAL.findall(o)
+                           for o in first.values()))
+
+
+@pytest.fixture
+def history():
+    old = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    yield
+    dr.kernel_history_clear()
+    dr.set_flag(dr.JitFlag.KernelHistory, old)
+
+
+def test_the_ray_tracer_compiles_nothing_for_a_new_size_or_subdivision(load_scene, history):
+    s = load_scene("tiny_boxes")
+    first = _kernels(lambda: raytracer.render(s.with_width(24), raytracer.RTSettings(subdiv=4), progress=False))
+    again = _kernels(lambda: raytracer.render(s.with_width(37), raytracer.RTSettings(subdiv=2), progress=False))
+    assert set(again) <= set(first), f"{len(set(again) - set(first))} kernels new at 37 px, 2×2"
+
+
+@pytest.mark.parametrize("scene", ["tiny_boxes", "tiny_effects"])
+def test_the_beam_tracer_bakes_no_size_into_its_kernels(load_scene, history, scene):
+    """Another resolution and subdivision of the same scene: no new kernel is an old one with
+    other constants (``tiny_effects``: mirror, glass, a sphere light, textures)."""
+    s = load_scene(scene)
+    first = _kernels(lambda: bt.render(s.with_width(32), bt.BTSettings(subdiv=4), progress=False))
+    again = _kernels(lambda: bt.render(s.with_width(30), bt.BTSettings(subdiv=2), progress=False))
+    assert _copies_with_other_constants(first, again, LARGE) == 0
+
+
+def test_the_copy_finder_finds_a_baked_size(history):
+    """The check can fail: a size used as a literal makes a copy with another constant."""
+    from beamtracer.backend import UInt32
+    def run(w):
+        return lambda: dr.eval(dr.arange(UInt32, 64) // w + 1)
+    first, again = _kernels(run(7)), _kernels(run(9))
+    assert _copies_with_other_constants(first, again) == 1
+    opaque = _kernels(lambda: dr.eval(dr.arange(UInt32, 64) // dr.opaque(UInt32, 11) + 1))
+    assert _copies_with_other_constants(_kernels(lambda: dr.eval(dr.arange(UInt32, 64) // dr.opaque(UInt32, 5) + 1)),
+                                        opaque) == 0
