@@ -1,5 +1,5 @@
 """Benchmark: the kernels a render compiles on first contact — a fresh machine, a resolution
-never rendered, warm — beside Mitsuba's stock ``direct`` (issue 28; DESIGN §9).
+never rendered, warm — beside Mitsuba's stock ``direct`` (DESIGN §9).
 
     beamtracer reproduce bench_kernels            # cubes and room_soft, bt and rt 8×8
     python -m experiments.bench.kernels [--quick]
