@@ -40,12 +40,18 @@ def _shape(ir: str) -> str:
     return _LITERAL.sub("#", ir)
 
 
+def _constants(ir: str) -> list:
+    return _LITERAL.findall(re.sub(r"align \d+", "align", re.sub(r"@drjit_\w+", "@kernel", ir)))
+
+
 def _copies_with_other_constants(first: dict, again: dict, min_lines: int = 0) -> int:
-    shapes = {_shape(ir) for ir in first.values()}
-    return sum(_shape(ir) in shapes and ir.count("\n") >= min_lines and
-               _shape(ir) != _shape(first.get(h, "")) for h, ir in again.items() if h not in first
-               and not any(_shape(ir) == _shape(o) and _LITERAL.findall(ir) == _LITERAL.findall(o)
-                           for o in first.values()))
+    """The kernels of ``again`` (of at least ``min_lines`` lines) that are a kernel of ``first`` with
+    other constants: the same code, other numbers."""
+    seen = {}
+    for ir in first.values():
+        seen.setdefault(_shape(ir), set()).add(tuple(_constants(ir)))
+    return sum(ir.count("\n") >= min_lines and _shape(ir) in seen and tuple(_constants(ir)) not in seen[_shape(ir)]
+               for h, ir in again.items() if h not in first)
 
 
 @pytest.fixture
@@ -71,7 +77,21 @@ def test_the_beam_tracer_bakes_no_size_into_its_kernels(load_scene, history, sce
     s = load_scene(scene)
     first = _kernels(lambda: bt.render(s.with_width(32), bt.BTSettings(subdiv=4), progress=False))
     again = _kernels(lambda: bt.render(s.with_width(30), bt.BTSettings(subdiv=2), progress=False))
-    assert _copies_with_other_constants(first, again, LARGE) == 0
+    assert _copies_with_other_constants(first, again, LARGE) == 0, _what_differs(first, again)
+
+
+def _what_differs(first: dict, again: dict) -> str:
+    """The first lines where each copy differs from its original (the failure's message)."""
+    by_shape = {_shape(ir): ir for ir in first.values()}
+    out = []
+    for h, ir in again.items():
+        old = by_shape.get(_shape(ir))
+        if h in first or old is None or ir.count("\n") < LARGE or _constants(old) == _constants(ir):
+            continue
+        diff = [(a.strip()[:90], b.strip()[:90]) for a, b in zip(old.splitlines(), ir.splitlines())
+                if a != b and "define void" not in a]
+        out.append(f"{h[:8]}: {diff[:2]}")
+    return "\n".join(out)
 
 
 def test_the_copy_finder_finds_a_baked_size(history):
