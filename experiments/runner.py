@@ -38,6 +38,7 @@ EXPERIMENTS = {
     "bench_reference": "experiments.bench.reference",
     "interleaved_ratios": "experiments.bench.interleaved_ratios",
     "bench_kernels": "experiments.bench.kernels",
+    "bench_threads": "experiments.bench.threads",
     "references_summary": "experiments.bench.references_summary",
     "report": "experiments.report",
 }
