@@ -24,6 +24,7 @@ its area, to the pixel that holds it (box filter).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import drjit as dr
@@ -82,7 +83,7 @@ class CornerTable:
     rows: list          # Per sphere light: the smallest candidate row of a region with the corner as a sample
     contested: UInt32   # 1 where a uniform region's own record at the corner is not the corner's record
 
-    @property
+    @functools.cached_property
     def cside_o(self) -> UInt32:
         """``cside`` as an opaque value, for index arithmetic in kernels (DESIGN §9)."""
         return dr.opaque(UInt32, self.cside)

@@ -11,6 +11,7 @@ the new edge midpoints and centres.
 from __future__ import annotations
 
 import time
+import functools
 from dataclasses import dataclass
 
 import drjit as dr
@@ -66,11 +67,11 @@ class Lattice:
 
     # The side and the step reach kernels as opaque values, so that one compiled kernel serves
     # every chunk size, resolution and subdivision (DESIGN §9): the step, a power of two, as a shift.
-    @property
+    @functools.cached_property
     def side_o(self) -> UInt32:
         return dr.opaque(UInt32, self.side)
 
-    @property
+    @functools.cached_property
     def shift_o(self) -> UInt32:
         return dr.opaque(UInt32, self.step.bit_length() - 1)
 
