@@ -361,22 +361,35 @@ def visible_irradiance(light_vertices, p, n, verts, nv, flat=None, chunk: int = 
         flat: ``(R, C)``: the occluder is a convex polygon with its corners in order (a mesh's
             face: no hull); default none is.
     """
-    light = LightPlane.of(light_vertices)
+    return visible_irradiances([light_vertices], p, n, verts, nv, flat, chunk)[0]
+
+
+def visible_irradiances(lights: list, p, n, verts, nv, flat=None, chunk: int = 1 << 14) -> list[Visible]:
+    """:func:`visible_irradiance` of several convex polygon lights of one plane (the first's; the
+    same front) through the same occluders: their silhouettes are computed once."""
+    planes = [LightPlane.of(lights[0])]
+    for v in lights[1:]:
+        rel = np.asarray(v, np.float64) - planes[0].c
+        planes.append(LightPlane(planes[0].c, planes[0].e1, planes[0].e2, planes[0].n,
+                                 np.stack([rel @ planes[0].e1, rel @ planes[0].e2], axis=1)))
     p, n = np.asarray(p, np.float64).reshape(-1, 3), np.asarray(n, np.float64).reshape(-1, 3)
     verts, nv = np.asarray(verts, np.float64), np.asarray(nv)
     flat = np.zeros(nv.shape, bool) if flat is None else np.asarray(flat, bool)
     R = len(p)
-    vis, unocc, ok, blocks = np.zeros(R), np.zeros(R), np.ones(R, bool), np.zeros(nv.shape, bool)
+    out = [(np.zeros(R), np.zeros(R), np.ones(R, bool), np.zeros(nv.shape, bool)) for _ in planes]
     for s in range(0, R, chunk):
         sl = slice(s, min(R, s + chunk))
-        vis[sl], unocc[sl], ok[sl], blocks[sl] = _visible_chunk(light, p[sl], n[sl], verts[sl], nv[sl], flat[sl])
-    return Visible(vis, unocc, ok, blocks)
+        for o, res in zip(out, _visible_chunk(planes, p[sl], n[sl], verts[sl], nv[sl], flat[sl])):
+            for target, value in zip(o, res):
+                target[sl] = value
+    return [Visible(*o) for o in out]
 
 
-def _visible_chunk(light: LightPlane, p, n, verts, nv, flat):
+def _visible_chunk(planes: list, p, n, verts, nv, flat):
+    """Each light of ``planes`` (one plane: :func:`visible_irradiances`) over one chunk of points."""
     R, C = nv.shape
-    base, d_p = horizon_clipped(light, p, n)
-    E0 = irradiance(base, light, p, n)
+    light = planes[0]
+    d_p = (p - light.c) @ light.n
     ok = np.ones(R, bool)
     # Every used (point, slot) pair's silhouette at once.
     pairs = np.flatnonzero(nv.reshape(-1) > 0)
@@ -386,8 +399,18 @@ def _visible_chunk(light: LightPlane, p, n, verts, nv, flat):
     hull = Polygons(np.zeros((R * C, h.xy.shape[1], 2)), np.zeros(R * C, h.count.dtype))
     hull.xy[pairs], hull.count[pairs] = h.xy, h.count
     ok[rp[over]] = False
-    A, B, D = (x.reshape(R, C, -1) for x in _edge_lines(hull))
-    has = (hull.count.reshape(R, C) >= 3) & (base.count >= 3)[:, None]
+    lines = tuple(x.reshape(R, C, -1) for x in _edge_lines(hull))
+    return [_subtract(plane, p, n, hull.count.reshape(R, C), lines, ok.copy()) for plane in planes]
+
+
+def _subtract(light: LightPlane, p, n, hull_count, lines, ok):
+    """``E_vis`` of ``light`` at the points, given the occluders' silhouettes (their counts and
+    edge lines): inclusion–exclusion over the occluder sets (module docstring)."""
+    R, C = hull_count.shape
+    A, B, D = lines
+    base, _ = horizon_clipped(light, p, n)
+    E0 = irradiance(base, light, p, n)
+    has = (hull_count >= 3) & (base.count >= 3)[:, None]
     # Inclusion–exclusion: a set's polygon is its parent's (the set less its highest member)
     # clipped by that member's hull; only rows whose parent is not empty are clipped.
     occluded = np.zeros(R)

@@ -30,7 +30,8 @@ computed:
     no sampling: the box-filtered pixel integral computed by polygon clipping
     (:mod:`reference.analytic`, DESIGN §7.1); its standard-error image is the
     per-pixel error estimate (the quadrature's, plus the standard error of the
-    pieces it samples: glass, sphere lights, image textures), its AOVs the
+    pieces it samples: glass, image textures, sphere lights past its limits; plus the
+    bound of the occluded sphere lights), its AOVs the
     pieces per pixel, the small ones and the ``exact`` mask.
 
 Every mode returns a standard-error image beside the image. For
@@ -98,6 +99,9 @@ DEFAULT_SPP = {"ss8x8": 64, "stochastic": 64, "analytic": 1}
 #: 3: the JSON records the relative error (:func:`relative_error`) and the passes' stopping rule.
 #: 4: every reference has a ``face`` layer, the analytic one ``blocker_<k>`` layers too.
 CACHE_VERSION = 4
+#: Bumped when the analytic reference's results change (its entries alone are re-rendered).
+#: 2: occluded sphere lights computed with a bounded error, not sampled.
+ANALYTIC_VERSION = 2
 #: Seeds of ground-truth passes: ``seed · 2¹⁶ + pass``.
 _MAX_SEED = _MAX_PASSES = 1 << 16
 
@@ -507,6 +511,8 @@ def read(path: str | Path) -> Reference | None:
         stats = json.loads((d / "image.json").read_text())
         if stats.get("cache_version") != CACHE_VERSION:
             return None
+        if stats.get("renderer") == "analytic-reference" and stats.get("analytic_version") != ANALYTIC_VERSION:
+            return None
         image, layers = film.read_exr(d / "image.exr")
         # An older entry keeps its standard error in a file of its own.
         se = layers.pop("se") if "se" in layers else film.read_exr(d / "image_se.exr")[0]
@@ -594,7 +600,7 @@ def _render_analytic(scene: Scene, s: Settings, folder: Path | None, progress: b
     blockers = {f"blocker_{k}": b for k, b in a.blockers.items()}
     settings = {**asdict(s), "filter": "box", "integrator": "analytic", "max_depth": scene.max_depth}
     stats = {
-        "renderer": "analytic-reference", "cache_version": CACHE_VERSION,
+        "renderer": "analytic-reference", "cache_version": CACHE_VERSION, "analytic_version": ANALYTIC_VERSION,
         "scene": {"name": scene.name, "source": scene.source, "content_hash": scene_r.content_hash()},
         "settings": settings,
         "time": {"render_s": t1 - t0, "total_s": t1 - t0},

@@ -344,6 +344,107 @@ def test_free_pieces_see_all_of_the_sphere_light():
         assert not occluded(scene, o[sel], d[sel] / dist[sel, None], dist[sel], exclude=int(obj)).any()
 
 
+def _penumbra_points(scene, n_points, rng):
+    """Points on the pieces of ``scene`` (24²) that are not free of its sphere light: ``(X, normal,
+    own object)``."""
+    from reference.analytic import spheres
+    from reference.analytic.sampled import uniform_points
+    proj = Projection.of(Frame.of(scene.camera))
+    faces = front_faces(scene, proj)
+    pieces = visible_pieces(faces, proj)
+    ok = spheres.exact_pieces(scene, proj, faces, pieces.face, pieces.poly)
+    pick = rng.choice(np.flatnonzero(~ok), n_points, replace=False)
+    xy, _ = uniform_points(pieces.poly.take(pick), np.ones(len(pick), np.int64), rng)
+    f = pieces.face[pick]
+    return proj.points(faces.n[f], faces.d[f], xy[:, None])[:, 0], faces.n[f], faces.obj[f]
+
+
+def _cone_truth(scene, X, nrm, own, C, rho, M, rng):
+    """The sphere's visible irradiance ``/ L`` at ``X`` by ``M²`` stratified directions uniform in its
+    cone, traced in float64 (``first_hit``), and its standard error."""
+    from oracle import first_hit
+    out, se = np.zeros(len(X)), np.zeros(len(X))
+    for i in range(len(X)):
+        v = C - X[i]
+        r = np.linalg.norm(v)
+        w = v / r
+        cos_max = np.sqrt(1 - (rho / r) ** 2)
+        a = np.cross(w, np.eye(3)[np.argmin(np.abs(w))])
+        a /= np.linalg.norm(a)
+        b = np.cross(w, a)
+        j = np.arange(M * M)
+        u1 = (j // M + rng.random(M * M)) / M
+        u2 = (j % M + rng.random(M * M)) / M
+        ct = 1 - u1 * (1 - cos_max)
+        st = np.sqrt(1 - ct * ct)
+        d = w * ct[:, None] + (a * np.cos(2 * np.pi * u2)[:, None] + b * np.sin(2 * np.pi * u2)[:, None]) * st[:, None]
+        bq = d @ v
+        ts = bq - np.sqrt(np.maximum(bq * bq - (r * r - rho * rho), 0))
+        cos_n = d @ nrm[i]
+        t, _, _ = first_hit(scene, np.broadcast_to(X[i] + 1e-9 * nrm[i], d.shape).copy(), d, skip=int(own[i]))
+        f = np.where((t >= ts) & (cos_n > 0), cos_n, 0.0) * 2 * np.pi * (1 - cos_max)
+        out[i], se[i] = f.mean(), f.std(ddof=1) / M
+    return out, se
+
+
+@pytest.mark.parametrize("name", ["pillars", "room_soft"])
+def test_sphere_light_bounds_hold_in_penumbrae(name, load_scene):
+    """At points of the pieces not free of the sphere light: the bounded estimate (the tangent
+    disk's inscribed and circumscribed polygons through exact silhouettes) against the cone traced
+    in float64 (``M²`` directions), within its bound and 4 standard errors; the bound a small share
+    of the light; and the estimate with one occluder left out is caught at some point."""
+    from reference.analytic import spheres
+    rng = np.random.default_rng(11)
+    scene = load_scene(name).with_resolution(24, 24)
+    light = next(l for l in scene.lights if l.type == "sphere")
+    C, rho = np.asarray(light.position, np.float64), float(light.radius)
+    X, nrm, own = _penumbra_points(scene, 40, rng)
+    ps = scene.polyhedra
+    lo, hi = ps.bounds
+    ball = ((lo + hi) / 2, np.linalg.norm(hi - lo, axis=1) / 2)
+    others = np.array([[o for o in range(len(ps)) if o != k] for k in own])
+    live = spheres._may_block(C, rho, X, others, ball)
+    K = int(live.sum(1).max())
+    order = np.argsort(~live, axis=1, kind="stable")[:, :K]
+    ids = np.where(np.take_along_axis(live, order, 1), np.take_along_axis(others, order, 1), -1)
+    first = np.asarray(ps.first_vertex)
+    nv_all = np.diff(first)
+    nv = np.where(ids >= 0, nv_all[np.maximum(ids, 0)], 0)
+    V = int(nv.max())
+    occ = np.asarray(ps.vertices)[np.minimum(first[np.maximum(ids, 0)][:, :, None] + np.arange(V), len(ps.vertices) - 1)]
+    flat = np.zeros(ids.shape, bool)
+    est, bound, ok = spheres._bounded(C, rho, X, nrm, occ, nv, flat)
+    truth, se = _cone_truth(scene, X, nrm, own, C, rho, 96, rng)
+    assert ok.all()
+    assert np.all(np.abs(est - truth) <= bound + 4 * se + 1e-12), np.max((np.abs(est - truth) - bound) / se)
+    full = np.pi * rho ** 2 / np.sum((C - X) ** 2, 1)
+    assert bound.max() < 0.01 * full.max() and 0 < np.count_nonzero(truth < 0.99 * truth.max())
+    # One occluder slot dropped (the one that blocks most at some point) must be seen.
+    caught = False
+    for k in range(K):
+        keep = nv.copy()
+        keep[:, k] = 0
+        e2, b2, _ = spheres._bounded(C, rho, X, nrm, occ, keep, flat)
+        caught |= bool(np.any(np.abs(e2 - truth) > b2 + 4 * se))
+    assert caught
+
+
+def test_sphere_lights_match_the_ground_truth(load_scene):
+    """``pillars`` at 24² under its sphere light, every pixel computed (closed form or bounded):
+    against the reference integrator's ground truth (4,096 spp in 64 passes), per pixel channel at
+    3σ, and on the mean."""
+    from math import sqrt
+    from reference import render as ref_render
+    s = load_scene("pillars").with_resolution(24, 24)
+    a = driver.render(s, progress=False)
+    assert a.stats["sphere_light_bounded_parts"] > 0 and a.stats["sampled_pieces"] == 0 and a.exact.all()
+    gt = ref_render.render(s, ref_render.Request(mode="ground-truth", spp=4096), cache=False, progress=False)
+    se = np.sqrt(gt.se.astype(np.float64) ** 2 + a.error ** 2)
+    d = gt.image.astype(np.float64) - a.image
+    assert np.mean(np.abs(d) <= 3 * se) >= 0.99
+    assert abs(d.mean()) < 3 * sqrt((se ** 2).sum()) / se.size
+
+
 # ------------------------------------------------------------ the command
 def test_cached_like_the_other_references(tmp_path):
     from reference import render

@@ -44,7 +44,8 @@ from .. import harness
 NAME = "analytic"
 PARTS = ("convergence", "ztest", "ss64", "psnr", "times", "error_time")
 CONVERGENCE_SCENE, CONVERGENCE_SIZE, CONVERGENCE_N = "tiny_boxes", 32, (1, 2, 4, 8, 16, 32, 64)
-ZTEST_SCENES = {"cubes": 256, "town": 256, "room": 256, "specks": 64, "cornell_box": 64}
+ZTEST_SCENES = {"cubes": 256, "town": 256, "room": 256, "specks": 64, "cornell_box": 64, "pillars": 64,
+                "room_soft": 64}
 ZTEST_SPP = 2048
 SMALL = "1e-3"
 SS64_SCENES, SS64_SIZE = ("cubes", "town"), 128

@@ -148,7 +148,9 @@ class _Context:
     counts: dict = field(default_factory=lambda: {"pieces": 0, "whole_pixel_pieces": 0, "checker_parts": 0,
                                                   "lit_parts": 0, "mirror_pieces": 0, "sampled_pieces": 0,
                                                   "samples": 0, "polygon_light_parts": 0,
-                                                  "polygon_light_sampled": 0})
+                                                  "polygon_light_sampled": 0,
+                                                  "sphere_light_bounded_parts": 0,
+                                                  "sphere_light_sampled": 0})
 
 
 def render(scene: Scene, *, seed: int = 0, progress: bool = True) -> Analytic:
@@ -298,10 +300,12 @@ def _shade(ctx: _Context, proj: Projection, faces: Faces, pieces: Pieces, beta: 
     exact, checker = _kinds(scene, faces, pieces)
     spheres = [(np.asarray(l.position, np.float64), np.asarray(l.intensity, np.float64), float(l.radius))
                for l in scene.lights if l.type == "sphere"]
+    # Per piece and sphere light: free of it or wholly below (its closed form, or nothing), else
+    # its bounded estimate (_received).
+    free = np.ones((len(pieces), len(spheres)), bool)
     if spheres and exact.any():
         idx = np.flatnonzero(exact)
-        exact[idx] = spheres_mod.exact_pieces(scene, proj, faces, pieces.face[idx], pieces.poly.take(idx))
-        checker &= exact
+        free[idx] = spheres_mod.free_of(scene, proj, faces, pieces.face[idx], pieces.poly.take(idx))
     mat = scene.object_material[faces.obj[pieces.face]]
     mirror = np.array([m.type == "mirror" for m in scene.materials])[mat] & ~exact
     plain = np.flatnonzero(exact & ~checker)
@@ -315,8 +319,8 @@ def _shade(ctx: _Context, proj: Projection, faces: Faces, pieces: Pieces, beta: 
     reflect = mirror & (depth < scene.max_depth)
     sampled_idx = np.concatenate([np.flatnonzero(~exact & ~mirror), tex_idx[over]])
 
-    # ---------- Polygon lights received: exact at the quadrature points, else sampled ----------
-    bad = _received(ctx, proj, faces, len(pieces), e_src, e_face, e_poly, e_albedo, e_pixel)
+    # -- Polygon and occluded sphere lights received: exact or bounded at the quadrature points --
+    bad = _received(ctx, proj, faces, len(pieces), e_src, e_face, e_poly, e_albedo, e_pixel, spheres, free)
     if bad.any():
         keep = np.flatnonzero(~bad[e_src])
         e_src, e_face, e_pixel, e_albedo, e_poly = e_src[keep], e_face[keep], e_pixel[keep], e_albedo[keep], \
@@ -341,10 +345,10 @@ def _shade(ctx: _Context, proj: Projection, faces: Faces, pieces: Pieces, beta: 
         if depth == 1:
             _blockers(faces, pieces.take(np.flatnonzero(blocking & ~exact)), pieces.take(np.flatnonzero(blocking)),
                       S, sh, proj.width, lit, c)
-    # Sphere lights over exact pieces: wholly above and free (a point light at the centre, no
+    # Sphere lights over the parts free of them: wholly above (a point light at the centre, no
     # shadow), or wholly below (nothing), :mod:`.spheres`.
-    for C, I, rho in spheres:
-        idx = np.flatnonzero(faces.n[e_face] @ C - faces.d[e_face] >= rho)
+    for j, (C, I, rho) in enumerate(spheres):
+        idx = np.flatnonzero((faces.n[e_face] @ C - faces.d[e_face] >= rho) & free[e_src, j])
         ctx.counts["lit_parts"] += _point_light(scene, faces, proj, e_face[idx], e_poly.take(idx), e_albedo[idx],
                                                 C, I, shadows.NO_SHADOWS, e_pixel[idx], film)
     ctx.counts["checker_parts"] += len(cells.parent)
@@ -366,25 +370,35 @@ def _shade(ctx: _Context, proj: Projection, faces: Faces, pieces: Pieces, beta: 
 
 
 def _received(ctx: _Context, proj: Projection, faces: Faces, n_pieces: int, e_src, e_face, e_poly, e_albedo,
-              e_pixel) -> np.ndarray:
-    """Add the polygon lights' light on the exact parts ``e_*`` (:func:`.polylights.received`);
-    returns which pieces are to be sampled instead (a part past the exact path's limits), whose
-    parts it leaves out."""
+              e_pixel, spheres: list, free: np.ndarray) -> np.ndarray:
+    """Add the polygon lights' light (:func:`.polylights.received`) and the sphere lights' where a
+    part is not free of them (``free``, per piece and sphere light; :func:`.spheres.received`) on
+    the exact parts ``e_*``; returns which pieces are to be sampled instead (a part past the exact
+    path's limits), whose parts it leaves out."""
     bad = np.zeros(n_pieces, bool)
-    if not ctx.polys or not len(e_src):
+    if not len(e_src) or not (ctx.polys or spheres):
         return bad
-    received = []
+    received, sphere_bad = [], np.zeros(n_pieces, bool)
     for light in ctx.polys:
         v, e, ok = polylights.received(ctx.scene, proj, faces, e_face, e_poly, e_albedo, light)
         bad[e_src[~ok]] = True
         received.append((v, e))
-    keep = ~bad[e_src]
+    for j, (C, I, rho) in enumerate(spheres):
+        todo = np.flatnonzero(~free[e_src, j])
+        v, e = np.zeros((len(e_src), 3)), np.zeros((len(e_src), 3))
+        v[todo], e[todo], ok = spheres_mod.received(ctx.scene, proj, faces, e_face[todo], e_poly.take(todo),
+                                                    e_albedo[todo], C, I, rho)
+        sphere_bad[e_src[todo[~ok]]] = True
+        received.append((v, e))
+        ctx.counts["sphere_light_bounded_parts"] += int(np.count_nonzero(ok))
+    keep = ~(bad | sphere_bad)[e_src]
     for v, e in received:
         ctx.film.add(e_pixel[keep], v[keep], ctx.film.L)
         ctx.film.add(e_pixel[keep], e[keep], ctx.film.err)
     ctx.counts["polygon_light_sampled"] += int(bad.sum())
     ctx.counts["polygon_light_parts"] += int(keep.sum()) * len(ctx.polys)
-    return bad
+    ctx.counts["sphere_light_sampled"] += int(sphere_bad.sum())
+    return bad | sphere_bad
 
 
 def _seen_lights(ctx: _Context, proj: Projection, faces: Faces, pieces: Pieces, beta: np.ndarray, depth: int,
