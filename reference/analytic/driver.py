@@ -4,7 +4,9 @@
 of every pixel (hidden-surface removal by clipping, :mod:`.visibility`), the
 pieces split by what shades them (exact diffuse, checker cells, sampled), then
 per point light the lit parts (shadow polygons, :mod:`.shadows`), per polygon
-light the received and the seen light (:mod:`.polylights`), the quadrature (:mod:`.quadrature`), mirrors by their virtual eyes (:mod:`.mirrors`,
+light the received and the seen light (:mod:`.polylights`), per sphere light
+its closed form or its bounded estimate (:mod:`.spheres`), the quadrature
+(:mod:`.quadrature`), mirrors by their virtual eyes (:mod:`.mirrors`,
 the same stages one level deeper), and the film: background times the uncovered
 area of each pixel, exact.
 

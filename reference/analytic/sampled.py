@@ -1,6 +1,6 @@
 """What the analytic reference cannot compute exactly, sampled inside its pieces only (DESIGN §7.1).
 
-Glass, sphere lights and image textures (and mirrors under sphere lights): on such a piece, points
+Glass, image textures, and sphere lights past the bounded path's limits (:mod:`.spheres`): on such a piece, points
 uniform in the piece (a triangle of its fan chosen by area, then uniform in
 it) are shaded by the Mitsuba reference integrator (:mod:`reference.integrator`,
 the same shading model), and the piece's integral is its area times their mean,
