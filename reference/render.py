@@ -31,8 +31,9 @@ computed:
     (:mod:`reference.analytic`, DESIGN §7.1); its standard-error image is the
     per-pixel error estimate (the quadrature's, plus the standard error of the
     pieces it samples: glass, image textures, sphere lights past its limits; plus the
-    bound of the occluded sphere lights), its AOVs the
-    pieces per pixel, the small ones and the ``exact`` mask.
+    bound of the occluded sphere lights), its AOVs the pieces per pixel, the small
+    ones, the ``exact`` mask and the ``coverage`` (the pixel's area where camera
+    rays meet something, a float layer).
 
 Every mode returns a standard-error image beside the image. For
 ``ground-truth`` it comes from the spread of the pass means (``P`` independent
@@ -101,7 +102,8 @@ DEFAULT_SPP = {"ss8x8": 64, "stochastic": 64, "analytic": 1}
 CACHE_VERSION = 4
 #: Bumped when the analytic reference's results change (its entries alone are re-rendered).
 #: 2: occluded sphere lights computed with a bounded error, not sampled.
-ANALYTIC_VERSION = 2
+#: 3: the ``coverage`` layer.
+ANALYTIC_VERSION = 3
 #: Seeds of ground-truth passes: ``seed · 2¹⁶ + pass``.
 _MAX_SEED = _MAX_PASSES = 1 << 16
 
@@ -279,7 +281,8 @@ class Reference:
         image: ``(H, W, 3)`` float32 linear RGB (box-filtered mean).
         se: ``(H, W, 3)`` float32 standard error of ``image``.
         aovs: name → ``(H, W)`` int32: per pixel, the value of the sample
-            nearest the pixel centre.
+            nearest the pixel centre (the analytic reference's: computed per pixel; its
+            :data:`FLOAT_LAYERS` float32).
         stats: settings, times, standard-error summary, versions (the JSON).
         path: the cache folder it was read from or written to (``None`` if uncached).
         samples: per-sample records when asked for and freshly rendered.
@@ -489,6 +492,9 @@ def cache_dir(scene: Scene, s: Settings, root: Path | None = None) -> Path:
 #: The id layers' names in memory (the integrator's AOVs) and in the files written, which use
 #: the layer names of every EXR the project writes (DESIGN §5.7): ``object``, ``face``, ``blocker_<k>``.
 FILE_LAYERS = {"object_id": "object"}
+#: Layers of real values, read back as float32 (the others are ids and counts, rounded to int32):
+#: the analytic reference's ``coverage``.
+FLOAT_LAYERS = ("coverage",)
 
 
 def write(ref: Reference, out_exr: str | Path) -> dict[str, Path]:
@@ -519,7 +525,8 @@ def read(path: str | Path) -> Reference | None:
     except (OSError, ValueError, BeamtracerError):
         return None
     memory = {v: k for k, v in FILE_LAYERS.items()}
-    aovs = {memory.get(k, k): np.rint(v).astype(np.int32) for k, v in layers.items()}
+    aovs = {memory.get(k, k): v.astype(np.float32) if k in FLOAT_LAYERS else np.rint(v).astype(np.int32)
+            for k, v in layers.items()}
     return Reference(image, se, aovs, stats, d, cached=True)
 
 
@@ -588,7 +595,8 @@ def render(scene: Scene, request: Request | Settings = Request(), *, force: bool
 def _render_analytic(scene: Scene, s: Settings, folder: Path | None, progress: bool) -> Reference:
     """The analytic reference (:mod:`reference.analytic`, DESIGN §7.1) as a :class:`Reference`: its
     ``se`` is the per-pixel error estimate (the quadrature's, plus the standard error of the
-    sampled pieces), its AOVs the pieces per pixel, the small ones and whether the pixel is exact."""
+    sampled pieces), its AOVs the pieces per pixel, the small ones, whether the pixel is exact and
+    its coverage."""
     from beamtracer import provenance
 
     from .analytic import driver
@@ -608,15 +616,17 @@ def _render_analytic(scene: Scene, s: Settings, folder: Path | None, progress: b
                                         "the sampled pieces", **se_summary(image, err)},
         "sampled_standard_error": se_summary(image, a.sampled_se.astype(np.float32)),
         "analytic": a.stats,
-        "aovs": {"names": ["object_id", "face", *blockers, "pieces", "small_pieces", "exact"],
+        "aovs": {"names": ["object_id", "face", *blockers, "pieces", "small_pieces", "exact", "coverage"],
                  "per_pixel": "the object, the face covering most of the pixel (-1: the background); per point "
                               "light k the polyhedron whose shadow covers most of it (-1: more of it outside every "
                               "shadow); visible pieces; of those, the ones under analytic.driver.SMALL_PIECE "
-                              "pixels²; 1 where nothing was sampled"},
+                              "pixels²; 1 where nothing was sampled; the area (pixels², float) where camera rays "
+                              "meet something: visible pieces and polygon lights seen over the background"},
         "meta": provenance.meta(settings),
     }
     ref = Reference(image, err, {"object_id": a.object, "face": a.face, **blockers, "pieces": a.pieces,
-                                 "small_pieces": a.small, "exact": a.exact}, stats, folder)
+                                 "small_pieces": a.small, "exact": a.exact,
+                                 "coverage": a.coverage.astype(np.float32)}, stats, folder)
     if folder is not None:
         write(ref, folder / "image.exr")
     return ref

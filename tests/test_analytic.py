@@ -453,9 +453,12 @@ def test_cached_like_the_other_references(tmp_path):
     again = render.render(scene, render.Request("analytic"), cache_root=tmp_path, progress=False)
     assert not first.cached and again.cached and first.path == again.path and "_analytic_" in first.path.name
     assert np.array_equal(first.image, again.image) and np.array_equal(first.se, again.se)
-    assert set(again.aovs) == {"object_id", "face", "blocker_0", "blocker_1", "pieces", "small_pieces", "exact"}
+    assert set(again.aovs) == {"object_id", "face", "blocker_0", "blocker_1", "pieces", "small_pieces", "exact",
+                               "coverage"}
     for k in again.aovs:
-        assert np.array_equal(again.aovs[k], first.aovs[k]), k
+        assert np.array_equal(again.aovs[k], first.aovs[k]) and again.aovs[k].dtype == first.aovs[k].dtype, k
+    cov = again.aovs["coverage"]
+    assert cov.dtype == np.float32 and ((cov > 0) & (cov < 1)).any()            # fractions survive the file
     assert again.stats["analytic"]["exact_pixels"] == 64 and again.stats["renderer"] == "analytic-reference"
 
 
@@ -503,6 +506,95 @@ def test_object_layer_is_the_pixels_dominant_object(boxes):
     got = a.object.reshape(-1)
     assert clear.mean() > 0.8 and (got >= 0).any() and (got == -1).any()
     assert np.array_equal(got[clear], want[clear]), np.flatnonzero(got[clear] != want[clear])
+
+
+def _hit_share(scene, N: int, light=None) -> np.ndarray:
+    """Per pixel the share of ``N × N`` regular rays that meet an object or, where they miss every
+    object, cross ``light``'s front (a polygon light's corners, brute force): ``(H, W)``."""
+    W, H = scene.camera.width, scene.camera.height
+    s = (np.arange(N) + 0.5) / N
+    i, j, u, v = np.meshgrid(np.arange(W), np.arange(H), s, s, indexing="ij")
+    o, d = Frame.of(scene.camera).rays_np((i + u).ravel(), (j + v).ravel())
+    _, obj, _ = first_hit(scene, o, d)
+    met = obj >= 0
+    if light is not None:
+        from beamtracer.arealight import polygon_frame
+        c, n, _ = polygon_frame(light)
+        t = ((c - o) @ n) / (d @ n)
+        X = o + t[:, None] * d
+        edges = np.roll(light, -1, axis=0) - light
+        inside = np.all(np.einsum("k,mk->m", n, np.cross(edges, X[:, None] - light).reshape(-1, 3))
+                        .reshape(len(X), -1) > 0, axis=1)
+        met |= ~met & (t > 0) & ((d @ n) < 0) & inside
+    share = np.zeros(H * W)
+    np.add.at(share, (j * W + i).ravel(), met / N ** 2)
+    return share.reshape(H, W)
+
+
+def test_coverage_layer_is_the_pixels_covered_area(boxes):
+    """The ``coverage`` layer: per pixel the sum of its visible pieces' areas, and within the rays'
+    resolution the share of 64×64 regular rays that meet an object; with a polygon light seen over
+    the background (not hidden), also the rays that cross its front there."""
+    scene, a = boxes
+    proj = Projection.of(Frame.of(scene.camera))
+    pieces = visible_pieces(front_faces(scene, proj), proj)
+    area = np.bincount(pieces.pixel, pieces.poly.area(), 12 * 12).reshape(12, 12)
+    assert a.coverage.shape == (12, 12) and ((a.coverage > 0) & (a.coverage < 1)).sum() > 10
+    np.testing.assert_allclose(a.coverage, np.clip(area, 0, 1), rtol=0, atol=1e-12)
+    N = 64
+    diff = np.abs(a.coverage - _hit_share(scene, N))
+    assert diff.max() < 4.0 / N and diff.mean() < 0.1 / N, (diff.max(), diff.mean())
+    # A square light above the floor's far edge, turned toward the eye, seen over the background.
+    from beamtracer.scene import Light
+    square = np.array([(1.0, 0.5, 3.5), (-1.0, 0.5, 3.5), (-1.0, 2.5, 3.5), (1.0, 2.5, 3.5)])
+    lit = dataclasses.replace(scene, lights=scene.lights + (Light.polygon(square, (2.0, 2.0, 2.0)),))
+    b = driver.render(lit, progress=False)
+    share = _hit_share(lit, N, square)
+    assert (share - _hit_share(scene, N)).sum() > 1.0                  # the light is seen over the background
+    diff = np.abs(b.coverage - share)
+    assert diff.max() < 4.0 / N and diff.mean() < 0.1 / N, (diff.max(), diff.mean())
+    hidden = driver.render(dataclasses.replace(lit, hide_lights=True), progress=False)
+    np.testing.assert_allclose(hidden.coverage, a.coverage, rtol=0, atol=1e-12)
+
+
+def test_z_decision_tests_all_background_pixels_exactly():
+    """The z-test's decision per pixel channel (``experiments.bench.analytic.z_decision``): where the
+    ground truth has no spread and is the background, the analytic reference's least probability of
+    2,048 samples (32 passes of 8×8 strata) all missing the pixel's coverage decides at the 3σ
+    level (0.0027): 1e-4 of a pixel (p 0.81) is accepted, 1e-2 (p 6e-15; 1.2e-9 for uniform
+    samples) is not; elsewhere |z| ≤ 3, and a zero spread off the background keeps |d| ≤ 1e-6."""
+    from experiments.bench.analytic import LEVEL_3SIGMA, p_all_missed, z_decision
+    assert LEVEL_3SIGMA == pytest.approx(0.0027, abs=1e-5)
+    assert p_all_missed(1e-4, 2048, 1) == pytest.approx((1 - 1e-4) ** 2048)
+    assert p_all_missed(1e-2, 2048, 1) == pytest.approx(1.2e-9, rel=0.05)
+    assert p_all_missed(1e-2, 2048, 64) == pytest.approx(0.36 ** 32)
+    assert p_all_missed(1 / 64, 2048, 64) == 0.0 and p_all_missed(0.0, 2048, 64) == 1.0
+    # Packed into one stratum the area is likelier met than spread over all: the stratified bound
+    # is the stricter, and decides between (2.64e-3 and 2.88e-3 of a pixel at 2,048 spp).
+    A = np.array([1e-5, 1e-4, 1e-3, 2.75e-3])
+    assert np.all(p_all_missed(A, 2048, 64) <= p_all_missed(A, 2048, 1))
+    assert p_all_missed(2.75e-3, 2048, 1) > LEVEL_3SIGMA > p_all_missed(2.75e-3, 2048, 64)
+
+    bg = (0.05, 0.05, 0.08)
+    face = np.array([0.5, 0.4, 0.3])
+    coverage = np.array([[1e-4, 1e-2, 2.75e-3, 1e-4, 1e-4, 1.0, 1.0, 1.0]])
+    gt = np.tile(np.float32(bg) * np.float32(1 + 2 ** -23), (1, 8, 1))     # an ulp off: a float32 sum
+    gt[0, 3, 2] = 0.2                                         # one channel off the background
+    gt[0, 5:] = np.float32(0.0075)                            # a face in full shadow, no spread
+    analytic = gt + coverage[..., None] * (face - np.float64(bg))
+    analytic[0, 6] = gt[0, 6] + 5e-7                          # within today's 1e-6
+    se = np.zeros((1, 8, 3))
+    se[0, 4, 0] = 1e-3                                        # one channel with a spread
+    se[0, 7] = 1e-5                                           # |z| rules where there is a spread
+    analytic[0, 7] = gt[0, 7] - [2.9e-5, 3.1e-5, 0.0]
+    z, ok, exact = z_decision(gt - analytic, se, gt, bg, coverage, 2048, 64)
+    assert exact.tolist() == [[[True] * 3, [True] * 3, [True] * 3] + [[False] * 3] * 5]
+    assert ok.tolist() == [[[True] * 3, [False] * 3, [False] * 3, [False] * 3,
+                            [True, False, False], [False] * 3, [True] * 3, [True, False, True]]]
+    assert np.isinf(z[0, 1]).all() and (z[0, 6] == 0).all()   # z itself as before
+    # Uniform independent samples (one a pass, summed exactly): the borderline pixel passes.
+    gt[0, 2] = np.float32(bg)
+    assert z_decision(gt - analytic, se, gt, bg, coverage, 2048, 1)[1][0, 2].all()
 
 
 def test_error_against_time_reads_the_analytic_reference(tmp_path, monkeypatch):

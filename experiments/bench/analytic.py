@@ -11,7 +11,8 @@
   ``cubes``, ``town`` and ``room`` at 256², ``specks`` at its own 64² and ``cornell_box`` (its
   polygon light) at 64², per pixel channel ``z = (gt − analytic) / √(SE_gt² + SE_sampled²)``
   (``SE_sampled``: the analytic image's own sampled pieces, ``room``'s mirror and glass), the
-  share with ``|z| ≤ 3``;
+  share with ``|z| ≤ 3``; where the ground truth is the background with no spread (every sample
+  missed), an exact test at the same level instead (:func:`z_decision`);
 - ``ss64``: the reference integrator at regular 64×64 (4,096 spp) against the analytic image on
   ``cubes`` and ``town`` at 128², beside regular 32×32 against 64×64 (the aliasing error's scale);
 - ``psnr``: bt 8×8, rt 8×8 and Mitsuba regular 8×8 (the reference integrator) on ``cubes``,
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -116,14 +118,18 @@ def ztest(force: bool = False, scenes=None) -> dict:
         se_a = _sampled_se(a)
         se = np.sqrt(gt.se.astype(np.float64) ** 2 + se_a ** 2)
         d = gt.image.astype(np.float64) - a.image.astype(np.float64)
-        zero = se <= 0
-        z = np.where(zero, np.where(np.abs(d) <= 1e-6, 0.0, np.inf), d / np.where(zero, 1.0, se))
-        ok = np.abs(z) <= 3
+        st = gt.stats["settings"]
+        z, ok, exact = z_decision(d, se, gt.image, scene.background, a.aovs["coverage"], st["spp"],
+                                  st["pass_spp"])
+        zero, ok_z = se <= 0, np.abs(z) <= 3
         rare = np.broadcast_to((a.aovs["small_pieces"] > 0)[..., None], z.shape)
         rows[name] = {
-            "size": [int(a.image.shape[1]), int(a.image.shape[0])], "spp": gt.stats["settings"]["spp"],
-            "passes": gt.stats["settings"]["passes"], "channels": int(z.size),
+            "size": [int(a.image.shape[1]), int(a.image.shape[0])], "spp": st["spp"],
+            "passes": st["passes"], "channels": int(z.size),
             "accepted_3sigma": float(np.mean(ok)), "accepted_2sigma": float(np.mean(np.abs(z) <= 2)),
+            "accepted_3sigma_z_only": float(np.mean(ok_z)),
+            "exact_tested": int(np.count_nonzero(exact)), "exact_accepted": int(np.count_nonzero(ok & exact)),
+            "exact_test": EXACT_TEST,
             "accepted_3sigma_without_small_pieces": float(np.mean(ok[~rare])),
             "channels_with_small_pieces": int(np.count_nonzero(rare)),
             "rejected_with_small_pieces": int(np.count_nonzero(~ok & rare)),
@@ -133,10 +139,59 @@ def ztest(force: bool = False, scenes=None) -> dict:
             "rmse": float(np.sqrt(np.mean(d ** 2))), "psnr_gt_vs_analytic_db": _psnr(gt.image, a.image),
             "commit": commit}
         r = rows[name]
-        print(f"z-test {name:7s} {100 * r['accepted_3sigma']:.2f}% of channels within 3σ "
-              f"({r['spp']} spp ground truth); {100 * r['accepted_3sigma_without_small_pieces']:.2f}% in pixels "
-              f"without pieces under {SMALL} pixel² ({r['channels_with_small_pieces']} channels left out)")
+        print(f"z-test {name:7s} {100 * r['accepted_3sigma']:.2f}% of channels accepted at 3σ "
+              f"({r['spp']} spp ground truth; {r['exact_accepted']} of {r['exact_tested']} by the exact test of "
+              f"the all-background channels; {100 * r['accepted_3sigma_z_only']:.2f}% by |z| ≤ 3 alone); "
+              f"{100 * r['accepted_3sigma_without_small_pieces']:.2f}% in pixels without pieces under {SMALL} "
+              f"pixel² ({r['channels_with_small_pieces']} channels left out)")
     return rows
+
+
+#: The two-sided level of |z| ≤ 3 for a normal z: 2 (1 − Φ(3)) = 0.0027.
+LEVEL_3SIGMA = math.erfc(3 / math.sqrt(2))
+EXACT_TEST = ("pixels whose ground truth is the background exactly with no spread (every sample missed): "
+              "accepted where the analytic reference's least probability of that, "
+              "(1 − pass_spp · coverage)^passes, is at least 0.0027")
+
+
+def p_all_missed(coverage, spp: int, pass_spp: int):
+    """Under the analytic reference, the least probability that none of a ground truth's ``spp``
+    samples lands on the pixel's ``coverage`` (its area where camera rays meet something).
+
+    The ground truth is ``spp / pass_spp`` independent passes, each one jittered sample in each of
+    ``pass_spp`` equal strata of the pixel. A pass misses area ``a_s`` of stratum ``s`` with
+    probability ``∏ (1 − pass_spp · a_s)``, which over the arrangements of ``Σ a_s = coverage`` is
+    least with the area packed into as few strata as it fills: ``1 − pass_spp · coverage`` (0 once
+    it fills a stratum). Uniform independent samples are ``pass_spp = 1``: ``(1 − coverage)^spp``,
+    the most (the area spread evenly over the strata).
+    """
+    miss = np.clip(1.0 - pass_spp * np.asarray(coverage, np.float64), 0.0, 1.0)
+    return miss ** (spp // pass_spp)
+
+
+def z_decision(d, se, gt, background, coverage, spp: int, pass_spp: int, sigmas: float = 3.0):
+    """The z-test per pixel channel: ``(z, accepted, exact)``.
+
+    ``d`` the ground truth less the analytic image, ``se`` the standard error of ``d``, ``gt`` the
+    ground truth (all ``(H, W, 3)``), ``background`` the scene's, ``coverage`` ``(H, W)`` (the
+    analytic reference's layer), ``spp`` and ``pass_spp`` the ground truth's. Where ``se > 0``,
+    ``|z| = |d| / se ≤ sigmas``. Where ``se = 0`` the statistic is undefined: ``|d| ≤ 1e-6`` is
+    accepted (``z = 0``), any other is ``z = inf`` and rejected, but for the channels of a pixel
+    whose every channel has ``se = 0`` and equals the background (to the rounding of a pass's
+    float32 sum of ``pass_spp`` samples: ``pass_spp · 2⁻²⁴`` relative): every sample missed what
+    the pixel covers, or met only points shaded as the background, at least as likely. Those are
+    accepted (``exact``) where :func:`p_all_missed` is at least the two-sided level of ``sigmas``.
+    """
+    d, se = np.asarray(d, np.float64), np.asarray(se, np.float64)
+    zero = se <= 0
+    tiny = np.abs(d) <= 1e-6
+    z = np.where(zero, np.where(tiny, 0.0, np.inf), d / np.where(zero, 1.0, se))
+    bg = np.asarray(background, np.float64)
+    missed = np.all(zero & (np.abs(np.asarray(gt, np.float64) - bg) <= pass_spp * 2.0 ** -24 * bg), axis=-1)
+    exact = zero & ~tiny & missed[..., None]
+    level = math.erfc(sigmas / math.sqrt(2))
+    likely = (p_all_missed(coverage, spp, pass_spp) >= level)[..., None]
+    return z, (np.abs(z) <= sigmas) | (exact & likely), exact
 
 
 def _sampled_se(ref) -> np.ndarray:
@@ -274,14 +329,21 @@ def report(results) -> list[str]:
                 f"{c['slope_N_ge_4']['max']:.2f} (max). ![convergence](analytic/convergence.png)", ""]
     if "ztest" in d:
         out += ["**The Monte Carlo ground truths agree with it** (per pixel channel, |z| ≤ 3 with the ground "
-                "truth's standard error and that of the analytic image's sampled pieces):", "",
-                "| scene | size | spp | accepted | without pixels of pieces < 1e-3 px² | channels left out | "
-                "exact pixels |", "|---|---|---|---|---|---|---|"]
+                "truth's standard error and that of the analytic image's sampled pieces; where the ground truth "
+                "is the background with no spread, every sample having missed what the pixel covers, z is "
+                "undefined and an exact test at the same level decides: accepted where the analytic reference "
+                "gives that at least probability 0.0027, the least over how the covered area can fall among a "
+                "pass's strata, (1 − pass_spp · coverage)^passes):", "",
+                "| scene | size | spp | accepted | exact test: accepted / tested | by the z-score alone | "
+                "without pixels of pieces < 1e-3 px² | channels left out | exact pixels |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for name, r in d["ztest"].items():
             at = f" (at `{r['commit'][:12]}`)" if r.get("commit") and r["commit"] != d["meta"]["commit"] else ""
+            exact = (f"{r['exact_accepted']} / {r['exact_tested']} | {100 * r['accepted_3sigma_z_only']:.2f} %"
+                     if "exact_tested" in r else "— | —")
             out.append(f"| `{name}`{at} | {r['size'][0]}² | {r['spp']} | {100 * r['accepted_3sigma']:.2f} % | "
-                       f"{100 * r['accepted_3sigma_without_small_pieces']:.2f} % | {r['channels_with_small_pieces']} | "
-                       f"{r['exact_pixels']:,} / {r['pixels']:,} |")
+                       f"{exact} | {100 * r['accepted_3sigma_without_small_pieces']:.2f} % | "
+                       f"{r['channels_with_small_pieces']} | {r['exact_pixels']:,} / {r['pixels']:,} |")
         out.append("")
     if "ss64" in d:
         out += ["**Regular 64×64 agrees with it to its aliasing error**: " + "; ".join(

@@ -53,6 +53,9 @@ class Analytic:
         object: ``(H, W)`` the object (``Scene.object_group``: a mesh counts as one) that covers most of
             the pixel, −1 where the background does: the id layer every reference writes (DESIGN §5.7).
         face: ``(H, W)`` likewise the face (global index, ``scene.polyhedra``) that covers most of it.
+        coverage: ``(H, W)`` the pixel's area (pixels²) where the camera rays meet something: its
+            visible pieces and, unless ``hide_lights``, the polygon lights' fronts seen over the
+            background; ``1 − coverage`` is the background's share of the pixel.
         blockers: per point light ``k`` (its index in ``scene.lights``), ``(H, W)`` the polyhedron whose
             shadow from ``k`` covers most of the pixel's visible diffuse faces turned toward ``k``, −1
             where the pixel's area outside every such shadow is larger (:func:`_blockers`).
@@ -69,6 +72,7 @@ class Analytic:
     face: np.ndarray = None
     blockers: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
+    coverage: np.ndarray = None
 
 
 class _Film:
@@ -191,10 +195,13 @@ def render(scene: Scene, *, seed: int = 0, progress: bool = True) -> Analytic:
     film = ctx.film
     uncovered = np.clip(1.0 - film.area, 0.0, 1.0)
     film.L += uncovered[:, None] * np.asarray(scene.background)
+    coverage = film.area.copy()
     if not scene.hide_lights:         # polygon lights seen over the background (polylights)
         every = np.arange(W * H)
         for light, covered in zip(ctx.polys, ctx.light_inside):
-            film.L += np.clip(polylights.inside(proj, every, light) - covered, 0.0, 1.0)[:, None] * light[1]
+            seen = np.clip(polylights.inside(proj, every, light) - covered, 0.0, 1.0)
+            film.L += seen[:, None] * light[1]
+            coverage += seen
     sampled_se = np.sqrt(film.var)
     stats = {**ctx.counts, "front_faces": int(len(ctx.faces)), "tiles": len(tiles),
              "exact_pixels": int(np.count_nonzero(exact_px)), "pixels": W * H,
@@ -206,7 +213,8 @@ def render(scene: Scene, *, seed: int = 0, progress: bool = True) -> Analytic:
                     count.reshape(H, W).astype(np.int32), small.reshape(H, W).astype(np.int32),
                     exact_px.reshape(H, W).astype(np.int32), cover.object.ids(uncovered).reshape(H, W),
                     cover.face.ids(uncovered).reshape(H, W),
-                    {k: c.ids(1.0 - c.shadowed).reshape(H, W) for k, c in zip(point_index, cover.blockers)}, stats)
+                    {k: c.ids(1.0 - c.shadowed).reshape(H, W) for k, c in zip(point_index, cover.blockers)}, stats,
+                    np.clip(coverage, 0.0, 1.0).reshape(H, W))
 
 
 class _Cover:
