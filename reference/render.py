@@ -103,7 +103,8 @@ CACHE_VERSION = 4
 #: Bumped when the analytic reference's results change (its entries alone are re-rendered).
 #: 2: occluded sphere lights computed with a bounded error, not sampled.
 #: 3: the ``coverage`` layer.
-ANALYTIC_VERSION = 3
+#: 4: the unoccluded sphere in closed form across the horizon too (no polygon bounds there).
+ANALYTIC_VERSION = 4
 #: Seeds of ground-truth passes: ``seed · 2¹⁶ + pass``.
 _MAX_SEED = _MAX_PASSES = 1 << 16
 

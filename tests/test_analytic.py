@@ -429,6 +429,37 @@ def test_sphere_light_bounds_hold_in_penumbrae(name, load_scene):
     assert caught
 
 
+def test_unoccluded_sphere_between_its_polygons_and_the_shading_model():
+    """The closed form of the unoccluded, horizon-clipped sphere (float64) lies between its tangent
+    disk's inscribed and circumscribed polygons (no occluder; the disk across the horizon too)
+    and matches the shading model's float32 form."""
+    import drjit as dr
+    from beamtracer.backend import Float
+    from beamtracer.shading import cap_projected_solid_angle as model
+    from reference.analytic import spheres
+    rng = np.random.default_rng(2)
+    n = 400
+    C, rho = np.array([0.3, 2.0, -0.4]), 0.6
+    X = rng.uniform(-1.5, 1.5, (n, 3)) * [1, 0.6, 1]
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    r = np.linalg.norm(C - X, axis=1)
+    cos_t, sin_a = np.einsum("rk,rk->r", C - X, nrm) / r, rho / r
+    U = spheres.cap_projected_solid_angle(cos_t, sin_a)
+    inner, outer, _ = spheres._canonical(spheres.SIDES)
+    centre, a, rot = spheres.disk_frames(C, rho, X)
+    p = np.einsum("rij,rj->ri", rot, X - centre) / a[:, None]
+    m = np.einsum("rij,rj->ri", rot, nrm)
+    none = np.zeros((n, 1, 1, 3)), np.zeros((n, 1), int)
+    from beamtracer import polyshadow
+    vi, vo = polyshadow.visible_irradiances([inner, outer], p, m, *none)
+    across = np.abs(cos_t) < sin_a
+    assert 50 < across.sum() < n and np.all(vi.visible <= U + 1e-12) and np.all(U <= vo.visible + 1e-12)
+    f32 = np.array(model(Float(cos_t.astype(np.float32)), Float(sin_a.astype(np.float32))), np.float64)
+    dr.eval()
+    assert np.allclose(U, f32, rtol=1e-4, atol=1e-6)
+
+
 def test_sphere_lights_match_the_ground_truth(load_scene):
     """``pillars`` at 24² under its sphere light, every pixel computed (closed form or bounded):
     against the reference integrator's ground truth (4,096 spp in 64 passes), per pixel channel at

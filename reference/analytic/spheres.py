@@ -17,12 +17,14 @@ between the disk and the cap. The visible irradiance of the sphere is the disk's
 of radiance ``L`` with infinitely many sides. The regular :data:`SIDES`-gons inscribed in the
 disk and circumscribed about it bound it: their visible parts (from the same point, through the
 same occluders) are nested, and irradiance over directions above the horizon is monotone in the
-set, so ``E_in ≤ E ≤ E_out``; with the unoccluded ``U`` exact (above the horizon) the blocked part
+set, so ``E_in ≤ E ≤ E_out``; the unoccluded ``U`` is exact (the cone's projected solid angle,
+horizon clipped, in closed form: :func:`cap_projected_solid_angle`), and the blocked part
 ``B = U − E`` lies between the polygons' blocked parts too, so ``E ∈ [max(E_in, U − B_out),
 min(E_out, U − B_in)]``, an interval only as wide as the part of the thin ring between the two
-polygons that some silhouette half covers. The estimate interpolates the two by area (where the
-disk's area falls between theirs), clamped to the interval; its distance to the interval's farther end
-is the point's error bound. Each polygon's visible irradiance is exact
+polygons that some silhouette half covers (zero where no silhouette meets the light: ``E = U``).
+The estimate is ``U`` less the blocked parts interpolated by area (where the disk's area falls
+between the polygons'), clamped to the interval; its distance to the interval's farther end is
+the point's error bound. Each polygon's visible irradiance is exact
 (:func:`beamtracer.polyshadow.visible_irradiance`): the point, its normal and the occluders are
 moved by the similarity that takes the disk to the unit disk at the origin (solid angles and
 cosines do not change), so one canonical polygon serves every point. The piece's integral is the
@@ -144,20 +146,35 @@ def _bounded(C, rho, pts, nrm, occ, nv, flat):
     """Per point, the estimate of the sphere's visible irradiance (``/ L``), its bound and whether
     the subtraction held (module docstring): ``occ`` ``(R, K, V, 3)`` the candidates' vertices,
     ``nv`` ``(R, K)`` their counts (0: an empty slot, or a candidate culled for the point)."""
-    h = np.einsum("rk,rk->r", C - pts, nrm)
     r = np.linalg.norm(pts - C, axis=1)
-    above = h >= rho
-    U = np.pi * rho * rho * h / r ** 3                    # exact where wholly above (I h / r³ with I = L π ρ²)
-    est, bound, ok = np.where(above, U, 0.0), np.zeros(len(pts)), r > rho
-    # Only points with an occluder slot left, or crossed by their horizon, need the polygons.
-    todo = np.flatnonzero((nv > 0).any(axis=1) | ~above)
+    U = cap_projected_solid_angle(np.einsum("rk,rk->r", C - pts, nrm) / r, rho / r)
+    est, bound, ok = U.copy(), np.zeros(len(pts)), r > rho
+    # Only points with an occluder slot left need the polygons.
+    todo = np.flatnonzero((nv > 0).any(axis=1) & (U > 0))
     if len(todo):
-        e, b, g = _polygons(C, rho, pts[todo], nrm[todo], occ[todo], nv[todo], flat[todo], U[todo], above[todo])
+        e, b, g = _polygons(C, rho, pts[todo], nrm[todo], occ[todo], nv[todo], flat[todo], U[todo])
         est[todo], bound[todo], ok[todo] = e, b, g & ok[todo]
     return est, bound, ok
 
 
-def _polygons(C, rho, pts, nrm, occ, nv, flat, U, above):
+def cap_projected_solid_angle(cos_t: np.ndarray, sin_a: np.ndarray) -> np.ndarray:
+    """``∫ max(0, cos θ) dω`` over the cone of half-angle α (``sin α = ρ/r``) whose axis makes angle
+    ``θ`` with the normal, in float64: the unoccluded sphere's irradiance ``/ L``, the part below
+    the horizon clipped. Wholly above (``cos θ ≥ sin α``) ``π sin²α cos θ`` (``I h / r³``); wholly
+    below 0; between, Snyder's closed form (MSR-TR-96-11, 1996) with ``x = cot α`` and
+    ``y = −x cot θ``: ``(cos θ · acos y − x sin θ √(1 − y²)) sin²α + atan(sin θ √(1 − y²) / x)``
+    (DESIGN §2; the shading model's ``exact`` sphere lights use the same form in float32)."""
+    cos_t = np.clip(cos_t, -1.0, 1.0)
+    sin2 = sin_a * sin_a
+    sin_t = np.sqrt(1.0 - cos_t * cos_t)
+    x = np.sqrt(np.maximum(1.0 / sin2 - 1.0, 0.0))
+    y = np.clip(-x * cos_t / np.maximum(sin_t, 1e-300), -1.0, 1.0)
+    s = sin_t * np.sqrt(1.0 - y * y)
+    part = np.maximum((cos_t * np.arccos(y) - x * s) * sin2 + np.arctan2(s, x), 0.0)
+    return np.where(cos_t >= sin_a, np.pi * sin2 * cos_t, np.where(cos_t <= -sin_a, 0.0, part))
+
+
+def _polygons(C, rho, pts, nrm, occ, nv, flat, U):
     """:func:`_bounded` where the polygons are needed."""
     from beamtracer import polyshadow
     centre, a, rot = disk_frames(C, rho, pts)
@@ -168,13 +185,10 @@ def _polygons(C, rho, pts, nrm, occ, nv, flat, U, above):
     inner, outer, w = _canonical(SIDES)
     vi, vo = polyshadow.visible_irradiances([inner, outer], p, n, o, nv, flat)
     E_in, E_out = vi.visible, vo.visible
-    lo, hi = E_in, np.maximum(E_out, E_in)
-    lo = np.where(above, np.maximum(lo, U - (vo.unoccluded - E_out)), lo)
-    hi = np.where(above, np.minimum(hi, U - (vi.unoccluded - E_in)), hi)
-    hi = np.maximum(hi, lo)
-    guess = np.where(above, U - ((vi.unoccluded - E_in) + w * ((vo.unoccluded - E_out) - (vi.unoccluded - E_in))),
-                     E_in + w * (E_out - E_in))
-    est = np.clip(guess, lo, hi)
+    B_in, B_out = vi.unoccluded - E_in, vo.unoccluded - E_out
+    lo = np.maximum(E_in, U - B_out)
+    hi = np.maximum(np.minimum(E_out, U - B_in), lo)
+    est = np.clip(U - (B_in + w * (B_out - B_in)), lo, hi)
     return est, np.maximum(est - lo, hi - est), vi.ok & vo.ok
 
 
