@@ -626,6 +626,12 @@ def test_z_decision_tests_all_background_pixels_exactly():
     # Uniform independent samples (one a pass, summed exactly): the borderline pixel passes.
     gt[0, 2] = np.float32(bg)
     assert z_decision(gt - analytic, se, gt, bg, coverage, 2048, 1)[1][0, 2].all()
+    # A spread of float32 round-off: a difference below the ground truth's resolution (64 · 2⁻²⁴ of
+    # 0.1 is 3.8e-7) is accepted, one above it still rejected by |z|.
+    g = np.full((1, 2, 3), 0.1)
+    z, ok, _ = z_decision(np.array([[[1e-8] * 3, [1e-6] * 3]]), np.full((1, 2, 3), 1e-10), g, bg,
+                          np.ones((1, 2)), 2048, 64)
+    assert (np.abs(z) > 3).all() and ok.tolist() == [[[True] * 3, [False] * 3]]
 
 
 def test_error_against_time_reads_the_analytic_reference(tmp_path, monkeypatch):

@@ -130,6 +130,7 @@ def ztest(force: bool = False, scenes=None) -> dict:
             "accepted_3sigma_z_only": float(np.mean(ok_z)),
             "exact_tested": int(np.count_nonzero(exact)), "exact_accepted": int(np.count_nonzero(ok & exact)),
             "exact_test": EXACT_TEST,
+            "unresolved_accepted": int(np.count_nonzero(ok & ~ok_z & ~exact)),
             "accepted_3sigma_without_small_pieces": float(np.mean(ok[~rare])),
             "channels_with_small_pieces": int(np.count_nonzero(rare)),
             "rejected_with_small_pieces": int(np.count_nonzero(~ok & rare)),
@@ -141,7 +142,8 @@ def ztest(force: bool = False, scenes=None) -> dict:
         r = rows[name]
         print(f"z-test {name:7s} {100 * r['accepted_3sigma']:.2f}% of channels accepted at 3σ "
               f"({r['spp']} spp ground truth; {r['exact_accepted']} of {r['exact_tested']} by the exact test of "
-              f"the all-background channels; {100 * r['accepted_3sigma_z_only']:.2f}% by |z| ≤ 3 alone); "
+              f"the all-background channels, {r['unresolved_accepted']} below its float32 resolution; "
+              f"{100 * r['accepted_3sigma_z_only']:.2f}% by |z| ≤ 3 alone); "
               f"{100 * r['accepted_3sigma_without_small_pieces']:.2f}% in pixels without pieces under {SMALL} "
               f"pixel² ({r['channels_with_small_pieces']} channels left out)")
     return rows
@@ -181,6 +183,9 @@ def z_decision(d, se, gt, background, coverage, spp: int, pass_spp: int, sigmas:
     float32 sum of ``pass_spp`` samples: ``pass_spp · 2⁻²⁴`` relative): every sample missed what
     the pixel covers, or met only points shaded as the background, at least as likely. Those are
     accepted (``exact``) where :func:`p_all_missed` is at least the two-sided level of ``sigmas``.
+    A difference below the ground truth's own float32 resolution (:func:`unresolved`) is accepted
+    whatever the spread: a spread of float32 round-off (a pixel every sample of which has the
+    same radiance) is no standard error of the mean.
     """
     d, se = np.asarray(d, np.float64), np.asarray(se, np.float64)
     zero = se <= 0
@@ -191,7 +196,13 @@ def z_decision(d, se, gt, background, coverage, spp: int, pass_spp: int, sigmas:
     exact = zero & ~tiny & missed[..., None]
     level = math.erfc(sigmas / math.sqrt(2))
     likely = (p_all_missed(coverage, spp, pass_spp) >= level)[..., None]
-    return z, (np.abs(z) <= sigmas) | (exact & likely), exact
+    return z, (np.abs(z) <= sigmas) | (exact & likely) | unresolved(d, gt, pass_spp), exact
+
+
+def unresolved(d, gt, pass_spp: int) -> np.ndarray:
+    """Where ``|d|`` is within the rounding of the ground truth ``gt``: a pass's float32 sum of
+    ``pass_spp`` samples rounds to ``pass_spp · 2⁻²⁴`` of its value (as for the background above)."""
+    return np.abs(np.asarray(d, np.float64)) <= pass_spp * 2.0 ** -24 * np.abs(np.asarray(gt, np.float64))
 
 
 def _sampled_se(ref) -> np.ndarray:
