@@ -344,14 +344,15 @@ def report(results) -> list[str]:
                 "is the background with no spread, every sample having missed what the pixel covers, z is "
                 "undefined and an exact test at the same level decides: accepted where the analytic reference "
                 "gives that at least probability 0.0027, the least over how the covered area can fall among a "
-                "pass's strata, (1 − pass_spp · coverage)^passes):", "",
-                "| scene | size | spp | accepted | exact test: accepted / tested | by the z-score alone | "
-                "without pixels of pieces < 1e-3 px² | channels left out | exact pixels |",
-                "|---|---|---|---|---|---|---|---|---|"]
+                "pass's strata, (1 − pass_spp · coverage)^passes; a difference below the ground truth's float32 "
+                "resolution, pass_spp · 2⁻²⁴ of its value, is accepted whatever the spread):", "",
+                "| scene | size | spp | accepted | exact test: accepted / tested | below float32 resolution | "
+                "by the z-score alone | without pixels of pieces < 1e-3 px² | channels left out | exact pixels |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
         for name, r in d["ztest"].items():
             at = f" (at `{r['commit'][:12]}`)" if r.get("commit") and r["commit"] != d["meta"]["commit"] else ""
-            exact = (f"{r['exact_accepted']} / {r['exact_tested']} | {100 * r['accepted_3sigma_z_only']:.2f} %"
-                     if "exact_tested" in r else "— | —")
+            exact = (f"{r['exact_accepted']} / {r['exact_tested']} | {r.get('unresolved_accepted', '—')} | "
+                     f"{100 * r['accepted_3sigma_z_only']:.2f} %" if "exact_tested" in r else "— | — | —")
             out.append(f"| `{name}`{at} | {r['size'][0]}² | {r['spp']} | {100 * r['accepted_3sigma']:.2f} % | "
                        f"{exact} | {100 * r['accepted_3sigma_without_small_pieces']:.2f} % | "
                        f"{r['channels_with_small_pieces']} | {r['exact_pixels']:,} / {r['pixels']:,} |")
