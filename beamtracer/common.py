@@ -244,6 +244,27 @@ def full_opaque(t, value, n: int):
     return dr.zeros(t, n) + dr.opaque(t, value)
 
 
+#: The alignment (bytes) of a numpy buffer that Dr.Jit maps: a packet of 8 lanes of 64 bits.
+ALIGN = 64
+
+
+def aligned(a) -> np.ndarray:
+    """The numpy array ``a``, C-contiguous and starting at a multiple of :data:`ALIGN` bytes (a copy
+    where it is not).
+
+    Dr.Jit maps a numpy buffer as it is and declares its loads ``align 1`` where the buffer is not
+    aligned to a packet, ``align 32`` (a scalar: ``align 4``) where it is: numpy aligns to 16 bytes,
+    so the same kernel came in two texts, by chance, and one was compiled again (DESIGN §9)."""
+    a = np.ascontiguousarray(a)
+    if a.ctypes.data % ALIGN == 0:
+        return a
+    buf = np.empty(a.nbytes + ALIGN, np.uint8)
+    off = -buf.ctypes.data % ALIGN
+    out = buf[off:off + a.nbytes].view(a.dtype).reshape(a.shape)
+    out[...] = a
+    return out
+
+
 def device(t, a):
     """The numpy array ``a`` as a Dr.Jit array of type ``t``, copied into Dr.Jit's own memory.
 
@@ -251,11 +272,23 @@ def device(t, a):
     allocation to the next, and ``dr.freeze`` keys a recording on that
     alignment (DESIGN §9): a grid built again for the same scene re-recorded
     every frozen beam test (measured). A scatter copies it into Dr.Jit's own,
-    aligned memory (a gather by ``arange`` would be elided as an identity).
+    aligned memory (a gather by ``arange`` would be elided as an identity),
+    from a buffer :func:`aligned` (the copy's kernel has one text).
     """
-    y = _copy(t(a))
+    y = _copy(t(aligned(a)))
     dr.eval(y)
     return y
+
+
+def two_lanes(idx: UInt32) -> UInt32:
+    """The index array ``idx`` evaluated, its lane repeated if it has one: a kernel of one lane is a
+    kernel of its own (Dr.Jit loads every input as a scalar), compiled for the scene whose data
+    happens to give one lane; two lanes share the kernel of any width, the index an input of it
+    either way (DESIGN §9, "Opaque values")."""
+    if dr.width(idx) == 1:
+        idx = dr.gather(UInt32, idx, dr.zeros(UInt32, 2))
+    dr.eval(idx)
+    return idx
 
 
 def n_true(mask) -> int:

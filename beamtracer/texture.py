@@ -29,7 +29,7 @@ import drjit as dr
 import numpy as np
 
 from .backend import Array2f, Array3f, Bool, Float, Int32, UInt32
-from .common import ExactSum, expand, f32
+from .common import ExactSum, device, expand, f32
 from .scene import Scene
 
 #: Texels per side of a rasterised checkerboard tile (two checks).
@@ -124,12 +124,13 @@ def build(scene: Scene) -> tuple[Textures | None, list[int]]:
             widths.append(a.shape[1])
             heights.append(a.shape[0])
     tex = Textures(
-        texels=Float(np.concatenate(chunks)), level_offset=UInt32(np.array(offsets, np.uint32)),
-        level_width=UInt32(np.array(widths, np.uint32)), level_height=UInt32(np.array(heights, np.uint32)),
-        texels_per_unit_u=Float(np.array([u for u, _ in per_unit], np.float32)),
-        texels_per_unit_v=Float(np.array([v for _, v in per_unit], np.float32)),
-        n_levels=UInt32(np.array([len(p) for p in pyramids], np.uint32)), max_levels=L,
-        count=len(tiles), nearest_level0=Bool(np.array(nearest)))
+        texels=device(Float, np.concatenate(chunks)), level_offset=device(UInt32, np.array(offsets, np.uint32)),
+        level_width=device(UInt32, np.array(widths, np.uint32)),
+        level_height=device(UInt32, np.array(heights, np.uint32)),
+        texels_per_unit_u=device(Float, np.array([u for u, _ in per_unit], np.float32)),
+        texels_per_unit_v=device(Float, np.array([v for _, v in per_unit], np.float32)),
+        n_levels=device(UInt32, np.array([len(p) for p in pyramids], np.uint32)), max_levels=L,
+        count=len(tiles), nearest_level0=device(Bool, np.array(nearest)))
     return tex, ids
 
 

@@ -30,7 +30,7 @@ import numpy as np
 from .. import beams
 from ..backend import Array3f, Bool, UInt32
 from ..camera import generate_rays
-from ..common import NONE, n_true, total, u32
+from ..common import NONE, device, n_true, total, u32
 from ..trace import plane_of
 from . import softbeam
 from .env import BeamEnv
@@ -233,7 +233,7 @@ def _sample_false_positives(env: BeamEnv, apex, P, blocked, blocker, stats: Stat
         return
     take = idx[np.linspace(0, len(idx) - 1, min(per_call, len(idx))).astype(int)]
     # Always per_call lanes (repeated): a gather's kernel bakes its width in, one compiled per width.
-    sel = UInt32(np.resize(take, per_call).astype(np.uint32))
+    sel = device(UInt32, np.resize(take, per_call).astype(np.uint32))   # aligned: one kernel text
     ap = np.array(dr.gather(Array3f, dr.zeros(Array3f, dr.width(blocked)) + apex, sel)).T
     cs = [np.array(dr.gather(Array3f, c, sel)).T for c in P]
     objs = np.array(dr.gather(UInt32, blocker, sel))

@@ -48,7 +48,7 @@ import numpy as np
 
 from .. import accel, beams
 from ..backend import Array3f, Bool, Float, UInt32
-from ..common import NONE, expand, f32, n_true, opaque3, total
+from ..common import NONE, device, expand, f32, n_true, opaque3, total
 from .regions import LIT, SHADOW, UNKNOWN
 
 #: Candidate slots per list (:data:`.beams.MAX_CANDIDATES`).
@@ -89,7 +89,7 @@ class CandidateLists:
         """The rows of ``parts`` one after the other (row ids offset by the earlier parts' rows)."""
         if not parts:
             return CandidateLists(UInt32(NONE), UInt32(NONE), UInt32(NONE))
-        return CandidateLists(*(UInt32(np.concatenate([np.array(getattr(x, f)) for x in parts]))
+        return CandidateLists(*(device(UInt32, np.concatenate([np.array(getattr(x, f)) for x in parts]))
                                 for f in ("slots", "count", "receiver")))
 
     @property
