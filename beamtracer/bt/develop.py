@@ -28,7 +28,7 @@ import drjit as dr
 
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, ExactSum, expand, f32, full_opaque, n_true, plane_t, reduce_mode, shift_of, u32
+from ..common import NONE, ExactSum, expand, f32, full_opaque, n_true, plane_t, reduce_mode, shift_of, two_lanes, u32
 from ..shading import DIFFUSE, FirstHits, Rays, Records, TexturedNodes, radiance
 from ..trace import plane_of
 from . import raytree
@@ -311,8 +311,11 @@ class Developer:
         # First the pixels with a contested corner (few, often none), then the exact test on those.
         some = dr.compress((dr.gather(UInt32, t.contested, quad[0]) | dr.gather(UInt32, t.contested, quad[1]) |
                             dr.gather(UInt32, t.contested, quad[2]) | dr.gather(UInt32, t.contested, quad[3])) != 0)
-        if dr.width(some) == 0:
+        n_some = dr.width(some)
+        if n_some == 0:
             return
+        some = two_lanes(some)      # one pixel: twice (a wavefront of one lane compiles kernels of its own)
+        copies = dr.width(some) // n_some
         r_s = dr.gather(UInt32, r, some)
         o_r, f_r = dr.gather(UInt32, reg.obj, r_s), dr.gather(UInt32, reg.face, r_s)
         s_r = [dr.gather(UInt32, state, r_s) for state in reg.states]
@@ -322,16 +325,20 @@ class Developer:
             for state, mine in zip(t.states, s_r):
                 other |= (dr.gather(UInt32, state, i) != mine) & (o_r != NONE)   # a miss has no light states
             sel_s = dr.compress(other)
-            if dr.width(sel_s) == 0:
+            n = dr.width(sel_s) // copies             # the pixels (a repeated one once)
+            if n == 0:
                 continue
-            sel = dr.gather(UInt32, some, sel_s)     # the pixels' lanes in the region's wavefront
+            # The pixels' lanes in the region's wavefront: a lone one twice, the same value written twice.
+            sel = two_lanes(dr.gather(UInt32, some, sel_s))
             rr = dr.gather(UInt32, r, sel)
-            Xc, Yc = dr.gather(UInt32, px, sel) + dx, dr.gather(UInt32, py, sel) + dy
+            # The corner's offset and N opaque: one kernel for the four corners and every subdivision.
+            Xc, Yc = dr.gather(UInt32, px, sel) + u32(dx), dr.gather(UInt32, py, sel) + u32(dy)
             L, rec = self.shade_known(Array2f(Float(Xc) + self.ox, Float(Yc) + self.oy),
                                       dr.gather(UInt32, reg.obj, rr), dr.gather(UInt32, reg.face, rr),
                                       [dr.gather(UInt32, state, rr) for state in reg.states], env.pixel_angle, Bool(True),
-                                      key=self.global_key(Xc * N, Yc * N),
+                                      key=self.global_key(Xc * u32(N), Yc * u32(N)),
                                       rows=[dr.gather(UInt32, rw, rr) for rw in reg.rows], split_texture=Tc is not None)
+            self.stats.known_rays -= dr.width(sel) - n      # the repeats counted once
             Lc[k] = Array3f(Lc[k])
             dr.scatter(Lc[k], L, sel)
             if Tc is not None:
