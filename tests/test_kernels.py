@@ -155,3 +155,53 @@ def test_the_copy_finder_finds_a_baked_size(history):
     opaque = _kernels(lambda: dr.eval(dr.arange(UInt32, 64) // dr.opaque(UInt32, 11) + 1))
     assert _copies_with_other_constants(_kernels(lambda: dr.eval(dr.arange(UInt32, 64) // dr.opaque(UInt32, 5) + 1)),
                                         opaque) == 0
+
+
+#: A load Dr.Jit declares ``align 1`` (but a scalar byte's, a mask's, aligned by nature): its input is
+#: a numpy buffer mapped as it is, off a packet's alignment (numpy aligns to 16 bytes), so the same
+#: kernel's text changes by chance.
+_UNALIGNED = re.compile(r"= load (?!i8,)[^\n]*, align 1,")
+
+
+@pytest.mark.parametrize("scene", ["tiny_boxes", "tiny_effects"])
+def test_no_kernel_reads_an_unaligned_buffer(load_scene, history, scene):
+    """Every array a render's kernels read is in aligned memory (``common.device``, ``aligned``):
+    a numpy buffer mapped as it is made a kernel ``align 1`` or ``align 32`` by chance, two texts
+    of one kernel, and the second was compiled again (``tiny_effects``: textures, a sphere light)."""
+    s = load_scene(scene).with_width(24)
+    ks = _kernels(lambda: bt.render(s, bt.BTSettings(subdiv=2), progress=False))
+    bad = [h[:8] for h, ir in ks.items() if _UNALIGNED.search(ir)]
+    assert not bad, f"{len(bad)} of {len(ks)} kernels read an unaligned input: {bad[:5]}"
+
+
+def test_the_unaligned_check_finds_a_mapped_buffer(history):
+    """The check can fail: a numpy buffer 16 bytes off alignment, mapped as it is, is read ``align 1``;
+    through ``common.aligned`` it is not."""
+    import numpy as np
+
+    from beamtracer.backend import UInt32
+    from beamtracer.common import ALIGN, aligned
+    raw = np.zeros(64 * 4 + ALIGN, np.uint32)
+    start = (-raw.ctypes.data % ALIGN) // 4 + 4           # 16 bytes past an aligned address
+    off = raw[start:start + 64]
+
+    def run(a):
+        return lambda: dr.eval(UInt32(a) * 3 + 1)
+    assert any(_UNALIGNED.search(ir) for ir in _kernels(run(off)).values())
+    assert not any(_UNALIGNED.search(ir) for ir in _kernels(run(aligned(off))).values())
+
+
+def test_a_lone_lane_shares_the_kernel_of_many(history):
+    """A wavefront of one lane is a kernel of its own (every input a scalar); ``common.two_lanes``
+    repeats the lane, and the kernel is that of any other width."""
+    from beamtracer.backend import Float, UInt32
+    from beamtracer.common import device, two_lanes
+    import numpy as np
+    table = device(Float, np.arange(8, dtype=np.float32))
+
+    def run(idx):
+        return lambda: dr.eval(dr.gather(Float, table, idx) * 2 + 1)
+    many = _kernels(run(device(UInt32, np.array([1, 5, 2], np.uint32))))
+    lone = _kernels(run(device(UInt32, np.array([3], np.uint32))))
+    assert set(lone).isdisjoint(many)
+    assert set(_kernels(run(two_lanes(device(UInt32, np.array([3], np.uint32)))))) <= set(many)
