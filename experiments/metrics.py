@@ -180,6 +180,19 @@ def psnr(test, ref, mask=None) -> float | None:
     return float(peak_signal_noise_ratio(r, t, data_range=1.0))
 
 
+def rmse(test, ref, mask=None) -> float | None:
+    """Root mean squared error of the linear RGB images (no encoding, no clipping); None for an
+    empty mask."""
+    t, r = check_pair(test, ref)
+    m = _check_mask(mask, r.shape)
+    d = t.astype(np.float64) - r.astype(np.float64)
+    if m is not None:
+        d = d[m]
+        if not d.size:
+            return None
+    return float(np.sqrt(np.mean(d ** 2)))
+
+
 def ssim_map(test, ref) -> np.ndarray:
     """Per-pixel SSIM ``(H, W)`` of the sRGB-encoded images, mean over channels.
 
@@ -421,7 +434,7 @@ def compare(test_rgb, ref_rgb, test_layers: Mapping[str, np.ndarray] | None = No
 
     Returns:
         ``width``, ``height``; ``psnr``, ``ssim``, ``ciede2000``, ``flip``,
-        ``relmse`` and each with ``_edges`` (None where there are no edge
+        ``relmse``, ``rmse`` (linear) and each with ``_edges`` (None where there are no edge
         pixels); ``edge_pixels``, ``edge_source``; ``objects_rate``,
         ``objects_seen_by_ref``, ``objects_seen_by_both`` and the same for
         ``shadows_`` (None without the layers on both sides).
@@ -439,9 +452,10 @@ def compare(test_rgb, ref_rgb, test_layers: Mapping[str, np.ndarray] | None = No
     f = flip_map(t, r)
     out = {"width": w, "height": h,
            "psnr": psnr(t, r), "ssim": _mean(s, interior), "ciede2000": _mean(d, None),
-           "flip": _mean(f, None), "relmse": relmse(t, r),
+           "flip": _mean(f, None), "relmse": relmse(t, r), "rmse": rmse(t, r),
            "psnr_edges": psnr(t, r, mask), "ssim_edges": _mean(s, interior & mask),
            "ciede2000_edges": _mean(d, mask), "flip_edges": _mean(f, mask), "relmse_edges": relmse(t, r, mask),
+           "rmse_edges": rmse(t, r, mask),
            "edge_pixels": int(mask.sum()), "edge_source": source}
 
     for kind, seen in (("objects", objects_seen), ("shadows", shadows_seen)):

@@ -1,13 +1,16 @@
 """Sweeps: render time, rays and error against grid resolution and pixel subdivision (Figs. 13, 14).
 
 ``beamtracer sweep SCENE --method bt,rt --grid 10,30,50,70,90 --subdiv 1,2,4,8
-[--width W] [--repeats R] [--no-error] [--mitsuba] [-o DIR] [--force]
+[--width W] [--repeats R] [--no-error] [--no-analytic] [--mitsuba] [-o DIR] [--force]
 [--scheduler tcp://HOST:PORT | --workers N]``
 renders ``SCENE`` by each method at each (grid, subdiv) point and writes
 ``sweep.csv``, ``sweep.json``, ``meta.json`` and plots of time, rays per pixel,
-bt/rt and error (PSNR and mean CIEDE2000 against the Mitsuba ground truth; none
-with ``--no-error``) against each setting into ``DIR`` (default
-``results/sweep/<scene>/``).
+bt/rt and error (PSNR and mean CIEDE2000 against the Mitsuba ground truth and,
+where it covers the scene, against the analytic reference, DESIGN §7.1: columns
+``psnr_vs_analytic``, ``ciede2000_vs_analytic``, ``rmse_vs_analytic``, and the
+ground truth's own in ``meta.json``; none with ``--no-error``, none against the
+analytic reference with ``--no-analytic``) against each setting into ``DIR``
+(default ``results/sweep/<scene>/``).
 
 A point (:func:`point`) is the unit of work (DESIGN §8): its grid is built
 once (its build time reported apart, in ``build_s``); the methods run
@@ -72,7 +75,7 @@ class PointsFailed(BeamtracerError):
 
 def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, mitsuba: bool = False,
             cache: harness.Cache | None = None, progress: bool = True, engine=None,
-            failed: list | None = None) -> list[dict]:
+            failed: list | None = None, analytic=None) -> list[dict]:
     """One row per (grid, subdiv, method): median render time, build time, rays, error, where measured.
 
     Each (grid, subdiv) is a point (:func:`point`), run whole by ``engine``
@@ -87,6 +90,8 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
         methods: ``rt`` and/or ``bt``.
         repeats: timed runs per method and point (after one warm-up).
         gt: the ground truth (:func:`experiments.harness.ground_truth`) for the error, or None.
+        analytic: the analytic reference (:func:`experiments.harness.analytic_truth`) for the error
+            against it beside (``psnr_vs_analytic``, ...), or None.
         mitsuba: add Mitsuba's stock ``direct`` at regular N×N (method ``direct``) to the point at
             the grid nearest 70, timed there interleaved with the methods.
         cache: where measured points are kept (resume; its ``force`` measures them again); None: no cache.
@@ -99,20 +104,23 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
     engine = engine or Serial()
     mitsuba_grid = min(grids, key=lambda g: abs(g - 70))
     gt_image = gt.image if gt is not None else None
+    analytic_image = analytic.image if analytic is not None else None
     done, tasks = {}, []
     for N in grids:
         for n in subdivs:
             mi = mitsuba and N == mitsuba_grid
-            key = cache.key(scene, "point", {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats,
-                                             "error": gt is not None, "mitsuba": "direct" if mi else False,
-                                             "rows": ROWS}) if cache else None
+            what = {"grid": N, "subdiv": n, "methods": list(methods), "repeats": repeats, "error": gt is not None,
+                    "mitsuba": "direct" if mi else False, "rows": ROWS}
+            if analytic is not None:     # the errors against it too (points without them keep their keys)
+                what["analytic"] = True
+            key = cache.key(scene, "point", what) if cache else None
             rec = cache.load(key) if cache else None
             if rec is not None:
                 done[N, n] = rec["rows"]
                 continue
             tasks.append(Task(f"{scene.name} g{N} {n}x{n}", point,
                               {"scene": scene, "N": N, "n": n, "methods": tuple(methods), "repeats": repeats,
-                               "gt_image": gt_image, "mitsuba": mi}, (N, n, key)))
+                               "gt_image": gt_image, "mitsuba": mi, "analytic_image": analytic_image}, (N, n, key)))
     bar = Progress(len(grids) * len(subdivs), f"sweep {scene.name}", progress)
     for _ in done:
         bar.step()
@@ -142,7 +150,8 @@ def measure(scene, grids, subdivs, methods=METHODS, repeats: int = 3, gt=None, m
     return [r for N in grids for n in subdivs for r in done.get((N, n), [])]
 
 
-def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=None, mitsuba: bool = False) -> list[dict]:
+def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=None, mitsuba: bool = False,
+          analytic_image=None) -> list[dict]:
     """One point of a sweep, measured whole where it runs: grid ``N``, subdivision ``n``.
 
     The grid is built once (its time in ``build_s``); with ``mitsuba``, Mitsuba's stock ``direct``
@@ -150,14 +159,13 @@ def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=Non
     phase, as a grid build is). The methods and stock ``direct`` at regular ``n×n`` (method
     ``direct``, no grid) then run interleaved after a warm-up of each
     (:func:`experiments.timing.interleaved`), so their ratios are taken on one machine under one
-    load. The error is against ``gt_image``, for our methods only (stock ``direct``'s image is not
-    our shading model's: no ambient term). Every row records where it was measured
-    (:func:`experiments.cluster.where`).
+    load. The error is against ``gt_image`` and against ``analytic_image`` (:func:`errors`), for our
+    methods only (stock ``direct``'s image is not our shading model's: no ambient term). Every row
+    records where it was measured (:func:`experiments.cluster.where`).
     """
     from beamtracer import grid as grid_mod
 
     from .cluster import where
-    from .metrics import ciede2000, psnr
     from .timing import interleaved
     t0 = time.perf_counter()
     g = grid_mod.build(scene, N)
@@ -179,11 +187,24 @@ def point(scene, N: int, n: int, methods=METHODS, repeats: int = 3, gt_image=Non
                "rays_per_pixel": round(float(st.get("rays_per_pixel", n * n)), 4),
                "traversals_per_pixel": round(float(st.get("traversals_per_pixel",
                                                           st.get("rays_per_pixel", n * n))), 4)}
-        if gt_image is not None and ours:
-            row["psnr"] = round(psnr(r.image, gt_image), 4)
-            row["ciede2000"] = round(ciede2000(r.image, gt_image), 5)
+        if ours:
+            row.update(errors(r.image, gt_image, analytic_image))
         rows.append({**row, **machine})
     return rows
+
+
+def errors(image, gt_image=None, analytic_image=None) -> dict:
+    """A sweep row's error columns: PSNR, mean CIEDE2000 and linear RMSE of ``image`` against the
+    ground truth (``psnr``, ...) and against the analytic reference (``psnr_vs_analytic``, ...),
+    each where given."""
+    from .metrics import ciede2000, psnr, rmse
+    out = {}
+    for truth, suffix in ((gt_image, ""), (analytic_image, harness.VS_ANALYTIC)):
+        if truth is not None:
+            out.update({"psnr" + suffix: round(psnr(image, truth), 4),
+                        "ciede2000" + suffix: round(ciede2000(image, truth), 5),
+                        "rmse" + suffix: float(f"{rmse(image, truth):.6g}")})
+    return out
 
 
 def ratio(rows: list[dict], scene: str, grid, subdiv: int, a: str = "bt", b: str = "rt") -> float | None:
@@ -243,7 +264,8 @@ def mitsuba_name(method: str | None) -> str:
 
 def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
     """``time_vs_grid.png``, ``time_vs_subdiv.png``, ``rays_vs_subdiv.png``, ``ratio_vs_subdiv.png``
-    (bt over rt, each point on its own machine) and (with error) ``error_vs_subdiv.png``: one line per
+    (bt over rt, each point on its own machine) and (with error) ``error_vs_subdiv.png``,
+    ``ciede2000_vs_subdiv.png`` and, against the analytic reference, ``error_vs_analytic_vs_subdiv.png``: one line per
     method and other setting. Rows from several hosts say so in the title: their times compare
     within a host only."""
     import matplotlib
@@ -264,6 +286,9 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
     if any("psnr" in r for r in rows):
         panels.append(("error_vs_subdiv", "subdiv", subdivs, grids, "psnr", "PSNR against the ground truth [dB]"))
         panels.append(("ciede2000_vs_subdiv", "subdiv", subdivs, grids, "ciede2000", "mean CIEDE2000"))
+    if any("psnr" + harness.VS_ANALYTIC in r for r in rows):
+        panels.append(("error_vs_analytic_vs_subdiv", "subdiv", subdivs, grids, "psnr" + harness.VS_ANALYTIC,
+                       "PSNR against the analytic reference [dB]"))
     for stem, x, xs, others, key, ylabel in panels:
         if len(xs) < 2:
             continue
@@ -308,23 +333,32 @@ def plot(rows: list[dict], out: Path, title: str) -> list[Path]:
 
 
 def sweep(s, grids, subdivs, methods, repeats: int, out: Path, error: bool = True, mitsuba: bool = False,
-          force: bool = False, quick: bool = False, engine=None, failed: list | None = None) -> list[dict]:
+          force: bool = False, quick: bool = False, engine=None, failed: list | None = None,
+          analytic: bool = True) -> list[dict]:
     """Measure (:func:`measure`, its points run by ``engine``) and write ``out/sweep.{csv,json}``,
-    ``meta.json`` (with the points that failed) and the plots.
+    ``meta.json`` (with the points that failed, and under ``settings.analytic`` the analytic
+    reference's record: :func:`experiments.harness.analytic_record`, the ground truth's own errors
+    against it among them) and the plots.
 
-    ``failed``: see :func:`measure`; the points measured are written either way (nothing when none is).
+    ``error``: against the ground truth; ``analytic`` (with ``error``): against the analytic
+    reference too, where it covers the scene. ``failed``: see :func:`measure`; the points measured
+    are written either way (nothing when none is).
     """
     from .tables import write_rows
     out.mkdir(parents=True, exist_ok=True)
     gt = harness.ground_truth(s, quick, force) if error else None
+    a = harness.analytic_truth(s, quick, force) if error and analytic else None
     errors = []
     rows = measure(s, grids, subdivs, methods, repeats, gt, mitsuba, cache=harness.Cache(out / "points", force),
-                   progress=True, engine=engine, failed=errors)
+                   progress=True, engine=engine, failed=errors, analytic=a)
     if rows:
         write_rows(out, "sweep", rows, {"scene": s.name, "width": s.camera.width, "height": s.camera.height,
                                        "grids": grids, "subdivs": subdivs, "methods": methods, "repeats": repeats,
-                                       "error": "PSNR, mean CIEDE2000 against the Mitsuba ground truth" if error
-                                       else None,
+                                       "error": ("PSNR, mean CIEDE2000, RMSE against the Mitsuba ground truth"
+                                                 + (" and (_vs_analytic) against the analytic reference"
+                                                    if a is not None else "")) if error else None,
+                                       "analytic": (harness.analytic_record(s, a, gt) if error and analytic
+                                                    else {"covered": False, "why": "not asked for"}),
                                        "mitsuba": (f"Mitsuba 3 stock direct, regular NxN, N² spp, in the point at "
                                                    f"the grid nearest 70 (reference.stock; {CAVEAT})"
                                                    if mitsuba else None),
@@ -374,7 +408,8 @@ def report(results: Path) -> list[str]:
             f" Its points were measured on {len(per_host)} hosts ("
             + ", ".join(f"{h}: {n}" for h, n in per_host.items())
             + "): times compare within a host, ratios within a point." if len(per_host) > 1 else ""), ""]
-        for stem in ("time_vs_grid", "time_vs_subdiv", "rays_vs_subdiv", "ratio_vs_subdiv", "error_vs_subdiv"):
+        for stem in ("time_vs_grid", "time_vs_subdiv", "rays_vs_subdiv", "ratio_vs_subdiv", "error_vs_subdiv",
+                     "error_vs_analytic_vs_subdiv"):
             if (p.parent / f"{stem}.png").exists():
                 out.append(harness.image_link(f"{rel}/{stem}.png", stem))
         out.append("")
@@ -383,18 +418,40 @@ def report(results: Path) -> list[str]:
         out.append(f"Fastest bt point: grid {best['grid']}, {best['subdiv']}×{best['subdiv']}, {best['time_s']:.3f} s; "
                    f"fastest rt point: grid {bestr['grid']}, {bestr['subdiv']}×{bestr['subdiv']}, "
                    f"{bestr['time_s']:.3f} s.")
-        top = max(r["subdiv"] for r in rows)
-        err = {m: max((r for r in rows if r["method"] == m and r["subdiv"] == top and r.get("psnr") is not None),
-                      key=lambda r: r["psnr"], default=None) for m in ("bt", "rt")}
-        if err["bt"] and err["rt"]:
-            gap = err["rt"]["psnr"] - err["bt"]["psnr"]
-            worse = harness.verdict(err["bt"]["psnr"], err["rt"]["psnr"], lower_is_better=False, noise=1.0) == "worse"
-            out.append(f"At {top}×{top} the best PSNR against the ground truth is {err['bt']['psnr']:.2f} dB for bt "
-                       f"and {err['rt']['psnr']:.2f} dB for rt" + (
-                           f": the beam tracer's PSNR is {gap:.1f} dB below the ray tracer's at the same limit."
-                           if worse else "."))
-        out.append("")
+        errors = harness.sentences(*(best_psnr_sentence(rows, k) for k in ("psnr", "psnr" + harness.VS_ANALYTIC)),
+                                   _analytic_sentence(p.parent))
+        out += ([errors] if errors else []) + [""]
     return out
+
+
+def best_psnr_sentence(rows: list[dict], key: str = "psnr") -> str:
+    """At the top subdivision, the best ``key`` (``psnr``: against the ground truth;
+    ``psnr_vs_analytic``: against the analytic reference) of bt and of rt, and whether bt's is more
+    than 1 dB below; "" where the rows have no such column."""
+    top = max(r["subdiv"] for r in rows)
+    err = {m: max((r for r in rows if r["method"] == m and r["subdiv"] == top and r.get(key) is not None),
+                  key=lambda r: r[key], default=None) for m in ("bt", "rt")}
+    if not (err["bt"] and err["rt"]):
+        return ""
+    gap = err["rt"][key] - err["bt"][key]
+    worse = harness.verdict(err["bt"][key], err["rt"][key], lower_is_better=False, noise=1.0) == "worse"
+    truth = "the analytic reference" if key.endswith(harness.VS_ANALYTIC) else "the ground truth"
+    return (f"At {top}×{top} the best PSNR against {truth} is {err['bt'][key]:.2f} dB for bt "
+            f"and {err['rt'][key]:.2f} dB for rt" + (
+                f": the beam tracer's PSNR is {gap:.1f} dB below the ray tracer's at the same limit."
+                if worse else "."))
+
+
+def _analytic_sentence(folder: Path) -> str:
+    """The ground truth's own PSNR against the analytic reference, from ``meta.json`` ("" where the
+    sweep was written without it)."""
+    meta = folder / "meta.json"
+    a = (json.loads(meta.read_text()).get("settings") or {}).get("analytic") if meta.exists() else None
+    if not a or not a.get("covered") or a.get("psnr" + harness.VS_ANALYTIC) is None:
+        return ""
+    return (f"The ground truth itself is at {a['psnr' + harness.VS_ANALYTIC]:.2f} dB PSNR against the analytic "
+            f"reference (RMSE {a['rmse' + harness.VS_ANALYTIC]:.2e}; exact in {100 * a['exact_share']:.1f} % of "
+            "the pixels, DESIGN §7.1).")
 
 
 EXPERIMENT = harness.Experiment(NAME, main, TITLE, None, report,

@@ -154,7 +154,8 @@ def test_the_command_lists_failed_points_and_exits_1(scenes_dir, tmp_path, monke
     import contextlib
     monkeypatch.setattr(cluster, "engine", lambda scheduler, workers: contextlib.nullcontext(_Points(fail=(4,))))
     args = argparse.Namespace(scene=str(scenes_dir / "tiny_boxes.json"), method="bt,rt", grid="4", subdiv="1",
-                              width=16, repeats=1, no_error=True, mitsuba=False, output=str(tmp_path / "out"),
+                              width=16, repeats=1, no_error=True, no_analytic=False, mitsuba=False,
+                              output=str(tmp_path / "out"),
                               force=False, scheduler=None, workers=None)
     assert sweep_command.run(args) == 1
     printed = capsys.readouterr()

@@ -42,6 +42,8 @@ def add_parser(sub) -> None:
     p.add_argument("--width", type=int, default=None, help="image width (default: the scene's)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per point after a warm-up (default: 3)")
     p.add_argument("--no-error", action="store_true", help="no ground truth, no error columns")
+    p.add_argument("--no-analytic", action="store_true",
+                   help="no analytic reference: errors against the Monte Carlo ground truth only")
     p.add_argument("--mitsuba", action="store_true",
                    help="add the render time of Mitsuba's stock direct integrator at regular NxN")
     p.add_argument("-o", "--output", default=None, help="output folder (default: results/sweep/<scene>)")
@@ -73,7 +75,8 @@ def run(args) -> int:
     failed = []
     with cluster.engine(args.scheduler, args.workers) as engine:
         rows = sweep.sweep(s, grids, subdivs, methods, args.repeats, out, error=not args.no_error,
-                           mitsuba=args.mitsuba, force=args.force, quick=False, engine=engine, failed=failed)
+                           mitsuba=args.mitsuba, force=args.force, quick=False, engine=engine, failed=failed,
+                           analytic=not args.no_analytic)
     if rows:
         print(f"wrote {out / 'sweep.csv'} and plots in {out}: "
               + ", ".join(f"{n} points on {h}" for h, n in sweep.hosts(rows).items()))

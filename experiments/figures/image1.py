@@ -7,8 +7,9 @@ small objects and small shadows are missed." Four renders of ``room``
 (40 cubes of 2–4 mm and 9 thin rods, under a pixel at 1024²; two point
 lights): rt 1×1, bt 1×1, rt adaptive up to 8×8, bt at most 8×8, grid 70.
 
-Each against the Mitsuba ground truth (:func:`experiments.harness.run_images`):
-PSNR, SSIM, CIEDE2000, FLIP, relMSE, the same over edge pixels, and the
+Each against the Mitsuba ground truth and against the analytic reference (DESIGN §7.1; its
+glass sampled; :func:`experiments.harness.run_images`): PSNR, SSIM, CIEDE2000, FLIP, relMSE,
+RMSE, the same over edge pixels, and the
 detection rates of the small objects and of their shadows (what a 64-spp
 Mitsuba render shows, and what each renderer's samples saw). Writes
 ``results/image1/`` (CSV, JSON, PNGs, ``image1_panel.png`` with crops around

@@ -11,7 +11,8 @@ resolved by the light fraction at its samples, §3) and, for its cost, rt 8×8
 sphere lights (the irradiance of the visible part of the sphere, what the
 ground truth estimates; DESIGN §2) and under the paper's (the centre's
 ``I cos θ / r²`` times the visible solid-angle fraction, §3.2), each against
-the Mitsuba ground truth. Crops around the glass and the mirror.
+the Mitsuba ground truth and the analytic reference (DESIGN §7.1: its glass and
+the sphere light's penumbrae sampled, the share of exact pixels recorded). Crops around the glass and the mirror.
 Writes ``results/image2/`` (CSV, JSON, PNGs, ``image2_panel.png``, ``meta.json``).
 """
 

@@ -3,7 +3,8 @@
 The paper (§4.2, Image 3): "the virtual town test scene produced by our beam
 tracing with a maximum of 8x8 sub-beams per pixel and with punctual light
 sources" (1519 polyhedra; the scene of Figs. 13 a and 14 a). Here bt 8×8 and
-rt 8×8, grid 70, each against the Mitsuba ground truth, with times, rays,
+rt 8×8, grid 70, each against the Mitsuba ground truth and the analytic
+reference (DESIGN §7.1: exact on the town), with times, rays,
 metrics and the detection of the thin posts and their shadows. Writes
 ``results/image3/`` (CSV, JSON, PNGs, ``image3_panel.png``, ``meta.json``).
 """

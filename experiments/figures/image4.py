@@ -17,7 +17,8 @@ our renderers under the exact model of sphere lights (``sphere_light="exact"``,
 the irradiance ``∫ V L cos θ dω`` of the visible part of the sphere, what the
 ground truth estimates; DESIGN §2) and, beside the first and the third, under
 the paper's (``"paper"``: the centre's ``I cos θ / r²`` times the visible
-solid-angle fraction, §3.2), each against the ground truth: times, rays,
+solid-angle fraction, §3.2), each against the ground truth and the analytic reference (DESIGN
+§7.1: exact where the light is free, its penumbrae sampled): times, rays,
 metrics, zooms on the strongest penumbra gradients on the floor. Writes
 ``results/image4/`` (CSV, JSON, PNGs, ``image4_panel.png``, ``meta.json``).
 """

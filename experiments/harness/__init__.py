@@ -22,7 +22,11 @@ reads ``harness.render``, ``harness.Cache``, ``harness.verdict``.
   resumes and an edit of the renderers measures again. Mitsuba renders and
   ground truths are cached by :mod:`reference.render` under ``results/references/``.
 - **Ground truths, what they show, metrics rows** (:func:`ground_truth`,
-  :func:`reference_seen`, :func:`metrics_row`) and **panels and plots**.
+  :func:`reference_seen`, :func:`metrics_row`) and **panels and plots**. Beside the Monte Carlo
+  ground truth, the analytic reference (DESIGN §7.1; :func:`analytic_truth`, None where it does
+  not cover the scene: :func:`analytic_covers`): a row's every error metric is measured against
+  both (``psnr`` and ``psnr_vs_analytic``, ...), and the ground truth's own against it
+  (:func:`analytic_record`).
 - **One image experiment** (:func:`run_images`: Images 1–4, textures).
 - **The experiment registry's entry** (:class:`Experiment`) and **the report's
   pieces**: the one comparison behind every agree/disagree sentence
@@ -42,11 +46,13 @@ from beamtracer.common import atomic_write_text  # noqa: F401 - shared by experi
 from .renders import (  # noqa: F401
     QUICK_GT_SPP, SEEN_SPP, MITSUBA_SEED, REFERENCE_INTEGRATOR, SMALL_MATERIALS, tiny, load, spec, slug,
     small_objects, Result, render, settings_fields, warm_renderer, source_hash, Cache, cached_render,
-    ground_truth, reference_seen, metrics_row, round_floats, write_json)
+    ground_truth, reference_seen, metrics_row, round_floats, write_json, VS_ANALYTIC, ERROR_METRICS,
+    analytic_covers, analytic_truth, analytic_record, exact_share, edge_layers, vs_analytic)
 from .panels import (  # noqa: F401
     crops_at, small_crops, panel, save_plot, run_images, object_crops, gradient_crops)
 from .report import (  # noqa: F401
     Experiment, NotRun, MissingRow, summary, row, verdict, fmt, image_link, sentences, section,
-    missing_row, paragraph, image_report, image_table, psnr_sentence, model_sentence, below_paper_size)
+    missing_row, paragraph, image_report, image_table, psnr_sentence, model_sentence, below_paper_size,
+    analytic_line, ANALYTIC_COLUMNS)
 from .command import (  # noqa: F401
     bench_command)

@@ -10,8 +10,9 @@ import numpy as np
 from beamtracer import film
 from beamtracer.scene import Scene
 
-from .renders import (REFERENCE_INTEGRATOR, SEEN_SPP, SMALL_MATERIALS, Cache, cached_render, ground_truth, load,
-                      metrics_row, reference_seen, round_floats, slug, small_objects, tiny, write_json)
+from .renders import (REFERENCE_INTEGRATOR, SEEN_SPP, SMALL_MATERIALS, VS_ANALYTIC, Cache, Result, analytic_record,
+                      analytic_truth, cached_render, ground_truth, load, metrics_row, reference_seen, round_floats,
+                      slug, small_objects, tiny, write_json)
 
 # ----------------------------------------------------------------------------
 #  Panels
@@ -115,12 +116,14 @@ def save_plot(fig, path: Path) -> Path:
 
 def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force: bool, *,
                full_width: int = 1024, crops=None, detection: bool = True, title: str = "") -> dict:
-    """Render ``specs`` of ``scene_name``, compare each with the ground truth, write ``results/<name>/``.
+    """Render ``specs`` of ``scene_name``, compare each with the ground truth and with the analytic
+    reference, write ``results/<name>/``.
 
     Writes ``<name>.csv`` and ``<name>.json`` (one row per spec: time, rays,
-    every metric of :func:`metrics_row`), ``ground_truth.png`` and one PNG per
-    spec, ``<name>_panel.png`` (all side by side with the crops enlarged below)
-    and ``meta.json``.
+    every metric of :func:`metrics_row`, against the Monte Carlo ground truth and, where
+    :func:`analytic_truth` covers the scene, against the analytic reference at the same size:
+    ``psnr_vs_analytic``, ...), ``ground_truth.png``, ``analytic_reference.png`` and one PNG per
+    spec, ``<name>_panel.png`` (all side by side with the crops enlarged below) and ``meta.json``.
 
     Args:
         crops: ``crops(scene, seen, gt) -> [(x0, y0, size, label)]``; default
@@ -128,7 +131,8 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
         detection: compute what the reference shows (:func:`reference_seen`) and the rates.
 
     Returns:
-        ``{"rows": [...], "ground_truth": {...}, "settings": {...}}``.
+        ``{"rows": [...], "ground_truth": {...}, "analytic": {...}, "settings": {...}}``; ``analytic``
+        is :func:`analytic_record` (the ground truth's own errors against it among them).
     """
     from beamtracer.paths import result_dir
     from ..tables import write_rows
@@ -136,9 +140,12 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
     s = load(scene_name, width)
     out = result_dir(name, quick)
     gt = ground_truth(s, quick, force)
+    analytic = analytic_truth(s, quick, force)
     seen = reference_seen(s, force) if detection else None
     small = small_objects(s) or None
     film.write_png(out / "ground_truth.png", gt.image)
+    if analytic is not None:
+        film.write_png(out / "analytic_reference.png", analytic.image)
     gt_s = gt.stats["time"]["render_s"]
     cache = Cache(out / "renders", force)
     columns = [(f"ground truth ({gt.stats['settings']['spp']} spp)\n{gt_s:.1f} s, {REFERENCE_INTEGRATOR}", gt.image)]
@@ -148,20 +155,13 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
             sp = {**sp, "settings": {**sp["settings"], "record_blockers": True}}
         r = cached_render(s, sp, cache, progress=not quick)
         film.write_png(out / f"{slug(sp['label'])}.png", r.image)
-        m = metrics_row(r, gt, seen, small)
-        stats = r.stats
-        rec = {"label": sp["label"], "method": sp["method"], "settings": sp["settings"],
-               "render_s": round(r.render_s, 4), "build_s": round(float(stats.get("build_s", 0.0)), 4),
-               "rays_per_pixel": stats.get("rays_per_pixel", sp["settings"].get("spp")),
-               "traversals_per_pixel": stats.get("traversals_per_pixel"),
-               "shadow_rays": (stats.get("rays") or {}).get("shadow") if isinstance(stats.get("rays"), dict) else None,
-               "cached": r.cached, **round_floats(m)}
-        rows.append(rec)
-        det = (f", objects {m['objects_seen_by_both']}/{m['objects_seen_by_ref']}"
-               if m.get("objects_seen_by_ref") else "")
-        columns.append((f"{sp['label']}\n{r.render_s:.1f} s, PSNR {m['psnr']:.1f} dB{det}", r.image))
-        print(f"  {sp['label']:24s} {r.render_s:8.2f} s  PSNR {m['psnr']:6.2f}  ΔE00 {m['ciede2000']:.3f}  "
-              f"FLIP {m['flip']:.4f}  objects {m.get('objects_rate')}  shadows {m.get('shadows_rate')}")
+        m = metrics_row(r, gt, seen, small, analytic)
+        rows.append(_image_row(sp, r, m))
+        columns.append((_column_title(sp["label"], r, m), r.image))
+        print(f"  {sp['label']:24s} {r.render_s:8.2f} s  PSNR {m['psnr']:6.2f}"
+              + (f" (analytic {m['psnr' + VS_ANALYTIC]:6.2f})" if analytic is not None else "")
+              + f"  ΔE00 {m['ciede2000']:.3f}  FLIP {m['flip']:.4f}  objects {m.get('objects_rate')}  "
+                f"shadows {m.get('shadows_rate')}")
     size = max(8, width // 24)  # about 40 pixels at 1024²: a few small objects' worth of context
     boxes = crops(s, seen, gt, size) if crops is not None else (small_crops(s, seen, size) if seen else [])
     panel(out / f"{name}_panel.png", columns, boxes, title or f"{scene_name}, {width}x{s.camera.height}",
@@ -171,16 +171,44 @@ def run_images(name: str, scene_name: str, specs: list[dict], quick: bool, force
                "objects_shown": len(seen["objects"]) if seen else None,
                "small_objects_shown": len([i for i in (small or []) if seen and i in seen["objects"]]),
                "small_shadows_shown": len([i for i in (small or []) if seen and i in seen["blockers"]])}
+    a_info = analytic_record(s, analytic, gt)
+    if analytic is not None:
+        print(f"  ground truth against the analytic reference: PSNR {a_info['psnr' + VS_ANALYTIC]:.2f} dB, "
+              f"RMSE {a_info['rmse' + VS_ANALYTIC]:.2e}; analytic exact in {100 * a_info['exact_share']:.1f} % "
+              f"of the pixels")
     settings = {"scene": scene_name, "width": width, "height": s.camera.height, "specs": specs,
-                "ground_truth": gt_info, "crops": boxes,
+                "ground_truth": gt_info, "analytic": a_info, "crops": boxes,
                 "times": "render_s of one render (not interleaved); cached renders keep the time they were "
                          "rendered in",
+                "errors": "every error metric against the Monte Carlo ground truth (psnr, ...) and, where it "
+                          "covers the scene, against the analytic reference at the same size (psnr_vs_analytic, "
+                          "...; DESIGN §7.1), on the same edge pixels",
                 "detection": f"objects and blockers shown by a {SEEN_SPP}-spp jittered Mitsuba render "
                              f"(per-sample ids) against those seen by the renderer's samples; candidates: "
                              f"materials {', '.join(SMALL_MATERIALS)}"}
     write_rows(out, name, rows, settings)
-    write_json(out / "summary.json", {"rows": rows, "ground_truth": gt_info, "settings": settings})
-    return {"rows": rows, "ground_truth": gt_info, "settings": settings}
+    write_json(out / "summary.json", {"rows": rows, "ground_truth": gt_info, "analytic": a_info, "settings": settings})
+    return {"rows": rows, "ground_truth": gt_info, "analytic": a_info, "settings": settings}
+
+
+def _image_row(sp: dict, r: Result, m: dict) -> dict:
+    """One row of :func:`run_images`: the spec, time, rays and every metric of ``m``."""
+    stats = r.stats
+    return {"label": sp["label"], "method": sp["method"], "settings": sp["settings"],
+            "render_s": round(r.render_s, 4), "build_s": round(float(stats.get("build_s", 0.0)), 4),
+            "rays_per_pixel": stats.get("rays_per_pixel", sp["settings"].get("spp")),
+            "traversals_per_pixel": stats.get("traversals_per_pixel"),
+            "shadow_rays": (stats.get("rays") or {}).get("shadow") if isinstance(stats.get("rays"), dict) else None,
+            "cached": r.cached, **round_floats(m)}
+
+
+def _column_title(label: str, r: Result, m: dict) -> str:
+    """A panel column's title: label, time, PSNR against the ground truth (and the analytic
+    reference), small objects shown."""
+    det = f", objects {m['objects_seen_by_both']}/{m['objects_seen_by_ref']}" if m.get("objects_seen_by_ref") else ""
+    va = m.get("psnr" + VS_ANALYTIC)
+    return (f"{label}\n{r.render_s:.1f} s, PSNR {m['psnr']:.1f} dB"
+            + (f" (analytic {va:.1f})" if va is not None else "") + det)
 
 
 def object_crops(ids_fn, label: str, n: int = 2):

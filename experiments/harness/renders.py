@@ -242,6 +242,76 @@ def ground_truth(scene: Scene, quick: bool, force: bool = False):
     return q
 
 
+#: Suffix of a metric measured against the analytic reference (DESIGN §7.1) in a metrics row,
+#: beside the same metric against the Monte Carlo ground truth: ``psnr_vs_analytic``.
+VS_ANALYTIC = "_vs_analytic"
+#: The metrics of a row that are errors against a truth (:func:`metrics_row`): each is measured
+#: against the ground truth (its own name) and against the analytic reference (+ :data:`VS_ANALYTIC`).
+ERROR_METRICS = ("psnr", "ssim", "ciede2000", "flip", "relmse", "rmse",
+                 "psnr_edges", "ssim_edges", "ciede2000_edges", "flip_edges", "relmse_edges", "rmse_edges")
+#: What the analytic reference renders (DESIGN §7.1): every material, texture and light of the
+#: scene model (DESIGN §2), computed or, inside their pieces, sampled.
+ANALYTIC_MATERIALS = ("diffuse", "mirror", "dielectric")
+ANALYTIC_TEXTURES = ("checkerboard", "image")
+ANALYTIC_LIGHTS = ("point", "sphere", "polygon")
+
+
+def analytic_covers(scene: Scene) -> str | None:
+    """None when the analytic reference (DESIGN §7.1) covers ``scene``; else why not, one line.
+
+    It covers every scene it can render: all of whose materials, textures and lights are of the
+    kinds it takes (:data:`ANALYTIC_MATERIALS`, :data:`ANALYTIC_TEXTURES`, :data:`ANALYTIC_LIGHTS`),
+    today every scene of the scene model. Diffuse faces, checkerboards, point and polygon lights
+    and mirrors are computed; glass, image textures and sphere lights are sampled inside their
+    pieces where they must be, so a figure records the share of its exact pixels
+    (:func:`analytic_record`) beside its errors against it.
+    """
+    kinds = [(m.type, ANALYTIC_MATERIALS, "material") for m in scene.materials]
+    kinds += [(m.texture.type, ANALYTIC_TEXTURES, "texture") for m in scene.materials
+              if getattr(m, "texture", None) is not None]
+    kinds += [(li.type, ANALYTIC_LIGHTS, "light") for li in scene.lights]
+    other = sorted({f"{what} {t!r}" for t, known, what in kinds if t not in known})
+    return f"{scene.name}: the analytic reference does not render {', '.join(other)}" if other else None
+
+
+def analytic_truth(scene: Scene, quick: bool, force: bool = False):
+    """The analytic reference of ``scene`` at its resolution (the figure's: ``--quick`` runs are at
+    their small sizes, 128² or less), cached by :mod:`reference.render` under
+    ``results/references/`` like every reference; None where it does not cover the scene
+    (:func:`analytic_covers`)."""
+    if analytic_covers(scene) is not None:
+        return None
+    from reference import render as ref
+    q = ref.render(scene, ref.Request("analytic"), force=force, progress=not quick)
+    tally.count("analytic references reused" if q.cached else "analytic references rendered")
+    return q
+
+
+def analytic_record(scene: Scene, analytic, gt=None) -> dict:
+    """What a figure records of its analytic reference (``analytic``: :func:`analytic_truth`, None
+    where it does not cover ``scene``): ``covered``; its time, exact pixels and their share
+    (``exact_share``), sampled pieces and mean error estimate; with the ground truth ``gt``, the
+    ground truth's own errors against it (``psnr_vs_analytic``, ``rmse_vs_analytic``, ...:
+    :func:`vs_analytic`), the noise floor of every error against the ground truth."""
+    if analytic is None:
+        return {"covered": False, "why": analytic_covers(scene)}
+    a = analytic.stats["analytic"]
+    rec = {"covered": True, "width": int(analytic.image.shape[1]), "height": int(analytic.image.shape[0]),
+           "render_s": analytic.stats["time"]["render_s"], "exact_pixels": a["exact_pixels"], "pixels": a["pixels"],
+           "exact_share": exact_share(analytic), "sampled_pieces": a.get("sampled_pieces", 0),
+           "mean_se": analytic.stats["standard_error"].get("mean")}
+    if gt is not None:
+        rec.update(round_floats(vs_analytic(gt.image, analytic, edge_layers(gt), "ground truth")))
+        del rec["analytic_exact_share"]
+    return rec
+
+
+def exact_share(analytic) -> float:
+    """The share of the analytic reference's pixels where nothing was sampled (its ``exact`` layer)."""
+    a = analytic.stats["analytic"]
+    return a["exact_pixels"] / a["pixels"] if a["pixels"] else 1.0
+
+
 def reference_seen(scene: Scene, force: bool = False) -> dict:
     """What the reference shows: objects hit by camera samples and blockers of shadow rays, each
     with one pixel ``(x, y)`` that shows it, from a :data:`SEEN_SPP`-spp jittered Mitsuba render's
@@ -281,17 +351,37 @@ def reference_seen(scene: Scene, force: bool = False) -> dict:
 #  Metrics
 # ----------------------------------------------------------------------------
 
-def metrics_row(r: Result, gt, seen: dict | None = None, small: list[int] | None = None) -> dict:
+def metrics_row(r: Result, gt, seen: dict | None = None, small: list[int] | None = None,
+                analytic=None) -> dict:
     """Every metric of ``r`` against the ground truth ``gt`` (:func:`experiments.metrics.compare`),
-    edge pixels from the ground truth's ``object`` and ``face`` AOVs, and detection rates of ``small``
-    objects and of their shadows against ``seen`` (:func:`reference_seen`)."""
-    edges = {"object": gt.aovs["object_id"], **({"face": gt.aovs["face"]} if "face" in gt.aovs else {})}
+    edge pixels from the ground truth's ``object`` and ``face`` AOVs,
+    and detection rates of ``small`` objects and of their shadows against ``seen``
+    (:func:`reference_seen`). With ``analytic`` (:func:`analytic_truth`), every error metric again
+    against it (:func:`vs_analytic`: ``psnr_vs_analytic``, ... on the same edge pixels) and the
+    share of its exact pixels (``analytic_exact_share``)."""
+    edges = edge_layers(gt)
     m = metrics.compare(r.image, gt.image, None, edges, names=(r.label, "ground truth"))
     for k in [k for k in m if k.startswith(("objects_", "shadows_"))]:
         del m[k]
+    if analytic is not None:
+        m.update(vs_analytic(r.image, analytic, edges, r.label))
     if seen is not None and r.seen_objects | r.seen_blockers:
         m.update(detection(r.seen_objects, r.seen_blockers, seen, small))
     return m
+
+
+def edge_layers(gt) -> dict:
+    """The id layers whose boundaries are a row's edge pixels: the ground truth's ``object`` and
+    ``face`` (the same pixels for the errors against the analytic reference)."""
+    return {"object": gt.aovs["object_id"], **({"face": gt.aovs["face"]} if "face" in gt.aovs else {})}
+
+
+def vs_analytic(image: np.ndarray, analytic, edges: dict, name: str = "test") -> dict:
+    """The error metrics (:data:`ERROR_METRICS`) of ``image`` against the analytic reference
+    ``analytic``, named ``<metric>_vs_analytic``, edge pixels from ``edges`` (:func:`edge_layers`),
+    and ``analytic_exact_share`` (:func:`exact_share`)."""
+    c = metrics.compare(image, analytic.image, None, edges, names=(name, "analytic reference"))
+    return {**{k + VS_ANALYTIC: c[k] for k in ERROR_METRICS}, "analytic_exact_share": exact_share(analytic)}
 
 
 def detection(objects, blockers, seen: dict, small: list[int] | None) -> dict:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 
 
-from .renders import REFERENCE_INTEGRATOR
+from .renders import REFERENCE_INTEGRATOR, VS_ANALYTIC
 # ----------------------------------------------------------------------------
 #  The registry's entry
 # ----------------------------------------------------------------------------
@@ -165,7 +165,8 @@ def paragraph(name: str, write: Callable[[], str]) -> str:
 def image_report(name: str, title: str, results: Path,
                  write: Callable[[list[dict], dict], str]) -> list[str]:
     """The body of an image experiment's section (:func:`run_images`' ``summary.json``): its
-    settings, a table of every row, the panel, and the paragraph ``write(rows, summary)``."""
+    settings, the analytic reference's line (:func:`analytic_line`), a table of every row, the
+    panel, and the paragraph ``write(rows, summary)``."""
     s = summary(results, name)
     rows, gt, settings = s["rows"], s["ground_truth"], s["settings"]
     detection = any(r.get("objects_rate") is not None for r in rows)
@@ -175,20 +176,60 @@ def image_report(name: str, title: str, results: Path,
            f"and the ground truth, are rendered by the {REFERENCE_INTEGRATOR}: our shading model on Mitsuba's ray "
            f"casting, whose times are not Mitsuba's own speed (for that, see its stock `direct` integrator in "
            f"Figs. 13 and 14).", ""]
-    out += image_table(rows, detection) + ["", image_link(f"{name}/{name}_panel.png", title), ""]
+    out += [analytic_line(s.get("analytic"), rows), ""]
+    out += image_table(rows, detection, s.get("analytic"), gt)
+    out += ["", image_link(f"{name}/{name}_panel.png", title), ""]
     return out + [paragraph(name, lambda: write(rows, s))]
 
 
-def image_table(rows: list[dict], detection: bool) -> list[str]:
-    """A Markdown table of :func:`run_images`' rows: time, rays, metrics, detection rates."""
+#: The columns of :func:`image_table` against the analytic reference, shown when the rows have them.
+ANALYTIC_COLUMNS = {"psnr" + VS_ANALYTIC: ("PSNR vs analytic", ".2f"),
+                    "psnr_edges" + VS_ANALYTIC: ("PSNR edges vs analytic", ".2f"),
+                    "ciede2000" + VS_ANALYTIC: ("ΔE00 vs analytic", ".3f"),
+                    "rmse" + VS_ANALYTIC: ("RMSE vs analytic", ".2e")}
+
+
+def analytic_line(a: dict | None, rows: list[dict]) -> str:
+    """What the section says of the analytic reference (DESIGN §7.1): where it covers the scene,
+    its share of exact pixels, the ground truth's own PSNR and RMSE against it (the floor of every
+    PSNR against the ground truth) and the rows whose PSNR against the ground truth is within 3 dB of
+    that floor; why not where it does not; that the results predate it where they have no record."""
+    if a is None:
+        return ("These results have no errors against the analytic reference (DESIGN §7.1): they were written "
+                "before the figures read it; rerun the experiment for its columns.")
+    if not a.get("covered"):
+        return f"No errors against the analytic reference (DESIGN §7.1): {a.get('why')}."
+    floor = a["psnr" + VS_ANALYTIC]
+    near = [r["label"] for r in rows if r.get("psnr") is not None and floor is not None and r["psnr"] >= floor - 3.0]
+    return sentences(
+        f"Columns \"vs analytic\" are against the analytic reference at the same size (DESIGN §7.1; computed in "
+        f"{a['render_s']:.1f} s, exact in {100 * a['exact_share']:.1f} % of the pixels, "
+        + ("the rest sampled inside their pieces: glass, image textures, sphere lights' penumbrae, "
+            "checkerboards near their horizon)."
+           if a["exact_share"] < 1.0 else "nothing sampled).")
+        + f" The ground truth itself is at {fmt(floor)} dB PSNR against it "
+          f"(RMSE {fmt(a['rmse' + VS_ANALYTIC], '.2e')}).",
+        (f"Within 3 dB of that, the PSNR against the ground truth of {', '.join(near)} measures the ground "
+         "truth's noise as much as the render's error: read it against the analytic reference."
+         if near else "Every render's PSNR against the ground truth is more than 3 dB below it."))
+
+
+def image_table(rows: list[dict], detection: bool, analytic: dict | None = None, gt: dict | None = None) -> list[str]:
+    """A Markdown table of :func:`run_images`' rows: time, rays, metrics, detection rates, and where
+    the rows have them the errors against the analytic reference (:data:`ANALYTIC_COLUMNS`), with
+    the ground truth's own as a last row (``analytic``: :func:`analytic_record`; ``gt``: its spp)."""
     cols = ["render_s", "rays_per_pixel", "psnr", "ssim", "ciede2000", "flip", "relmse", "psnr_edges"]
     head = ["render [s]", "camera rays/px", "PSNR", "SSIM", "ΔE00", "FLIP", "relMSE", "PSNR edges"]
+    spec_of = {"render_s": ".2f", "rays_per_pixel": ".2f", "psnr": ".2f", "ssim": ".4f", "ciede2000": ".3f",
+               "flip": ".4f", "relmse": ".2e", "psnr_edges": ".2f", "objects_rate": ".3f", "shadows_rate": ".3f"}
+    if any("psnr" + VS_ANALYTIC in r for r in rows):
+        cols += list(ANALYTIC_COLUMNS)
+        head += [h for h, _ in ANALYTIC_COLUMNS.values()]
+        spec_of.update({k: f for k, (_, f) in ANALYTIC_COLUMNS.items()})
     if detection:
         cols += ["objects_rate", "shadows_rate"]
         head += ["small objects seen", "small shadows seen"]
     out = ["| render | " + " | ".join(head) + " |", "| --- |" + " --- |" * len(head)]
-    spec_of = {"render_s": ".2f", "rays_per_pixel": ".2f", "psnr": ".2f", "ssim": ".4f", "ciede2000": ".3f",
-               "flip": ".4f", "relmse": ".2e", "psnr_edges": ".2f", "objects_rate": ".3f", "shadows_rate": ".3f"}
     for r in rows:
         cells = []
         for c in cols:
@@ -199,16 +240,27 @@ def image_table(rows: list[dict], detection: bool) -> list[str]:
             else:
                 cells.append(fmt(v, spec_of[c]) if isinstance(v, (int, float)) or v is None else str(v))
         out.append(f"| {r['label']} | " + " | ".join(cells) + " |")
+    if analytic and analytic.get("covered") and "psnr" + VS_ANALYTIC in cols:
+        cells = [fmt(analytic.get(c), spec_of[c]) if c in ANALYTIC_COLUMNS else "–" for c in cols]
+        spp = f" ({gt['spp']} spp)" if gt and gt.get("spp") else ""
+        out.append(f"| ground truth{spp} | " + " | ".join(cells) + " |")
     return out
 
 
 def psnr_sentence(rows: list[dict], a: str, b: str) -> str:
-    """"<a> has a PSNR of … against <b>'s … (better / worse / the same to 0.01 dB), mean ΔE00 …"."""
+    """"<a> has a PSNR of … against <b>'s … (better / worse / the same to 0.01 dB), mean ΔE00 …", and
+    where the rows have them the same two PSNRs against the analytic reference."""
     ra, rb = row(rows, a), row(rows, b)
     how = verdict(ra["psnr"], rb["psnr"], lower_is_better=False, noise=0.005,
                   words=("better", "the same to 0.01 dB", "worse"))
-    return (f"{a} has a PSNR of {ra['psnr']:.2f} dB against {b}'s {rb['psnr']:.2f} dB "
+    text = (f"{a} has a PSNR of {ra['psnr']:.2f} dB against {b}'s {rb['psnr']:.2f} dB "
             f"({how}), mean ΔE00 {ra['ciede2000']:.3f} against {rb['ciede2000']:.3f}.")
+    k = "psnr" + VS_ANALYTIC
+    if ra.get(k) is None or rb.get(k) is None:
+        return text
+    again = verdict(ra[k], rb[k], lower_is_better=False, noise=0.005, words=("better", "the same to 0.01 dB", "worse"))
+    return text + (f" Against the analytic reference: {ra[k]:.2f} dB against {rb[k]:.2f} dB ({again}"
+                   + ("" if again == how else f", not {how} as against the ground truth") + ").")
 
 
 def model_sentence(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
