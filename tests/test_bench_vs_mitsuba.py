@@ -166,3 +166,34 @@ def test_command_line_refuses_an_unknown_scene(capsys):
     with pytest.raises(SystemExit) as e:
         harness.bench_command(lambda **kw: None, bench.__doc__, ["--scenes", "nope"], scenes=bench.check_scene)
     assert e.value.code == 2 and "--scenes: unknown scene 'nope'" in capsys.readouterr().err
+
+
+def test_errors_against_the_analytic_reference_are_summarised_and_reported(tmp_path):
+    """Rows with errors against the analytic reference (``*_vs_analytic``) give bt 8×8 and Mitsuba 8×8
+    against it and the equal-error time against it; the report shows their columns and the ground
+    truth's own PSNR against it; a crowd is said to be left out, and results without them say so."""
+    va = harness.VS_ANALYTIC
+    rows = _summary(bt8_s=1.6, m8_s=8.0, bt8_mse=0.01 / 32, curve=_power_law(bench.STRATIFIED_SPP, c=0.1, k=0.01,
+                                                                               slope=1.0))
+    for r in rows:       # against the analytic reference every MSE is half as large: the same equal-error time
+        r.update({"mse" + va: r["mse"] / 2, "psnr" + va: -10 * math.log10(r["mse"] / 2), "ciede2000" + va: 0.5})
+    x = bench.summarise(rows, [])["cubes"]["accels"]["grid"]
+    assert math.isclose(x["equal_error" + va]["mse"]["ratio"], 0.5) and x["mitsuba8_psnr" + va] > x["mitsuba8_psnr"]
+    assert "bt8_psnr" + va not in bench.summarise(_summary(1.6, 8.0, 0.01 / 32, _power_law(
+        bench.STRATIFIED_SPP, c=0.1, k=0.01, slope=1.0)), [])["cubes"]["accels"]["grid"]
+    d = tmp_path / f"{bench.NAME}_64px"
+    d.mkdir()
+    st = {"scenes": ["cubes"], "width": 64, "repeats": 1, "grid": 70, "full_benchmark": False}
+    analytic = {"cubes": {"covered": True, "exact_share": 1.0, "psnr" + va: 61.25},
+                "crowd_20000": {"covered": False, "why": bench.CROWD_ANALYTIC}}
+    (d / "summary.json").write_text(json.dumps({"ours": bench.summarise(rows, []), "settings": st, "rows": rows,
+                                                "fresh": [], "analytic": analytic}))
+    text = "\n".join(harness.section(bench.EXPERIMENT, tmp_path))
+    assert "| PSNR [dB] | ΔE00 | PSNR vs analytic [dB] | ΔE00 vs analytic |" in text
+    assert "`cubes`: the ground truth at 61.25 dB against it" in text and "`crowd_20000`: none (not computed" in text
+    assert "Against the analytic reference on `cubes` (grid) bt 8×8 is at" in text
+    assert "at equal error bt takes 0.50× Mitsuba stratified's time" in text
+    (d / "summary.json").write_text(json.dumps({"ours": bench.summarise(rows, []), "settings": st, "rows": [
+        {k: v for k, v in r.items() if not k.endswith(va)} for r in rows], "fresh": []}))
+    text = "\n".join(harness.section(bench.EXPERIMENT, tmp_path))
+    assert "vs analytic" not in text and "No errors against the analytic reference in these results" in text

@@ -280,10 +280,12 @@ def equal_error_time(points: list[tuple[float, float]], error: float) -> dict:
 #  Measuring
 # ----------------------------------------------------------------------------
 
-def bench_scene(s: Scene, repeats: int, quick: bool, force: bool, truth: np.ndarray | None = None) -> list[dict]:
+def bench_scene(s: Scene, repeats: int, quick: bool, force: bool, truth: np.ndarray | None = None,
+                analytic: np.ndarray | None = None) -> list[dict]:
     """One row per renderer of :func:`ours_specs` and :func:`mitsuba_specs` on ``s``: median warm
     render time (all interleaved), error against the ground truth (or against ``truth``, an image
-    of ``s``: the analytic reference, :mod:`experiments.bench.analytic`)."""
+    of ``s``: the analytic reference, :mod:`experiments.bench.analytic`) and, with ``analytic``
+    (the analytic reference's image), against it beside (:func:`errors`: ``psnr_vs_analytic``, ...)."""
     from beamtracer import grid as grid_mod
     truth = harness.ground_truth(s, quick, force).image if truth is None else truth
     t0 = time.perf_counter()
@@ -310,13 +312,40 @@ def bench_scene(s: Scene, repeats: int, quick: bool, force: bool, truth: np.ndar
                        spp=st["subdiv"] ** 2, load_s=round(build_s, 4),
                        camera_rays_per_pixel=round(float(r.stats["rays_per_pixel"]), 4),
                        error_from="this render", reference_integrator_s=None)
-        psnr = metrics.psnr(image, truth)
         row.update(time_s=round(med[sp["label"]], 4), times_s=[round(x, 4) for x in times[sp["label"]]],
-                   psnr=round(psnr, 4), mse=mse_from_psnr(psnr), ciede2000=round(metrics.ciede2000(image, truth), 5))
+                   **errors(image, truth))
+        if analytic is not None:
+            row.update(errors(image, analytic, harness.VS_ANALYTIC))
         rows.append(row)
         print(f"  {s.name:12s} {sp['label']:36s} {row['time_s']:9.3f} s  PSNR {row['psnr']:6.2f} dB  "
-              f"ΔE00 {row['ciede2000']:.4f}", flush=True)
+              f"ΔE00 {row['ciede2000']:.4f}" + (f"  (analytic: PSNR {row['psnr' + harness.VS_ANALYTIC]:6.2f} dB)"
+                                                if analytic is not None else ""), flush=True)
     return rows
+
+
+def errors(image: np.ndarray, truth: np.ndarray, suffix: str = "") -> dict:
+    """PSNR, MSE (:func:`mse_from_psnr`), mean ΔE00 and linear RMSE of ``image`` against ``truth``,
+    each named with ``suffix`` (``""``: the ground truth; ``_vs_analytic``: the analytic reference)."""
+    psnr = metrics.psnr(image, truth)
+    return {"psnr" + suffix: round(psnr, 4), "mse" + suffix: mse_from_psnr(psnr),
+            "ciede2000" + suffix: round(metrics.ciede2000(image, truth), 5),
+            "rmse" + suffix: float(f"{metrics.rmse(image, truth):.6g}")}
+
+
+#: Why the analytic reference is not computed for ``crowd_<N>`` (:func:`analytic_truth`).
+CROWD_ANALYTIC = ("not computed for crowd_<N>: every cube shadows the one floor face, and the analytic "
+                  "reference of crowd_2000 at 32² took 98 s and 6 GB on this machine (crowd_20000 at 1024² is "
+                  "out of its reach)")
+
+
+def analytic_truth(s: Scene, quick: bool, force: bool):
+    """The analytic reference of ``s`` (:func:`experiments.harness.analytic_truth`) and its record
+    (:func:`experiments.harness.analytic_record`, the ground truth's own errors against it among
+    them), or None and a record saying why not (not covered; :data:`CROWD_ANALYTIC`)."""
+    if _CROWD.fullmatch(s.name):
+        return None, {"covered": False, "why": CROWD_ANALYTIC}
+    a = harness.analytic_truth(s, quick, force)
+    return a, harness.analytic_record(s, a, harness.ground_truth(s, quick, force) if a is not None else None)
 
 
 def fresh_processes(name: str, s: Scene, width: int, repeats: int, workdir: Path) -> list[dict]:
@@ -398,11 +427,26 @@ def summarise(rows: list[dict], fresh: list[dict]) -> dict:
                       "bt8_ciede2000": bt8["ciede2000"], "mitsuba8_ciede2000": m8["ciede2000"],
                       "error_no_higher": bool(bt8["psnr"] >= m8["psnr"] and bt8["ciede2000"] <= m8["ciede2000"]),
                       "equal_error": eq, "bt1_over_rt1": bt1["time_s"] / rt1["time_s"],
-                      "bt8_over_rt8": bt8["time_s"] / rt8["time_s"]}
+                      "bt8_over_rt8": bt8["time_s"] / rt8["time_s"], **_vs_analytic(bt8, m8, curve)}
         fr = [r for r in fresh if r["scene"] == name]
         out[name] = {"accels": per, "target_bt8_over_mitsuba8": scene_target(name),
                      "fresh_max_minus_warm_s": max((r["fresh_minus_warm_s"] for r in fr), default=None)}
     return out
+
+
+def _vs_analytic(bt8: dict, m8: dict, curve: list[dict]) -> dict:
+    """bt 8×8 and Mitsuba regular 8×8 against the analytic reference and the equal-error time (MSE)
+    against it, named ``<field>_vs_analytic``; {} where the rows have no errors against it."""
+    va = harness.VS_ANALYTIC
+    if any(r.get("psnr" + va) is None for r in (bt8, m8, *curve)):
+        return {}
+    e = equal_error_time([(r["time_s"], r["mse" + va]) for r in curve], bt8["mse" + va])
+    e["ratio"] = bt8["time_s"] / e["time_s"] if e["time_s"] else None
+    return {"bt8_psnr" + va: bt8["psnr" + va], "mitsuba8_psnr" + va: m8["psnr" + va],
+            "bt8_ciede2000" + va: bt8["ciede2000" + va], "mitsuba8_ciede2000" + va: m8["ciede2000" + va],
+            "error_no_higher" + va: bool(bt8["psnr" + va] >= m8["psnr" + va]
+                                         and bt8["ciede2000" + va] <= m8["ciede2000" + va]),
+            "equal_error" + va: {"mse": e}}
 
 
 # ----------------------------------------------------------------------------
@@ -489,24 +533,29 @@ def main(quick: bool = False, force: bool = False, width: int | None = None, rep
     out = out_dir(quick, width, repeats, scenes)
     rows, fresh = [], []
     with tempfile.TemporaryDirectory(prefix="bench_vs_mitsuba.") as tmp:
+        analytic = {}
         for name in scenes:
             s = load_scene(name, width)
-            rows += bench_scene(s, repeats, quick, force)
+            a, analytic[name] = analytic_truth(s, quick, force)
+            rows += bench_scene(s, repeats, quick, force, analytic=a.image if a is not None else None)
             fresh += fresh_processes(name, s, fresh_width, repeats, Path(tmp))
     summary = summarise(rows, fresh)
     settings = {"scenes": list(scenes), "width": width, "repeats": repeats, "grid": GRID, "subdivs": list(SUBDIVS),
                 "accels": {m: [a or "grid" for a in accels(m)] for m in ("rt", "bt")},
                 "mitsuba": {"integrator": "stock direct (reference.stock)", "caveat": CAVEAT,
                             "regular": REGULAR, "stratified_spp": list(STRATIFIED_SPP), "seed": SEED},
-                "error": "PSNR, mean CIEDE2000 against the Mitsuba ground truth; Mitsuba points: the reference "
-                         "integrator (ours, Python) with the same sampler, spp and seed",
+                "error": "PSNR, mean CIEDE2000, RMSE against the Mitsuba ground truth and (_vs_analytic) against "
+                         "the analytic reference where it covers the scene (DESIGN §7.1; the ground truth's own in "
+                         "summary.json's analytic); Mitsuba points: the reference integrator (ours, Python) with the "
+                         "same sampler, spp and seed",
                 "timing": "one process, warm-up of each, all renderers of a scene interleaved, median render_s",
                 "fresh": {"width": fresh_width, "runs": [f"{m} {n}x{n}" for m, n in FRESH]},
                 "full_benchmark": (width, repeats, scenes) == (WIDTH, REPEATS, SCENES) and not quick,
                 "quick": quick, "targets": TARGETS}
     write_rows(out, "fresh", fresh, settings)
     write_rows(out, NAME, rows, settings)
-    harness.write_json(out / "summary.json", {"ours": summary, "settings": settings, "rows": rows, "fresh": fresh})
+    harness.write_json(out / "summary.json", {"ours": summary, "settings": settings, "rows": rows, "fresh": fresh,
+                                              "analytic": analytic})
     plot(rows, summary, out / f"{NAME}.png")
     for name, v in summary.items():
         for a, x in v["accels"].items():
@@ -580,9 +629,8 @@ def report(results: Path) -> list[str]:
     out += ["", harness.image_link(f"{rel}/{NAME}.png", "error against time"), "",
             "Every renderer (time: warm median; error: of the render itself, or for Mitsuba of the reference "
             "integrator with the same samples):", "",
-            "| scene | renderer | time [s] | camera rays/px | PSNR [dB] | ΔE00 |", "| --- | --- | --- | --- | --- | --- |"]
-    out += [f"| {r['scene']} | {r['label']} | {r['time_s']:.3f} | {f(r.get('camera_rays_per_pixel'), '.2f')} | "
-            f"{r['psnr']:.2f} | {r['ciede2000']:.4f} |" for r in s.get("rows", [])]
+            ] + renderer_table(s.get("rows", []))
+    out += analytic_lines(s, sent)
     out.append("")
     fr = s.get("fresh") or []
     if fr:
@@ -601,6 +649,46 @@ def report(results: Path) -> list[str]:
                     f"target of {TARGETS['fresh_minus_warm_s']} s.")
         out.append("")
     return out + [harness.sentences(*sent)]
+
+
+def renderer_table(rows: list[dict]) -> list[str]:
+    """The table of every renderer: time, rays, PSNR and ΔE00 against the ground truth and, where the
+    rows have them, against the analytic reference."""
+    va = harness.VS_ANALYTIC
+    f, analytic = harness.fmt, any(r.get("psnr" + va) is not None for r in rows)
+    extra = " PSNR vs analytic [dB] | ΔE00 vs analytic |" if analytic else ""
+    out = [f"| scene | renderer | time [s] | camera rays/px | PSNR [dB] | ΔE00 |{extra}",
+           "| --- | --- | --- | --- | --- | --- |" + " --- | --- |" * analytic]
+    return out + [f"| {r['scene']} | {r['label']} | {r['time_s']:.3f} | {f(r.get('camera_rays_per_pixel'), '.2f')} | "
+                  f"{r['psnr']:.2f} | {r['ciede2000']:.4f} |"
+                  + (f" {f(r.get('psnr' + va))} | {f(r.get('ciede2000' + va), '.4f')} |" if analytic else "")
+                  for r in rows]
+
+
+def analytic_lines(s: dict, sent: list[str]) -> list[str]:
+    """Per scene, the ground truth's own PSNR against the analytic reference (its noise floor) or why
+    there is none, as a list of lines; into ``sent``, bt 8×8 against Mitsuba 8×8 against it and
+    the equal-error ratio against it."""
+    va, recs = harness.VS_ANALYTIC, s.get("analytic")
+    if not recs:
+        return ["", "No errors against the analytic reference in these results (written before the benchmark "
+                "read it, DESIGN §7.1)."]
+    parts = []
+    for name, a in recs.items():
+        if not a.get("covered"):
+            parts.append(f"`{name}`: none ({a.get('why')})")
+            continue
+        parts.append(f"`{name}`: the ground truth at {harness.fmt(a.get('psnr' + va))} dB against it, the "
+                     f"analytic reference exact in {100 * a['exact_share']:.1f} % of the pixels")
+        for acc, x in s["ours"].get(name, {}).get("accels", {}).items():
+            if "bt8_psnr" + va in x:
+                eq = x["equal_error" + va]["mse"]
+                sent.append(f"Against the analytic reference on `{name}` ({acc}) bt 8×8 is at {x['bt8_psnr' + va]:.2f} "
+                            f"dB and Mitsuba regular 8×8 at {x['mitsuba8_psnr' + va]:.2f} dB"
+                            + (f"; at equal error bt takes {eq['ratio']:.2f}× Mitsuba stratified's time"
+                               + (" (extrapolated)" if eq["extrapolated"] else "") if eq["ratio"] is not None else "")
+                            + ".")
+    return ["", "Against the analytic reference (DESIGN §7.1): " + "; ".join(parts) + "."]
 
 
 EXPERIMENT = harness.Experiment(
