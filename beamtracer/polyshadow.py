@@ -129,8 +129,24 @@ def clip(poly: Polygons, A: np.ndarray, B: np.ndarray, D: np.ndarray) -> tuple[P
     rows); returns the clipped polygons and where a row would overflow :data:`MAX_POLY`."""
     xy = poly.xy
     h = A[:, None] * xy[..., 0] + B[:, None] * xy[..., 1] + D[:, None]
-    out, n_out = _sutherland(xy, poly.count, h)
-    return Polygons(out, np.minimum(n_out, out.shape[1])), n_out > MAX_POLY
+    # Rows the line leaves whole (every vertex inside) or empties (every vertex outside) are not
+    # stepped: the step would give the same polygon, or none.
+    live = np.arange(xy.shape[1])[None, :] < poly.count[:, None]
+    whole = np.all((h >= 0) | ~live, axis=1)
+    cut = np.flatnonzero(~whole & np.any((h >= 0) & live, axis=1))
+    if len(cut) == len(xy):
+        out, n_out = _sutherland(xy, poly.count, h)
+        return Polygons(out, np.minimum(n_out, out.shape[1])), n_out > MAX_POLY
+    part, n_part = _sutherland(xy[cut], poly.count[cut], h[cut])
+    n_out = np.where(whole, poly.count, 0)
+    n_out[cut] = n_part
+    # As many columns as the step of every row would give (the same sums, to the bit, after).
+    width = max(1, min(MAX_POLY, int(n_out.max(initial=0))))
+    out = np.zeros((len(xy), width, xy.shape[2]))
+    k = min(width, xy.shape[1])
+    out[whole, :k] = xy[whole, :k]
+    out[cut, :part.shape[1]] = part
+    return Polygons(out, np.minimum(n_out, width)), n_out > MAX_POLY
 
 
 def irradiance(poly: Polygons, light: LightPlane, p: np.ndarray, n: np.ndarray) -> np.ndarray:
