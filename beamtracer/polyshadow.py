@@ -269,8 +269,18 @@ def _solid_silhouettes(verts, nv, light, p, d_p):
         over[cut_rows] = cv.sum(1) > P
         pts[cut_rows] = _compact(cp, cv, P)
         valid[cut_rows] = np.arange(P)[None, :] < np.minimum(cv.sum(1), P)[:, None]
-    hull, big = convex_hull(_project(pts, light, p, d_p), valid)
-    return hull, over | big
+    # The rows with their vertices only, and those with crossings too, hulled apart: the passes
+    # over a row's points cost as the widest row of its call does, and the results do not depend
+    # on the call.
+    xy = _project(pts, light, p, d_p)
+    narrow = np.setdiff1d(np.arange(R), cut_rows)
+    parts = [(rows, convex_hull(xy[rows, :w], valid[rows, :w])) for rows, w in ((narrow, V), (cut_rows, P))
+             if len(rows)]
+    width = max(hull.xy.shape[1] for _, (hull, _) in parts)
+    out_xy, count, big = np.zeros((R, width, 2)), np.zeros(R, np.int64), np.zeros(R, bool)
+    for rows, (hull, b) in parts:
+        out_xy[rows, :hull.xy.shape[1]], count[rows], big[rows] = hull.xy, hull.count, b
+    return Polygons(out_xy, count), over | big
 
 
 def _straddles(d, live, lo, hi) -> np.ndarray:
