@@ -284,7 +284,15 @@ def test_analytic_truth_covers_what_the_analytic_reference_renders(monkeypatch, 
 
     from reference import render as ref
     for name in ("room", "room_soft", "pillars", "checker_grazing", "cornell_box", "town", "tiny_effects"):
-        assert harness.analytic_covers(load_scene(name)) is None, name
+        s = load_scene(name)
+        small = s.with_resolution(256, 256) if any(li.type == "sphere" for li in s.lights) else s
+        assert harness.analytic_covers(small) is None, name
+    # A sphere light's penumbrae above 256²: covered only where the reference is cached.
+    big = load_scene("pillars").with_resolution(1024, 1024)
+    monkeypatch.setattr(ref, "read", lambda path: None)
+    assert "--mode analytic --width 1024" in harness.analytic_covers(big)
+    monkeypatch.setattr(ref, "read", lambda path: _Ref(_ramp()))
+    assert harness.analytic_covers(big) is None
     asked = []
     monkeypatch.setattr(ref, "render", lambda scene, request, **kw: asked.append((scene, request)) or _Ref(_ramp()))
     s = load_scene("tiny_boxes").with_resolution(24, 16)

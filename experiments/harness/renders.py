@@ -256,22 +256,40 @@ ANALYTIC_TEXTURES = ("checkerboard", "image")
 ANALYTIC_LIGHTS = ("point", "sphere", "polygon")
 
 
+#: A figure renders the analytic reference of a scene with a sphere light itself only up to this
+#: many pixels: its bounded penumbrae cost about 150 s at 256² on 2 cores (``pillars``), so about
+#: 40 min at 1024². Larger, a figure reads it where it is cached (``beamtracer reference SCENE
+#: --mode analytic --width W`` renders it once).
+ANALYTIC_SPHERE_PIXELS = 256 * 256
+
+
 def analytic_covers(scene: Scene) -> str | None:
     """None when the analytic reference (DESIGN §7.1) covers ``scene``; else why not, one line.
 
     It covers every scene it can render: all of whose materials, textures and lights are of the
     kinds it takes (:data:`ANALYTIC_MATERIALS`, :data:`ANALYTIC_TEXTURES`, :data:`ANALYTIC_LIGHTS`),
     today every scene of the scene model. Diffuse faces, checkerboards, point and polygon lights
-    and mirrors are computed; glass, image textures and sphere lights are sampled inside their
-    pieces where they must be, so a figure records the share of its exact pixels
-    (:func:`analytic_record`) beside its errors against it.
+    and mirrors are computed, sphere lights' penumbrae with a bounded error; glass, image textures
+    and pieces past the bounded path's limits are sampled inside their pieces, so a figure records
+    the share of its exact pixels (:func:`analytic_record`) beside its errors against it. A scene
+    with a sphere light above :data:`ANALYTIC_SPHERE_PIXELS` is covered where its reference is
+    cached.
     """
     kinds = [(m.type, ANALYTIC_MATERIALS, "material") for m in scene.materials]
     kinds += [(m.texture.type, ANALYTIC_TEXTURES, "texture") for m in scene.materials
               if getattr(m, "texture", None) is not None]
     kinds += [(li.type, ANALYTIC_LIGHTS, "light") for li in scene.lights]
     other = sorted({f"{what} {t!r}" for t, known, what in kinds if t not in known})
-    return f"{scene.name}: the analytic reference does not render {', '.join(other)}" if other else None
+    if other:
+        return f"{scene.name}: the analytic reference does not render {', '.join(other)}"
+    W, H = scene.camera.width, scene.camera.height
+    if any(li.type == "sphere" for li in scene.lights) and W * H > ANALYTIC_SPHERE_PIXELS:
+        from reference import render as ref
+        if ref.read(ref.cache_dir(scene, ref.Request("analytic").settings(scene))) is None:
+            return (f"{scene.name}: at {W}x{H} its sphere light's bounded penumbrae take tens of minutes; "
+                    f"`beamtracer reference {scene.name} --mode analytic --width {W}` renders it once, then "
+                    f"figures read it")
+    return None
 
 
 def analytic_truth(scene: Scene, quick: bool, force: bool = False):
