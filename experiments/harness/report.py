@@ -204,8 +204,8 @@ def analytic_line(a: dict | None, rows: list[dict]) -> str:
     return sentences(
         f"Columns \"vs analytic\" are against the analytic reference at the same size (DESIGN §7.1; computed in "
         f"{a['render_s']:.1f} s, exact in {100 * a['exact_share']:.1f} % of the pixels, "
-        + ("the rest sampled inside their pieces: glass, image textures, sphere lights' penumbrae, "
-            "checkerboards near their horizon)."
+        + ("the rest sampled inside their pieces: glass, image textures, checkerboards near their horizon, "
+            "sphere-light pieces past the bounded path's limits)."
            if a["exact_share"] < 1.0 else "nothing sampled).")
         + f" The ground truth itself is at {fmt(floor)} dB PSNR against it "
           f"(RMSE {fmt(a['rmse' + VS_ANALYTIC], '.2e')}).",
