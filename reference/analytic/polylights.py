@@ -54,7 +54,7 @@ def lights(scene: Scene) -> list:
     return out
 
 
-def _candidates(scene: Scene, X: np.ndarray, rows: np.ndarray, own: np.ndarray, n: np.ndarray, d: np.ndarray,
+def candidates(scene: Scene, X: np.ndarray, rows: np.ndarray, own: np.ndarray, n: np.ndarray, d: np.ndarray,
                 light) -> tuple[np.ndarray, np.ndarray]:
     """Per piece (world corners ``X``, ``(m, M, 3)``, used rows ``rows``), the polyhedra that may
     block some of ``light`` from some of it: ``(m, K)`` ids (−1: none) and their count."""
@@ -86,6 +86,23 @@ def _candidates(scene: Scene, X: np.ndarray, rows: np.ndarray, own: np.ndarray, 
     return ids, count
 
 
+def piece_corners(proj: Projection, faces: Faces, face: np.ndarray, poly: Polygons):
+    """The pieces' planes ``(n, d)``, their world corners ``X`` ``(m, M, 3)`` and which corner rows
+    are used."""
+    n, d = faces.n[face], faces.d[face]
+    rows = np.arange(poly.xy.shape[1])[None, :] < np.maximum(poly.k, 1)[:, None]
+    return n, d, proj.points(n, d, poly.xy), rows
+
+
+def occluder_table(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every polyhedron's vertices (float64), first vertex, vertex count and whether it is a flat
+    polygon in order (:func:`beamtracer.polyshadow.ordered_polygons`): what the silhouette
+    subtraction gathers its occluders from."""
+    ps = scene.polyhedra
+    verts, first = np.asarray(ps.vertices, np.float64), np.asarray(ps.first_vertex, np.int64)
+    return verts, first, np.diff(first), polyshadow.ordered_polygons(verts, first)
+
+
 def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, poly: Polygons, albedo: np.ndarray,
              light) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per piece (diffuse, on the front faces ``face``) ``∫ albedo/π · L · E_vis`` over it, its
@@ -95,19 +112,14 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
     val, err, ok = np.zeros((m, 3)), np.zeros((m, 3)), np.ones(m, bool)
     if m == 0:
         return val, err, ok
-    n, d = faces.n[face], faces.d[face]
-    X = proj.points(n, d, poly.xy)
-    rows = np.arange(poly.xy.shape[1])[None, :] < np.maximum(poly.k, 1)[:, None]
+    n, d, X, rows = piece_corners(proj, faces, face, poly)
     # Pieces wholly behind the light (every corner behind its plane) or that see none of it (every
     # light corner below the piece's plane) receive nothing.
     h_light = np.einsum("mvk,k->mv", X, nl) - dl
     front = np.any((h_light > 0) & rows, axis=1) & np.any(V @ n.T - d > 0, axis=0)
-    ids, count = _candidates(scene, X, rows, faces.obj[face], n, d, light)
+    ids, count = candidates(scene, X, rows, faces.obj[face], n, d, light)
     ok = ~front | (count <= MAX_CANDIDATES)
-    ps = scene.polyhedra
-    verts, first = np.asarray(ps.vertices, np.float64), np.asarray(ps.first_vertex, np.int64)
-    nv_all = np.diff(first)
-    flat_all = polyshadow.ordered_polygons(verts, first)
+    verts, first, nv_all, flat_all = occluder_table(scene)
     todo = np.flatnonzero(front & ok)
     for s in range(0, len(todo), PIECE_CHUNK):
         sel = todo[s:s + PIECE_CHUNK]

@@ -230,27 +230,20 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
     """Per piece (diffuse, on the front faces ``face``, not wholly below the light) ``∫ albedo/π ·
     L · E`` over it with ``E`` the bounded estimate (module docstring), its error (the quadrature's
     estimate plus the bounds), and whether it was computed (``False``: to be sampled)."""
-    from beamtracer import polyshadow
-
     from . import polylights, quadrature
     m = len(face)
     val, err, ok = np.zeros((m, 3)), np.zeros((m, 3)), np.ones(m, bool)
     if m == 0:
         return val, err, ok
-    n, d = faces.n[face], faces.d[face]
-    X = proj.points(n, d, poly.xy)
-    rows = np.arange(poly.xy.shape[1])[None, :] < np.maximum(poly.k, 1)[:, None]
+    n, d, X, rows = polylights.piece_corners(proj, faces, face, poly)
     # The sphere's box, and no light plane to reach before (``n · P − d = 1 > 0`` for every P).
     box = (np.stack([C - rho, C + rho]), None, np.zeros(3), -1.0)
-    ids, _ = polylights._candidates(scene, X, rows, faces.obj[face], n, d, box)
-    ps = scene.polyhedra
-    lo, hi = ps.bounds
+    ids, _ = polylights.candidates(scene, X, rows, faces.obj[face], n, d, box)
+    lo, hi = scene.polyhedra.bounds
     ball = ((lo + hi) / 2, np.linalg.norm(hi - lo, axis=1) / 2)
     ids, count = _in_capsule(X, rows, C, rho, ids, ball)
     ok = count <= MAX_CANDIDATES
-    verts, first = np.asarray(ps.vertices, np.float64), np.asarray(ps.first_vertex, np.int64)
-    nv_all = np.diff(first)
-    flat_all = polyshadow.ordered_polygons(verts, first)
+    verts, first, nv_all, flat_all = polylights.occluder_table(scene)
     L = I / (np.pi * rho * rho)
     todo = np.flatnonzero(ok)
     for s in range(0, len(todo), PIECE_CHUNK):
