@@ -257,9 +257,9 @@ ANALYTIC_LIGHTS = ("point", "sphere", "polygon")
 
 
 #: A figure renders the analytic reference of a scene with a sphere light itself only up to this
-#: many pixels: its bounded penumbrae cost about 150 s at 256² on 2 cores (``pillars``), so about
-#: 40 min at 1024². Larger, a figure reads it where it is cached (``beamtracer reference SCENE
-#: --mode analytic --width W`` renders it once).
+#: many pixels: its bounded penumbrae cost about 6 min at 512² on 2 cores (``pillars``,
+#: ``room_soft``), so some 25 min at 1024². Larger, a figure reads it where it is cached
+#: (``beamtracer reference SCENE --mode analytic --width W`` renders it once).
 ANALYTIC_SPHERE_PIXELS = 256 * 256
 
 
