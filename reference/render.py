@@ -509,6 +509,22 @@ def write(ref: Reference, out_exr: str | Path) -> dict[str, Path]:
     return film.write_render(out_exr, ref.image, ref.stats, {**layers, "se": ref.se})
 
 
+def _current(stats: dict) -> bool:
+    """Whether a cache entry's JSON is of this code's versions (:data:`CACHE_VERSION`, and for the
+    analytic reference :data:`ANALYTIC_VERSION`)."""
+    return stats.get("cache_version") == CACHE_VERSION and (
+        stats.get("renderer") != "analytic-reference" or stats.get("analytic_version") == ANALYTIC_VERSION)
+
+
+def is_cached(path: str | Path) -> bool:
+    """Whether the cache folder holds a current entry, from its JSON alone (no image read; the JSON
+    is written last, so its presence marks a complete result)."""
+    try:
+        return _current(json.loads((Path(path) / "image.json").read_text()))
+    except (OSError, ValueError):
+        return False
+
+
 def read(path: str | Path) -> Reference | None:
     """A cached reference from its folder, or ``None`` if absent, incomplete or stale."""
     from beamtracer import film
@@ -516,9 +532,7 @@ def read(path: str | Path) -> Reference | None:
     d = Path(path)
     try:
         stats = json.loads((d / "image.json").read_text())
-        if stats.get("cache_version") != CACHE_VERSION:
-            return None
-        if stats.get("renderer") == "analytic-reference" and stats.get("analytic_version") != ANALYTIC_VERSION:
+        if not _current(stats):
             return None
         image, layers = film.read_exr(d / "image.exr")
         # An older entry keeps its standard error in a file of its own.

@@ -289,9 +289,9 @@ def test_analytic_truth_covers_what_the_analytic_reference_renders(monkeypatch, 
         assert harness.analytic_covers(small) is None, name
     # A sphere light's penumbrae above 256²: covered only where the reference is cached.
     big = load_scene("pillars").with_resolution(1024, 1024)
-    monkeypatch.setattr(ref, "read", lambda path: None)
+    monkeypatch.setattr(ref, "is_cached", lambda path: False)
     assert "--mode analytic --width 1024" in harness.analytic_covers(big)
-    monkeypatch.setattr(ref, "read", lambda path: _Ref(_ramp()))
+    monkeypatch.setattr(ref, "is_cached", lambda path: True)
     assert harness.analytic_covers(big) is None
     asked = []
     monkeypatch.setattr(ref, "render", lambda scene, request, **kw: asked.append((scene, request)) or _Ref(_ramp()))

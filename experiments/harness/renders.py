@@ -285,7 +285,7 @@ def analytic_covers(scene: Scene) -> str | None:
     W, H = scene.camera.width, scene.camera.height
     if any(li.type == "sphere" for li in scene.lights) and W * H > ANALYTIC_SPHERE_PIXELS:
         from reference import render as ref
-        if ref.read(ref.cache_dir(scene, ref.Request("analytic").settings(scene))) is None:
+        if not ref.is_cached(ref.cache_dir(scene, ref.Request("analytic").settings(scene))):
             return (f"{scene.name}: at {W}x{H} its sphere light's bounded penumbrae take tens of minutes; "
                     f"`beamtracer reference {scene.name} --mode analytic --width {W}` renders it once, then "
                     f"figures read it")
