@@ -103,6 +103,19 @@ def occluder_table(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     return verts, first, np.diff(first), polyshadow.ordered_polygons(verts, first)
 
 
+def occluder_rows(table, rid: np.ndarray, live: np.ndarray | None = None):
+    """Per row (a quadrature point) of candidate ids ``rid`` ``(R, K)`` (−1: none), what the
+    silhouette subtraction takes (:func:`beamtracer.polyshadow.visible_irradiance`): their vertices
+    ``(R, K, V, 3)``, vertex counts (0: no candidate, or one not ``live`` for the point) and whether
+    each is a flat polygon in order; ``table``: :func:`occluder_table`."""
+    verts, first, nv_all, flat_all = table
+    r = np.maximum(rid, 0)
+    nv = np.where((rid >= 0) if live is None else live, nv_all[r], 0)
+    V = int(max(nv.max(initial=0), 1))
+    idx = np.minimum(first[r][:, :, None] + np.arange(V), len(verts) - 1)
+    return verts[idx], nv, flat_all[r]
+
+
 def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, poly: Polygons, albedo: np.ndarray,
              light) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per piece (diffuse, on the front faces ``face``) ``∫ albedo/π · L · E_vis`` over it, its
@@ -119,7 +132,7 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
     front = np.any((h_light > 0) & rows, axis=1) & np.any(V @ n.T - d > 0, axis=0)
     ids, count = candidates(scene, X, rows, faces.obj[face], n, d, light)
     ok = ~front | (count <= MAX_CANDIDATES)
-    verts, first, nv_all, flat_all = occluder_table(scene)
+    table = occluder_table(scene)
     todo = np.flatnonzero(front & ok)
     for s in range(0, len(todo), PIECE_CHUNK):
         sel = todo[s:s + PIECE_CHUNK]
@@ -131,11 +144,8 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
             P = xy.shape[1]
             pts = proj.points(n[sel], d[sel], xy).reshape(-1, 3)
             nrm = np.repeat(n[sel], P, axis=0)
-            rid = np.repeat(sid, P, axis=0)                                     # (R, C)
-            nv = np.where(rid >= 0, nv_all[np.maximum(rid, 0)], 0)
-            Vmax = int(max(nv.max(initial=0), 1))
-            idx = np.minimum(first[np.maximum(rid, 0)][:, :, None] + np.arange(Vmax), len(verts) - 1)
-            res = polyshadow.visible_irradiance(V, pts, nrm, verts[idx], nv, flat_all[np.maximum(rid, 0)])
+            occ, nv, flat = occluder_rows(table, np.repeat(sid, P, axis=0))
+            res = polyshadow.visible_irradiance(V, pts, nrm, occ, nv, flat)
             good &= res.ok.reshape(len(sel), P).all(axis=1)
             out.append(np.einsum("np,np->n", res.visible.reshape(len(sel), P), w))
         coef = albedo[sel] * (L / math.pi)

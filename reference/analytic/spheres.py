@@ -37,8 +37,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from beamtracer import polyshadow
 from beamtracer.scene import Scene
 
+from . import polylights, quadrature
 from .faces import Faces
 from .polygons import Polygons
 from .screen import Projection
@@ -176,7 +178,6 @@ def cap_projected_solid_angle(cos_t: np.ndarray, sin_a: np.ndarray) -> np.ndarra
 
 def _polygons(C, rho, pts, nrm, occ, nv, flat, U):
     """:func:`_bounded` where the polygons are needed."""
-    from beamtracer import polyshadow
     centre, a, rot = disk_frames(C, rho, pts)
     def move(y):                      # the similarity taking the disk to the unit disk
         return np.einsum("rij,r...j->r...i", rot, y - centre.reshape((-1,) + (1,) * (y.ndim - 2) + (3,))) \
@@ -230,7 +231,6 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
     """Per piece (diffuse, on the front faces ``face``, not wholly below the light) ``∫ albedo/π ·
     L · E`` over it with ``E`` the bounded estimate (module docstring), its error (the quadrature's
     estimate plus the bounds), and whether it was computed (``False``: to be sampled)."""
-    from . import polylights, quadrature
     m = len(face)
     val, err, ok = np.zeros((m, 3)), np.zeros((m, 3)), np.ones(m, bool)
     if m == 0:
@@ -243,7 +243,7 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
     ball = ((lo + hi) / 2, np.linalg.norm(hi - lo, axis=1) / 2)
     ids, count = _in_capsule(X, rows, C, rho, ids, ball)
     ok = count <= MAX_CANDIDATES
-    verts, first, nv_all, flat_all = polylights.occluder_table(scene)
+    table = polylights.occluder_table(scene)
     L = I / (np.pi * rho * rho)
     todo = np.flatnonzero(ok)
     for s in range(0, len(todo), PIECE_CHUNK):
@@ -256,10 +256,8 @@ def received(scene: Scene, proj: Projection, faces: Faces, face: np.ndarray, pol
             P = xy.shape[1]
             pts = proj.points(n[sel], d[sel], xy).reshape(-1, 3)
             rid = np.repeat(sid, P, axis=0)
-            nv = np.where(_may_block(C, rho, pts, rid, ball), nv_all[np.maximum(rid, 0)], 0)
-            V = int(max(nv.max(initial=0), 1))
-            idx = np.minimum(first[np.maximum(rid, 0)][:, :, None] + np.arange(V), len(verts) - 1)
-            e, b, g = _bounded(C, rho, pts, np.repeat(n[sel], P, axis=0), verts[idx], nv, flat_all[np.maximum(rid, 0)])
+            occ, nv, flat = polylights.occluder_rows(table, rid, _may_block(C, rho, pts, rid, ball))
+            e, b, g = _bounded(C, rho, pts, np.repeat(n[sel], P, axis=0), occ, nv, flat)
             good &= g.reshape(len(sel), P).all(axis=1)
             est.append(np.einsum("np,np->n", e.reshape(len(sel), P), w))
             bound.append(np.einsum("np,np->n", b.reshape(len(sel), P), w))
