@@ -41,7 +41,7 @@ import numpy as np
 
 from . import trace
 from .backend import MITSUBA_VARIANT, Array3f, Bool, Float, UInt32
-from .common import FREEZE, INF, NONE, device, freeze, plane_t
+from .common import INF, NONE, device, freeze, frozen, plane_t
 from .errors import one_of
 from .grid import Grid
 from .scene import SOLID, Scene
@@ -317,7 +317,7 @@ def triangles(scene: Scene) -> dict[str, np.ndarray]:
             "back": back.astype(np.uint32)}
 
 
-@dr.freeze(**FREEZE)
+@frozen
 def _settle(acc: "EmbreeAccel", x: Float) -> Bool:
     """One frozen query on a new accelerator. A frozen function's first call makes the literals
     of a new Mitsuba scene's objects opaque (Dr.Jit's registry traversal), so the layout it

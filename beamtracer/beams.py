@@ -34,7 +34,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .backend import Array2u, Array3f, Array3i, Array4f, Array4u, Bool, Float, Int32, UInt32
-from .common import FREEZE, NONE, as_opaque, distinct, free_width, widths
+from .common import NONE, as_opaque, distinct, free_width, frozen, widths
 from .grid import Grid
 
 INF = float("inf")
@@ -445,7 +445,7 @@ def beam_candidates(grid: Grid, beam: Beam, exclude: UInt32, eps: float, face_no
     return count, (lo4, hi4), tests
 
 
-@dr.freeze(**FREEZE)
+@frozen
 def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                     cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                     active: Bool):
@@ -453,7 +453,7 @@ def _blocked_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3
     return beam_blocked(grid, beam, exclude, eps, face_normals, active)
 
 
-@dr.freeze(**FREEZE)
+@frozen
 def _frustum_blocked_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
                             far_d: Float, exclude: UInt32, exclude2: UInt32, eps: float, face_normals: bool,
                             active: Bool):
@@ -551,7 +551,7 @@ def frustum_blocked(grid: Grid, near, far, near_plane, far_plane, exclude: UInt3
                       (as_opaque(Float, eps), bool(face_normals)), full(active, Bool), _NOT_BLOCKED)
 
 
-@dr.freeze(**FREEZE)
+@frozen
 def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, near_d: Float, far_n: Array3f,
                        far_d: Float, exclude: UInt32, eps: float, face_normals: bool, active: Bool):
     beam = Beam.frustum(near, far, (near_n, near_d), (far_n, far_d))
@@ -559,7 +559,7 @@ def _candidates_frozen(grid: Grid, near: tuple, far: tuple, near_n: Array3f, nea
     return count, lo4, hi4, tests
 
 
-@dr.freeze(**FREEZE)
+@frozen
 def _pyramid_candidates_frozen(grid: Grid, apex: Array3f, A: Array3f, B: Array3f, C: Array3f, D: Array3f,
                                cap_n: Array3f, cap_d: Float, exclude: UInt32, eps: float, face_normals: bool,
                                active: Bool):

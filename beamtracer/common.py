@@ -139,6 +139,31 @@ def unpad(tree, w2: int, w: int):
     return map_arrays(tree, lambda x: dr.gather(type(x), x, lane) if dr.width(x) == w2 else x)
 
 
+def frozen(fn):
+    """``dr.freeze(fn)`` with :data:`FREEZE`, its every call a scope of its own.
+
+    Dr.Jit orders a kernel's statements by scope before their order in the graph, and a frozen
+    function's first call (the recording) runs its symbolic loops, which open scopes, where a
+    replay opens none. So what was computed after a recording sat in a later scope than what
+    was computed before it, and after a replay in the same one: the kernels after a beam test
+    had one text at a render's first level and another at every later level, each compiled
+    (``cubes`` 1024², bt 8×8, on an empty cache: 7 kernels of 5 families; DESIGN §9). A new
+    scope before and after every call makes the two cases one. ``.recording`` is the frozen
+    function (``n_recordings``, ``clear``)."""
+    rec = dr.freeze(fn, **FREEZE)
+    backend = dr.backend_v(Float)
+
+    def call(*args, **kwargs):
+        dr.detail.new_scope(backend)
+        out = rec(*args, **kwargs)
+        dr.detail.new_scope(backend)
+        return out
+
+    functools.update_wrapper(call, fn)
+    call.recording = rec
+    return call
+
+
 def freeze(fn=None, *, wavefront: tuple[int, ...] = ()):
     """``fn`` frozen (``dr.freeze`` with :data:`FREEZE`), called so that one recording serves
     every call of the same scene and settings (DESIGN §9).
@@ -152,18 +177,19 @@ def freeze(fn=None, *, wavefront: tuple[int, ...] = ()):
     (``n_recordings``, ``clear``)."""
     if fn is None:
         return functools.partial(freeze, wavefront=wavefront)
-    rec = dr.freeze(fn, **FREEZE)
+    scoped = frozen(fn)
+    rec = scoped.recording
 
     def call(*args, **kwargs):
         if not wavefront:
-            return rec(*args, **kwargs)
+            return scoped(*args, **kwargs)
         rest = ([a for i, a in enumerate(args) if i not in wavefront], kwargs)
         lanes = distinct([args[i] for i in wavefront], others=rest)
         w = max(widths(lanes[0]))       # the lanes' width (a field may be a width-1 scalar)
         w2 = free_width(w, widths(rest) | {1})
         padded = dict(zip(wavefront, pad(lanes, w, w2)))
         args = tuple(padded.get(i, a) for i, a in enumerate(args))
-        return unpad(rec(*args, **kwargs), w2, w)
+        return unpad(scoped(*args, **kwargs), w2, w)
 
     functools.update_wrapper(call, fn)
     call.recording = rec

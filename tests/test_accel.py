@@ -125,10 +125,10 @@ def _frozen() -> dict:
     """Every frozen function of the project."""
     from beamtracer import beams
     from beamtracer.bt import lattice, raytree, reflection
-    return {"blocked": beams._blocked_frozen,
-            "frustum_blocked": beams._frustum_blocked_frozen,
-            "candidates": beams._candidates_frozen,
-            "pyramid_candidates": beams._pyramid_candidates_frozen,
+    return {"blocked": beams._blocked_frozen.recording,
+            "frustum_blocked": beams._frustum_blocked_frozen.recording,
+            "candidates": beams._candidates_frozen.recording,
+            "pyramid_candidates": beams._pyramid_candidates_frozen.recording,
             "corner_records": lattice._corner_records.recording,
             "tree_step": raytree._tree_step.recording,
             "node_beam": reflection._node_beam.recording}

@@ -356,6 +356,7 @@ class Developer:
 
     def _sub_pixel(self, reg: Regions, film: ImageBuffers, inherited: bool) -> None:
         env, N = self.env, self.env.N
+        reg.settle()        # leaves cut from a level or left by one: one radiance kernel for both
         W, H = env.frame.device.width, env.frame.device.height
         X0, Y0, S = reg.X0, reg.Y0, reg.S
         # The level's side and the subdivision as opaque values: one kernel for every level.

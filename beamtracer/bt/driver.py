@@ -46,7 +46,7 @@ from .develop import Developer, ImageBuffers
 from .env import BeamEnv
 from .lattice import Lattice, trace_corners, trace_points
 from .payoff import LevelYield, Tally, beams_pay
-from .regions import AMBIGUOUS_VISION, CLASS_NAMES, UNIFORM, Regions, Stats
+from .regions import AMBIGUOUS_VISION, CLASS_NAMES, UNIFORM, KnownHit, Regions, Stats
 from .settings import BTSettings
 from .softbeam import CandidateTable
 
@@ -161,11 +161,13 @@ def _chunk(env: BeamEnv, lat: Lattice, film: ImageBuffers, stats: Stats, regions
     ry = idx // tx_o
     S = T * N
     level = Regions((idx - ry * tx_o) * u32(S), ry * u32(S), S, 0, dr.full(UInt32, AMBIGUOUS_VISION, tx * ty),
-                    [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights])
+                    [dr.full(UInt32, NONE, tx * ty) for _ in env.sphere_lights],
+                    hit=KnownHit.nothing(tx * ty, len(env.state_lights)) if s.inherit_hits else None)
     uniform, leaves = [], []
     corners = Corners(level.X0, level.Y0, ((0, 0), (S, 0), (0, S), (S, S)))   # the tiles'
     previous = None                       # the yield of the level above (payoff.beams_pay)
     while level is not None and level.n:
+        level.settle()
         row = stats.level(level.level, level.S / N)
         small = 1 < level.S < s.min_beam_cells and not s.classify_limit
         if small or (level.S > 1 and not beams_pay(s, N, previous, level.S, sphere_lights=bool(env.sphere_lights),
@@ -282,15 +284,17 @@ def _cut(env: BeamEnv, lat: Lattice, level: Regions, stats: Stats) -> Regions:
     f = level.S                           # finest cells a side (the finest cell: a pixel when N = 1)
     lanes = expand(level.n, f * f)
     r, q = lanes.r, lanes.q
-    qy = q // f
-    X = dr.gather(UInt32, level.X0, r) + (q - qy * f)
+    fo = u32(f)                           # opaque: one kernel for every level's side
+    qy = q // fo
+    X = dr.gather(UInt32, level.X0, r) + (q - qy * fo)
     Y = dr.gather(UInt32, level.Y0, r) + qy
     if env.N == 1:
         # The (f + 1)² pixel corners of each region, each asked for once (four corners a pixel
         # asked for each point up to four times, and the claim of a point is paid per request).
         g = expand(level.n, (f + 1) * (f + 1))
-        gy = g.q // (f + 1)
-        trace_points(env, lat, dr.gather(UInt32, level.X0, g.r) + (g.q - gy * (f + 1)),
+        f1 = u32(f + 1)
+        gy = g.q // f1
+        trace_points(env, lat, dr.gather(UInt32, level.X0, g.r) + (g.q - gy * f1),
                      dr.gather(UInt32, level.Y0, g.r) + gy, stats, ids=False)
     return Regions(X, Y, 1, level.level + int(math.log2(f)), dr.gather(UInt32, level.cls, r),
                    [dr.gather(UInt32, pr, r) for pr in level.rows],

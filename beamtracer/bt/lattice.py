@@ -20,7 +20,7 @@ import numpy as np
 from .. import accel as accel_mod
 from ..backend import Array2f, Array3f, Bool, Float, UInt32
 from ..camera import generate_rays
-from ..common import NONE, expand, reduce_mode, u32
+from ..common import NONE, expand, reduce_mode
 from ..trace import plane_of
 from . import raytree
 from .env import BeamEnv
@@ -115,11 +115,10 @@ def trace_corners(env: BeamEnv, lat: Lattice, X0: UInt32, Y0: UInt32, offsets, s
     (``ids``: as :func:`trace_points`; the corners of regions to classify need their blockers)."""
     lanes = expand(dr.width(X0), len(offsets))
     r, q = lanes.r, lanes.q
-    dx = UInt32(0)
-    dy = UInt32(0)
-    for j, (ox, oy) in enumerate(offsets):      # the level's offsets opaque: one kernel for every level
-        dx = dr.select(q == j, u32(ox), dx)
-        dy = dr.select(q == j, u32(oy), dy)
+    # The offsets a table in memory: one kernel for every level, the tiles' four corners and the
+    # children's five new points alike (a select per offset was one kernel per count).
+    dx = dr.gather(UInt32, UInt32([ox for ox, _ in offsets]), q)
+    dy = dr.gather(UInt32, UInt32([oy for _, oy in offsets]), q)
     trace_points(env, lat, dr.gather(UInt32, X0, r) + dx, dr.gather(UInt32, Y0, r) + dy, stats, ids)
 
 

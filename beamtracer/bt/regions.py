@@ -81,6 +81,12 @@ class KnownHit:
     face: UInt32
     states: list      # Per light (point, then sphere): LIT, SHADOW, or UNKNOWN (shadow ray, or the fraction)
 
+    @staticmethod
+    def nothing(n: int, n_lights: int) -> "KnownHit":
+        """``n`` regions whose ancestors proved nothing (the tiles of level 0). The same verdicts as
+        no ``KnownHit`` at all, and the same kernels as the levels below, which carry one."""
+        return KnownHit(dr.full(UInt32, NONE, n), dr.zeros(UInt32, n), [dr.full(UInt32, UNKNOWN, n) for _ in range(n_lights)])
+
     def gather(self, idx: UInt32) -> "KnownHit":
         return KnownHit(dr.gather(UInt32, self.obj, idx), dr.gather(UInt32, self.face, idx),
                         [dr.gather(UInt32, state, idx) for state in self.states])
@@ -114,6 +120,15 @@ class Regions:
     @property
     def n(self) -> int:
         return dr.width(self.X0)
+
+    def settle(self) -> None:
+        """Evaluate the per-lane fields into arrays of their own (literals too), so that the
+        kernels reading them have one text whatever computed them: level 0's tiles (an index
+        arithmetic and constants) and a level's children (gathers from their parents) were each
+        compiled apart, the same code with another prologue (DESIGN §9)."""
+        known = () if self.hit is None else (self.hit.obj, self.hit.face, *self.hit.states)
+        fields = [v for v in (self.X0, self.Y0, self.cls, *self.rows, *known) if not isinstance(v, int)]
+        dr.make_opaque(*fields)
 
     def gather(self, idx: UInt32) -> "Regions":
         """The regions ``idx`` of this list (every per-lane field gathered)."""
