@@ -360,10 +360,11 @@ def ceil_to(x: int, m: int) -> int:
 def concat(vals: list):
     """Concatenate Dr.Jit arrays of one type (flat or 3-vectors) end to end."""
     t = type(vals[0])
+    dr.eval(*vals)      # in one kernel: scattered one by one (or a vector's components apart), each
+                        # lazy part was a kernel of its own
     if dr.size_v(t) == 3:
         return t(*[concat([v[k] for v in vals]) for k in range(3)])
     sizes = [dr.width(v) for v in vals]
-    dr.eval(*vals)      # in one kernel: scattered one by one, each lazy part was a kernel of its own
     out = dr.empty(t, sum(sizes))
     off = 0
     for v, n in zip(vals, sizes):

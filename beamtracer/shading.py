@@ -647,7 +647,9 @@ def _concat(parts: list[Rays]) -> Rays:
     parts = [r for r in parts if r is not None and dr.width(r.sample) > 0]
     if len(parts) == 1:
         return parts[0]
-    return Rays(*[concat([getattr(r, f) for r in parts]) for f in Rays.FIELDS])
+    fields = [[getattr(r, f) for r in parts] for f in Rays.FIELDS]
+    dr.eval(*[v for vs in fields for v in vs])      # every part of every field in one kernel
+    return Rays(*[concat(vs) for vs in fields])
 
 
 # ------------------------------------------------------- the interface of radiance

@@ -73,7 +73,7 @@ from ..shading import OUTSIDE, orthonormal_frame
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
 from .softbeam import M, CandidateLists, LightCone, light_constants, one_blocker
-from .weights import (SIN_MAX, WEIGHT_ROWS, cell_cosine, cell_moments, cell_weights,  # noqa: F401 - the tables
+from .weights import (SIN_MAX, WEIGHT_ROWS, Level, cell_cosine, cell_moments, cell_weights,  # noqa: F401 - the tables
                       irradiance_share, leaf_cosine, weight)
 
 #: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
@@ -355,20 +355,21 @@ def _split(pb: PointBeams, geo, frac: ExactSum, start: UInt32, cand):
         if k == 0:
             break
         side = 2 ** lvl
+        level = Level(side)
         if lvl == pb.levels and cand is None:
             _leaf_rays(pb, geo, frac, smp, ci, cj, side, None)
             break
         skip = lvl == 0 and not pb.test_whole_light
         if cand is not None:
             # ---- against the point's candidates: umbra (one blocks all of the cell), pyramid ----
-            w, dark, blocked = _level_cells(pb, geo, cand, pb.tables[lvl], smp, ci, cj, side)
+            w, dark, blocked = _level_cells(pb, geo, cand, pb.tables[lvl], smp, ci, cj, level)
             live = w > 0
             if skip:
                 blocked = Bool(True)
             pb.stats["candidate_cells"] += n_true(live)
             test = live & ~dark
         else:
-            w, pp, ob, uu, corners, near, cap_d = _cell(geo, pb.tables[lvl], smp, ci, cj, side)
+            w, pp, ob, uu, corners, near, cap_d = _cell(geo, pb.tables[lvl], smp, ci, cj, level)
             live = w > 0
             # ---- umbra first (four rays, cheaper than a beam): the edge segments to the
             # cell's corners on Q, all blocked by one object ----
@@ -384,7 +385,7 @@ def _split(pb: PointBeams, geo, frac: ExactSum, start: UInt32, cand):
         if pb.exact:
             # ---- exact: the cell's cosine moment; below the horizon no light, across it split ----
             g = geo.gather(smp)
-            w, above, below = cell_cosine(pb.moments[lvl], side, g.sin_a, g.tan_a, g.n_l, ci, cj)
+            w, above, below = cell_cosine(pb.moments[lvl], level, g.sin_a, g.tan_a, g.n_l, ci, cj)
             test &= ~below
             blocked |= ~above
         lit = test & ~blocked
@@ -520,16 +521,14 @@ def _leaf_vs_candidates(pb: "PointBeams", sil, g: LightCone, fi0: UInt32, fj0: U
     return bits
 
 
-def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
-    """Cell ``(ci, cj)`` of ``side × side`` for point ``smp``: its weight, the point, its receiver and
+def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, level: Level):
+    """Cell ``(ci, cj)`` of ``level`` for point ``smp``: its weight, the point, its receiver and
     axis, the cell's corners on ``P``, the fraction of the way to ``Q`` (the edge segments to the
     corners on ``Q``) and the cap plane's offset."""
     g = geo.gather(smp)
     pp, ob, uu, ss, tt, dd, ta, rho = g.p, g.receiver, g.u, g.s, g.t, g.dist, g.tan_a, g.rho
-    w = weight(table, side * side, g.sin_a, ci + side * cj, Bool(True))
-    a0 = Float(ci) * (2.0 / side) - 1.0
-    b0 = Float(cj) * (2.0 / side) - 1.0
-    a1, b1 = a0 + 2.0 / side, b0 + 2.0 / side
+    w = weight(table, level.cells, g.sin_a, level.index(ci, cj), Bool(True))
+    a0, a1, b0, b1 = level.square(ci, cj)
     far = dd + rho
     R_P = far * ta
 
@@ -539,17 +538,15 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, side: int):
     return w, pp, ob, uu, corners, (dd - rho) / far, dr.dot(uu, pp) + far
 
 
-def _level_cells(pb: PointBeams, geo: LightCone, cand: Candidates, table, smp, ci, cj, side: int):
+def _level_cells(pb: PointBeams, geo: LightCone, cand: Candidates, table, smp, ci, cj, level: Level):
     """The cells of one level against their points' candidates: ``(weight, dark, blocked)``
     (:func:`_cell_vs_candidates`).
 
     Not frozen: ``dr.freeze`` (drjit 1.5) replayed the level-``side`` recording
     for another ``side`` here (wrong weights; measured), and tracing costs
     little beside the kernels."""
-    w, pp, ob, uu, corners, near, cap_d = _cell(geo, table, smp, ci, cj, side)
-    a0 = Float(ci) * (2.0 / side) - 1.0
-    b0 = Float(cj) * (2.0 / side) - 1.0
-    square = (a0, a0 + 2.0 / side, b0, b0 + 2.0 / side)
+    w, pp, ob, uu, corners, near, cap_d = _cell(geo, table, smp, ci, cj, level)
+    square = level.square(ci, cj)
     segs = []
     for q in corners:
         v = (q - pp) * near

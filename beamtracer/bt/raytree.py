@@ -135,6 +135,7 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
                 parts.append([dr.gather(type(v), v, idx) for v in (p, dn, row, node * 2 + branch, ins, exc)])
         if not parts:
             break
+        dr.eval(*[v for pt in parts for v in pt])      # every part in one kernel
         o, d, row, node, inside, exclude = (concat([pt[j] for pt in parts]) if len(parts) > 1 else parts[0][j]
                                             for j in range(6))
         dr.eval(o, d, row, node, inside, exclude)

@@ -40,7 +40,9 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import functools
 import zipfile
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -49,7 +51,7 @@ import numpy as np
 
 from ..backend import Array3f, Bool, Float, UInt32
 from .. import paths
-from ..common import atomic_write_bytes
+from ..common import atomic_write_bytes, f32, u32
 from ..shading import cap_projected_solid_angle
 
 #: Rows of the cell tables, uniform in ``sin α`` over [0, SIN_MAX].
@@ -218,13 +220,44 @@ def horizon(n_l: Array3f, tan_a: Float, square) -> tuple[Bool, Bool]:
     return centre - reach > 0, centre + reach <= 0
 
 
-def cell_cosine(moments: Float, side: int, sin_a: Float, tan_a: Float, n_l: Array3f, ci: UInt32, cj: UInt32):
-    """Cells ``(ci, cj)`` of ``side × side`` (a level of :func:`cell_moments`), exact model:
+@dataclass(frozen=True)
+class Level:
+    """A level of the split of ``P′``: ``side × side`` cells, what its kernels read of it opaque
+    (``n`` the side, ``cells`` their count, ``step`` a cell's width ``2 / side`` on ``P``), so that
+    every level runs one compiled kernel: as literals each level compiled its own (``room_soft``
+    256², bt 8×8, four copies of a 2,100-line kernel; DESIGN §9). The same values: ``2 / side``
+    is exact in float32."""
+
+    side: int
+
+    @functools.cached_property
+    def n(self) -> UInt32:
+        return u32(self.side)
+
+    @functools.cached_property
+    def cells(self) -> UInt32:
+        return u32(self.side * self.side)
+
+    @functools.cached_property
+    def step(self) -> Float:
+        return f32(2.0 / self.side)
+
+    def square(self, ci: UInt32, cj: UInt32) -> tuple:
+        """``(a0, a1, b0, b1)``: cell ``(ci, cj)`` on ``P`` (the square ``[-1, 1]²``)."""
+        a0 = Float(ci) * self.step - 1.0
+        b0 = Float(cj) * self.step - 1.0
+        return a0, a0 + self.step, b0, b0 + self.step
+
+    def index(self, ci: UInt32, cj: UInt32) -> UInt32:
+        """The cell's entry in a level's table."""
+        return ci + self.n * cj
+
+
+def cell_cosine(moments: Float, level: Level, sin_a: Float, tan_a: Float, n_l: Array3f, ci: UInt32, cj: UInt32):
+    """Cells ``(ci, cj)`` of ``level`` (a level of :func:`cell_moments`), exact model:
     ``(n_l · m̂, above, below)`` (:func:`cosine_weight`, :func:`horizon`)."""
-    a0 = Float(ci) * (2.0 / side) - 1.0
-    b0 = Float(cj) * (2.0 / side) - 1.0
-    above, below = horizon(n_l, tan_a, (a0, a0 + 2.0 / side, b0, b0 + 2.0 / side))
-    return cosine_weight(moments, side * side, sin_a, ci + side * cj, n_l, Bool(True)), above, below
+    above, below = horizon(n_l, tan_a, level.square(ci, cj))
+    return cosine_weight(moments, level.cells, sin_a, level.index(ci, cj), n_l, Bool(True)), above, below
 
 
 def leaf_cosine(moments: Float, cells: int, sin_a: Float, cell: UInt32, n_l: Array3f, w: Float) -> Float:
