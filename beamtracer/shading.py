@@ -703,6 +703,7 @@ class TexturedNodes:
     @staticmethod
     def cat(parts: list["TexturedNodes"]) -> "TexturedNodes":
         """The nodes of several depths in one list (fields in declaration order)."""
+        dr.eval(parts)      # every part of every field in one kernel
         return TexturedNodes(*[cat([getattr(r, f.name) for r in parts]) for f in fields(TexturedNodes)])
 
     def gather(self, idx: UInt32) -> "TexturedNodes":

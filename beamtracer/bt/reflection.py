@@ -348,6 +348,7 @@ def _children(env: BeamEnv, lat, h: Hits, K: int, out: TreeClass):
                           crow=[g(c) for c in h.crow]))
     if not parts:
         return None
+    dr.eval(parts)      # every part of every field in one kernel (each field's was a kernel of its own)
     lanes = {key: cat([p_[key] for p_ in parts]) for key in ("r", "node", "n_src", "src", "inside", "apex")}
     for key in ("P", "D", "crow"):
         lanes[key] = [cat([p_[key][i] for p_ in parts]) for i in range(4)]
