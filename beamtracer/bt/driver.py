@@ -37,7 +37,7 @@ import numpy as np
 
 from .. import grid as grid_mod
 from ..backend import UInt32
-from ..common import NONE, Render, expand, id_layers, image_to_numpy, n_true, progress_bar, u32
+from ..common import NONE, Render, expand, id_layers, image_to_numpy, progress_bar, u32
 from ..pipeline import prepare
 from ..scene import Scene
 from . import raytree
@@ -229,8 +229,11 @@ def _classify_level(env: BeamEnv, lat: Lattice, table: CandidateTable, level: Re
     dr.eval(c.cls, c.obj, c.face, *c.states)
     stats.time["classify"] += time.perf_counter() - t0
     row["regions"] += level.n
-    for k, name in enumerate(CLASS_NAMES):
-        row[name] += n_true(c.cls == k)
+    # One histogram kernel (a count per class was a kernel per class, its index a literal).
+    counts = dr.zeros(UInt32, len(CLASS_NAMES))
+    dr.scatter_reduce(dr.ReduceOp.Add, counts, UInt32(1), c.cls, mode=dr.ReduceMode.Local)
+    for name, k in zip(CLASS_NAMES, counts.numpy().tolist()):
+        row[name] += int(k)
     is_u = c.cls == UNIFORM
     sel = dr.compress(is_u)
     if dr.width(sel):
