@@ -68,7 +68,7 @@ import drjit as dr
 
 from .. import accel, beams, trace
 from ..backend import Array3f, Array4f, Bool, Float, UInt32
-from ..common import NONE, ExactSum, expand, f32, n_true
+from ..common import NONE, ExactSum, expand, f32, freeze, n_true
 from ..shading import OUTSIDE, orthonormal_frame
 from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
@@ -189,15 +189,49 @@ def _slot_view(cand: Candidates, smp: UInt32) -> SlotView:
     return SlotView(cand.slots, smp * M, dr.gather(UInt32, cand.sil.base, smp), dr.gather(UInt32, cand.count, smp))
 
 
+@dataclass
+class CellLanes:
+    """Per lane (a cell of some point) what its test against the point's candidates reads (as
+    :func:`_cell`, :meth:`.weights.Level.square`, :class:`SlotView`) and whether it is tested."""
+
+    p: Array3f
+    corners: tuple      # The cell's four corners on ``P``
+    u: Array3f
+    cap_d: Float
+    near: Float
+    square: tuple       # (a0, a1, b0, b1)
+    base: UInt32
+    pbase: UInt32
+    count: UInt32
+    active: Bool
+
+
+@freeze(wavefront=(3,))
+def _cells_vs_candidates(grid, sil, slots: UInt32, lanes: CellLanes, eps: Float, tmin: Float, face_normals: bool,
+                         edge_planes: bool):
+    """:func:`_cell_vs_candidates` of the cells ``lanes``, frozen: tracing its nested symbolic
+    loops in Python cost more than running them (``room_soft`` 256², bt 8×8, warm: 0.70 of 1.89 s
+    under a profiler), and with the level's side opaque (:class:`.weights.Level`) one recording
+    serves every level and call (DESIGN §9)."""
+    segs = []
+    for q in lanes.corners:
+        v = (q - lanes.p) * lanes.near
+        L = dr.norm(v)
+        segs.append((lanes.p, v / L, L))
+    beam = beams.Beam.pyramid(lanes.p, *lanes.corners, lanes.u, lanes.cap_d)
+    return _cell_vs_candidates(grid, sil, beam, segs, lanes.square,
+                               SlotView(slots, lanes.base, lanes.pbase, lanes.count), lanes.active,
+                               eps, tmin, face_normals, edge_planes)
+
+
 @dr.syntax
-def _cell_vs_candidates(pb: "PointBeams", sil, beam, segments, square, view: SlotView, active: Bool):
+def _cell_vs_candidates(grid, sil, beam, segments, square, view: SlotView, active: Bool, eps: Float, tmin: Float,
+                        face_normals: bool, edge_planes: bool):
     """Per cell ``(dark, blocked)`` against its candidates: one of them blocks all of it; one of them
     may block part of it. A candidate with a silhouette (``sil``, :class:`Silhouettes`) is tested
     in 2D against the cell's ``square`` ``(a0, a1, b0, b1)`` of ``P′`` (exact); one without, in 3D:
     it blocks the four edge ``segments`` ``(o, unit d, length)`` to ``Q`` (dark), it is not
     separated from the cell's pyramid ``beam`` (blocked)."""
-    grid, eps, face_normals, tmin, edge_planes = pb.grid, pb.eps_o, bool(pb.face_normals), pb.tmin_o, \
-        bool(pb.edge_planes)
     slots, base, pbase, count = view.slots, view.base, view.pbase, view.count
     a0, a1, b0, b1 = square
     ac, bc, hw = (a0 + a1) * 0.5, (b0 + b1) * 0.5, (a1 - a0) * 0.5
@@ -540,21 +574,14 @@ def _cell(geo, table: Float, smp: UInt32, ci: UInt32, cj: UInt32, level: Level):
 
 def _level_cells(pb: PointBeams, geo: LightCone, cand: Candidates, table, smp, ci, cj, level: Level):
     """The cells of one level against their points' candidates: ``(weight, dark, blocked)``
-    (:func:`_cell_vs_candidates`).
-
-    Not frozen: ``dr.freeze`` (drjit 1.5) replayed the level-``side`` recording
-    for another ``side`` here (wrong weights; measured), and tracing costs
-    little beside the kernels."""
+    (:func:`_cells_vs_candidates`). The weights stay outside the frozen test: a level's table
+    has a width of its own."""
     w, pp, ob, uu, corners, near, cap_d = _cell(geo, table, smp, ci, cj, level)
-    square = level.square(ci, cj)
-    segs = []
-    for q in corners:
-        v = (q - pp) * near
-        L = dr.norm(v)
-        segs.append((pp, v / L, L))
-    beam = beams.Beam.pyramid(pp, *corners, uu, cap_d)
-    sil = cand.sil
-    dark, blocked = _cell_vs_candidates(pb, sil, beam, segs, square, _slot_view(cand, smp), w > 0)
+    view = _slot_view(cand, smp)
+    lanes = CellLanes(pp, tuple(corners), uu, cap_d, near, level.square(ci, cj), view.base, view.pbase, view.count,
+                      w > 0)
+    dark, blocked = _cells_vs_candidates(pb.grid, cand.sil, view.slots, lanes, pb.eps_o, pb.tmin_o,
+                                         bool(pb.face_normals), bool(pb.edge_planes))
     return w, dark, blocked
 
 def fraction_visibility(pb: PointBeams, base, polygon=None):
