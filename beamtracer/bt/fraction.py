@@ -74,7 +74,7 @@ from .settings import validate_light_subdiv
 from .silhouettes import MAX_HULL, Silhouettes, silhouettes
 from .softbeam import M, CandidateLists, LightCone, light_constants, one_blocker
 from .weights import (SIN_MAX, WEIGHT_ROWS, Level, cell_cosine, cell_moments, cell_weights,  # noqa: F401 - the tables
-                      irradiance_share, leaf_cosine, weight)
+                      free_weights, irradiance_share, leaf_cosine, weight)
 
 #: Finest sub-cells of the leaf rays: ``K · J ≤ MAX_LEAF_SIDE`` (``J`` rays a side per leaf cell).
 MAX_LEAF_SIDE = 64
@@ -491,16 +491,7 @@ def _leaf_cells(pb: PointBeams, geo: LightCone, cand: Candidates, smp, ci, cj, f
     sa = g.sin_a
     fi0, fj0 = ci * J, cj * J
     bits = _leaf_vs_candidates(pb, sil, g, fi0, fj0, fs, _slot_view(cand, smp))
-    lit = Float(0.0)
-    for qj in range(J):
-        for qi in range(J):
-            q = qi + J * qj
-            cell = (fi0 + qi) + fs * (fj0 + qj)
-            w = weight(table, fs * fs, sa, cell, Bool(True))
-            if pb.exact:   # each ray by its sub-cell's cosine moment (none below the horizon)
-                w = leaf_cosine(pb.leaf_moments, fs * fs, sa, cell, g.n_l, w)
-            lit += dr.select((bits & (1 << q)) == 0, w, 0.0)
-    return lit
+    return free_weights(table, pb.leaf_moments if pb.exact else None, J, fs, sa, g.n_l, fi0, fj0, bits)
 
 
 @dr.syntax

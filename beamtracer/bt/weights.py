@@ -266,6 +266,27 @@ def leaf_cosine(moments: Float, cells: int, sin_a: Float, cell: UInt32, n_l: Arr
     return dr.select(w > 0, dr.maximum(cosine_weight(moments, cells, sin_a, cell, n_l, Bool(True)), 0.0), 0.0)
 
 
+@dr.syntax
+def free_weights(table: Float, moments, J: int, fs: int, sa: Float, n_l: Array3f, fi0: UInt32, fj0: UInt32,
+                  bits: UInt32) -> Float:
+    """The summed weights of a leaf cell's ``J×J`` sub-cell rays whose bit is clear, ray ``q = qi +
+    J qj`` by ray, as a loop: unrolled in Python, the ``J²`` gathers made the light fraction's
+    largest kernel (2,456 lines, 1.3–1.4 s of LLVM on a fresh machine, DESIGN §9). ``moments``: the exact
+    model's (each ray by its sub-cell's cosine moment, none below the horizon), or None."""
+    Jo = UInt32(J)
+    lit = Float(0.0)
+    q = UInt32(0)
+    while q < J * J:
+        qj = q // Jo
+        cell = (fi0 + (q - qj * Jo)) + fs * (fj0 + qj)
+        w = weight(table, fs * fs, sa, cell, Bool(True))
+        if moments is not None:
+            w = leaf_cosine(moments, fs * fs, sa, cell, n_l, w)
+        lit += dr.select((bits & (UInt32(1) << q)) == 0, w, 0.0)
+        q += 1
+    return lit
+
+
 def irradiance_share(frac: Float, cos_t: Float, sin_a: Float) -> Float:
     """The lit cells' ``Σ n_l · m̂`` (``∫_lit cos dω / (π sin²α)``) over the whole sphere's, horizon
     clipped (:func:`.shading.cap_projected_solid_angle`; ``cos_t = n_l · u``): the visible share of
