@@ -485,17 +485,19 @@ def _on_active(fn, grid: Grid, args: tuple, consts: tuple, active: Bool, fill: t
     the grid's tables).
     """
     n = dr.width(active)
+    # The arguments and the mask in one kernel: a gather evaluates its source, and one by one each
+    # lazy argument (a beam's corners) was a kernel of its own, the same code with its inputs in
+    # another order, so compiled anew (12 such kernels, 2.2 s of LLVM in a fresh machine's first
+    # bt 8×8 of cubes). In every case, none tested included: a lazy argument left so (the first
+    # hit's object) made the caller's later kernels another text, compiled anew (DESIGN §9).
+    dr.eval(*args, active)
     idx = dr.compress(active)
     m = dr.width(idx)
-    if m == 0:
-        return tuple(dr.full(t, value, n) for t, value in fill)
+    if m == 0:      # arrays, not literals: the kernels reading them are the same as when lanes were tested
+        return tuple(dr.opaque(t, value, n) for t, value in fill)
     w = free_width(m, widths(grid) | {1})
     if m == n and w == n:
         return fn(grid, *distinct(args), *consts, active)
-    # The arguments in one kernel: a gather evaluates its source, and one by one each lazy argument
-    # (a beam's corners) was a kernel of its own, the same code with its inputs in another order,
-    # so compiled anew (12 such kernels, 2.2 s of LLVM in a fresh machine's first bt 8×8 of cubes).
-    dr.eval(*args)
     lane = dr.arange(UInt32, w)
     real = lane < dr.opaque(UInt32, m)    # opaque: one kernel whatever the count of active lanes
     if w > m:   # padding lanes repeat the first active lane, inactive

@@ -90,6 +90,9 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
     ``Stats.inherited``).
     """
     vis = _vision(env, lat, X0, Y0, S, stats, hit)
+    # Evaluated here (a level is a few thousand lanes): what the lights' tests read is then arrays
+    # whatever path computed them, so their kernels have one text in every scene (DESIGN §9).
+    dr.eval(vis)
     case3_ok = vis.case3 & vis.ok
     shadow_ok, states, hit_states = Bool(True), [], []
     for k_l in range(len(env.point_lights)):
@@ -108,6 +111,7 @@ def classify(env: BeamEnv, lat: Lattice, table: softbeam.CandidateTable, X0: UIn
         state = dr.select(sh.lit, UInt32(LIT), UInt32(SHADOW))
         states.append(UInt32(dr.select(known, hit.states[k_l], state)) if hit is not None else state)
         hit_states.append(dr.select(ok, states[-1], UInt32(UNKNOWN)))
+        dr.eval(states[-1], hit_states[-1], shadow_ok)     # a light at a time: one text whatever the count
     # Soft-shadow beams, per sphere light, for case-3 regions whose vision beam is uniform (§3.2).
     soft_ok, rows = Bool(True), []
     for k_s, li in enumerate(env.sphere_lights):

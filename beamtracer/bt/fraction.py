@@ -289,8 +289,8 @@ def point_fraction(pb: PointBeams, light, p: Array3f, obj: UInt32, active, lists
         act = dr.full(Bool, True, n) & act
     sel = dr.compress(act)
     m = dr.width(sel)
-    if m == 0:
-        return out
+    if m == 0:      # an array, not a literal: the kernels reading it are those of a penumbra
+        return dr.opaque(Float, 0.0, n)
     pb.stats["points"] += m
     c, rho = light_constants(light)
     P0 = dr.gather(Array3f, p, sel)

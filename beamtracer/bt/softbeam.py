@@ -137,8 +137,8 @@ def one_blocker(rays, segments, exclude: UInt32, active: Bool, tmin: float) -> B
     sel = dr.compress(act)
     m = dr.width(sel)
     out = dr.zeros(Bool, n)
-    if m == 0:
-        return out
+    if m == 0:      # an array, not a literal: the kernels reading it are those of a tested lane
+        return dr.opaque(Bool, False, n)
     lane = dr.arange(UInt32, m * k)
     r = lane // k
     j = lane - r * k
