@@ -197,3 +197,29 @@ def test_errors_against_the_analytic_reference_are_summarised_and_reported(tmp_p
         {k: v for k, v in r.items() if not k.endswith(va)} for r in rows], "fresh": []}))
     text = "\n".join(harness.section(bench.EXPERIMENT, tmp_path))
     assert "vs analytic" not in text and "No errors against the analytic reference in these results" in text
+
+
+def _run(root, name: str, scenes: list[str], width: int, rows: list[dict]) -> None:
+    d = root / name
+    d.mkdir()
+    st = {"scenes": scenes, "width": width, "repeats": 3, "grid": 70, "full_benchmark": False}
+    (d / "summary.json").write_text(json.dumps({"ours": bench.summarise(rows, []), "settings": st, "rows": rows,
+                                                "fresh": []}))
+
+
+def test_sphere_light_runs_are_reported_apart_with_their_target(tmp_path):
+    """Images 2 and 4 (issue item: bt 8×8 at most 0.1× stock direct's time at equal error): a run of
+    the sphere-light scenes is reported in a block of its own, and never taken for the point-light
+    run even where it is wider."""
+    curve = _power_law(bench.STRATIFIED_SPP, c=0.1, k=0.01, slope=1.0)
+    point = _summary(1.6, 8.0, 0.01 / 32, curve)
+    sphere = [dict(r, scene="pillars") for r in _summary(0.32, 8.0, 0.01 / 32, curve)]   # Mitsuba needs 3.2 s
+    _run(tmp_path, f"{bench.NAME}_256px_cubes", ["cubes"], 256, point)
+    text = "\n".join(harness.section(bench.EXPERIMENT, tmp_path))
+    assert f"Not run (`{bench.SPHERE_COMMAND}`)" in text
+    _run(tmp_path, f"{bench.NAME}_512px_pillars", ["pillars"], 512, sphere)
+    text = "\n".join(harness.section(bench.EXPERIMENT, tmp_path))
+    assert "**A reduced run (256², 3 repeat(s), scenes cubes)" in text      # the point-light run, not the wider one
+    assert "| pillars | grid | 0.320 |" in text and "0.10 (≤ 0.1)" in text
+    assert "bt takes 0.10× that (meets the target of 0.1)" in text
+    assert bench.results_folder(tmp_path)[0].name == f"{bench.NAME}_256px_cubes"

@@ -113,6 +113,12 @@ ACCELS = ("embree", "grid")
 TARGETS = {"bt8_over_mitsuba8": {"cubes": 0.5, "town": 0.5, "crowd": 1.0}, "equal_error": 0.5,
            "bt1_over_rt1": 1.2, "bt8_over_rt8": 0.3, "fresh_minus_warm_s": 0.5}
 _CROWD = re.compile(r"crowd_([1-9][0-9]*)")
+#: The sphere-light scenes of Images 2 and 4, run apart (``--scenes room_soft pillars --width 512``:
+#: their analytic references are cached at 512²) and reported apart: bt 8×8 against stock ``direct``
+#: with the sphere light (stratified) at equal error, at most :data:`SPHERE_TARGET` × its time.
+SPHERE_SCENES = ("room_soft", "pillars")
+SPHERE_TARGET = 0.1
+SPHERE_COMMAND = "python -m experiments.bench.vs_mitsuba --scenes room_soft pillars --width 512"
 
 
 # ----------------------------------------------------------------------------
@@ -575,11 +581,59 @@ def results_folder(results: Path) -> tuple[Path, bool]:
     it is reduced); :class:`experiments.harness.NotRun` when there is neither."""
     if (results / NAME / "summary.json").exists():
         return results / NAME, False
-    reduced = [p.parent for p in results.glob(f"{NAME}_*/summary.json")]
+    reduced = [p for p in _runs(results) if not _sphere_run(p)]
     if not reduced:
         raise harness.NotRun(NAME)
-    width = lambda p: json.loads((p / "summary.json").read_text())["settings"]["width"]  # noqa: E731
-    return max(sorted(reduced), key=width), True
+    return max(reduced, key=_width), True
+
+
+def _runs(results: Path) -> list[Path]:
+    return sorted(p.parent for p in results.glob(f"{NAME}_*/summary.json"))
+
+
+def _settings(folder: Path) -> dict:
+    return json.loads((folder / "summary.json").read_text())["settings"]
+
+
+def _width(folder: Path) -> int:
+    return _settings(folder)["width"]
+
+
+def _sphere_run(folder: Path) -> bool:
+    """Whether a run's scenes are all sphere-light scenes (:data:`SPHERE_SCENES`)."""
+    return set(_settings(folder)["scenes"]) <= set(SPHERE_SCENES)
+
+
+def sphere_lines(results: Path) -> list[str]:
+    """The widest run of the sphere-light scenes: bt 8×8 against Mitsuba's stratified stock ``direct``
+    at equal error, against the ground truth and the analytic reference, beside the target."""
+    runs = [p for p in _runs(results) if _sphere_run(p)]
+    head = (f"**Sphere lights (Images 2 and 4)**: bt 8×8 against Mitsuba's stock `direct` with the sphere light "
+            f"(stratified, {', '.join(map(str, STRATIFIED_SPP))} spp) at equal error; target at most "
+            f"{SPHERE_TARGET}× its time.")
+    if not runs:
+        return ["", head + f" Not run (`{SPHERE_COMMAND}`)."]
+    folder = max(runs, key=_width)
+    s = json.loads((folder / "summary.json").read_text())
+    st, va, f = s["settings"], harness.VS_ANALYTIC, harness.fmt
+    out = ["", head + f" {st['width']}², median of {st['repeats']} interleaved render phases "
+           f"(`{SPHERE_COMMAND}`; `{folder.name}/`):", "",
+           "| scene | accel | bt 8x8 [s] | PSNR bt 8x8 vs ground truth, analytic [dB] | Mitsuba at bt's error [s] | "
+           "bt / it (target) | the same against the analytic reference |", "| --- |" + " --- |" * 6]
+    sent = []
+    for name, sc in s["ours"].items():
+        for a, x in sc["accels"].items():
+            eq, eqa = x["equal_error"]["mse"], x.get("equal_error" + va, {}).get("mse", {})
+            ext = lambda e: " (extrapolated)" if e.get("extrapolated") else ""  # noqa: E731
+            out.append(f"| {name} | {a} | {x['bt8_s']:.3f} | {x['bt8_psnr']:.2f}, {f(x.get('bt8_psnr' + va))} | "
+                       f"{f(eq['time_s'], '.3f')}{ext(eq)} | {f(eq['ratio'])} (≤ {SPHERE_TARGET}) | "
+                       f"{f(eqa.get('time_s'), '.3f')} s{ext(eqa)}, {f(eqa.get('ratio'))} |")
+            if eq["ratio"] is not None:
+                how = harness.verdict(round(eq["ratio"], 2), (0.0, SPHERE_TARGET), words=("", "meets", "misses"))
+                sent.append(f"On `{name}` ({a}) Mitsuba's stratified sampling needs {eq['time_s']:.3f} s{ext(eq)} "
+                            f"to reach bt 8×8's error: bt takes {eq['ratio']:.2f}× that ({how} the target of "
+                            f"{SPHERE_TARGET}).")
+    return out + ["", harness.sentences(*sent)]
 
 
 def report(results: Path) -> list[str]:
@@ -648,7 +702,7 @@ def report(results: Path) -> list[str]:
                     f"one ({worst['scene']}, {worst['method']} {worst['subdiv']}x{worst['subdiv']}): it {how} the "
                     f"target of {TARGETS['fresh_minus_warm_s']} s.")
         out.append("")
-    return out + [harness.sentences(*sent)]
+    return out + [harness.sentences(*sent)] + sphere_lines(results)
 
 
 def renderer_table(rows: list[dict]) -> list[str]:
