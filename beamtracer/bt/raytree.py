@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import accel as accel_mod
 from ..backend import Array3f, Bool, Float, UInt32
-from ..common import NONE, concat, plane_t
+from ..common import NONE, concat, plane_t, two_lanes
 from ..shading import DIELECTRIC, DIFFUSE, interface, reflect, refracted
 from ..trace import exit_point, plane_of
 
@@ -104,6 +104,14 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
     for depth in range(1, D + 1):
         if dr.width(row) == 0:
             break
+        if dr.width(row) == 1:
+            # One lane, twice: a kernel of one lane is a kernel of its own (DESIGN §9), compiled at
+            # whatever resolution first gives a lone mirror or glass corner; every write below is
+            # a plain scatter, which the copy repeats with the same value.
+            two = dr.zeros(UInt32, 2)
+            o, d, row, node, inside, exclude, obj, face = (
+                dr.gather(type(v), v, two) if dr.width(v) == 1 else v
+                for v in (o, d, row, node, inside, exclude, obj, face))
         if depth > 1:
             obj, face = UInt32(NONE), UInt32(NONE)
         dr.make_opaque(o, d, obj, face, inside, exclude)   # the same recording at every depth
@@ -132,6 +140,7 @@ def trace_tree(ctx, o: Array3f, d: Array3f, obj: UInt32, face: UInt32, lights: t
                 (refr_ok, refr_d, 2, dr.select(in_glass, NONE, obj), dr.select(in_glass, obj, NONE))):
             idx = dr.compress(mask)
             if dr.width(idx):
+                idx = two_lanes(idx)    # a lone child twice, as a lone lane above
                 parts.append([dr.gather(type(v), v, idx) for v in (p, dn, row, node * 2 + branch, ins, exc)])
         if not parts:
             break
