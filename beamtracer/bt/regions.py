@@ -85,7 +85,8 @@ class KnownHit:
     def nothing(n: int, n_lights: int) -> "KnownHit":
         """``n`` regions whose ancestors proved nothing (the tiles of level 0). The same verdicts as
         no ``KnownHit`` at all, and the same kernels as the levels below, which carry one."""
-        return KnownHit(dr.full(UInt32, NONE, n), dr.zeros(UInt32, n), [dr.full(UInt32, UNKNOWN, n) for _ in range(n_lights)])
+        return KnownHit(dr.full(UInt32, NONE, n), dr.zeros(UInt32, n),
+                        [dr.full(UInt32, UNKNOWN, n) for _ in range(n_lights)])
 
     def gather(self, idx: UInt32) -> "KnownHit":
         return KnownHit(dr.gather(UInt32, self.obj, idx), dr.gather(UInt32, self.face, idx),

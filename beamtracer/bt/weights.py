@@ -37,10 +37,10 @@ kept on disk between processes (:func:`beamtracer.paths.cache_dir`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import math
-import functools
 import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
@@ -271,8 +271,8 @@ def free_weights(table: Float, moments, J: int, fs: int, sa: Float, n_l: Array3f
                   bits: UInt32) -> Float:
     """The summed weights of a leaf cell's ``J×J`` sub-cell rays whose bit is clear, ray ``q = qi +
     J qj`` by ray, as a loop: unrolled in Python, the ``J²`` gathers made the light fraction's
-    largest kernel (2,456 lines, 1.3–1.4 s of LLVM on a fresh machine, DESIGN §9). ``moments``: the exact
-    model's (each ray by its sub-cell's cosine moment, none below the horizon), or None."""
+    largest kernel (2,456 lines, 1.3–1.4 s of LLVM on a fresh machine, DESIGN §9). ``moments``:
+    the exact model's (each ray by its sub-cell's cosine moment, none below the horizon), or None."""
     Jo = UInt32(J)
     lit = Float(0.0)
     q = UInt32(0)
